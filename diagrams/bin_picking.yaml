@@ -1,0 +1,62 @@
+# The default scenario: a KUKA iiwa 14 with a suction cup between a red bin (at -y)
+# and a cardboard box (at +y), five random items dropped into the bin.
+# Every field is documented in ramo_drake/scenario.py; omitted fields keep defaults.
+robot:
+  model: package://ramo_drake/iiwa14_primitive.sdf
+  tool_model: package://ramo_drake/suction_tool.sdf
+  # Tool at (0, -0.30, 0.65), cup pointing down: above the bin's near wall, clear of
+  # items dropped into the bin, where the approach demonstrations start.
+  home_q_deg: [-90.0, -8.463, 0.0, -73.221, 0.0, 115.241, 0.0]
+workcell:
+  bin:
+    X_WC: {translation: [0.0, -0.52, 0.0]}
+    inner_size: [0.40, 0.30, 0.18]
+    wall_thickness: 0.015
+    floor_thickness: 0.02
+    color: {rgba: [0.8, 0.1, 0.1, 1.0]}
+  box:
+    X_WC: {translation: [0.0, 0.55, 0.0]}
+    inner_size: [0.34, 0.30, 0.22]
+    wall_thickness: 0.01
+    floor_thickness: 0.01
+    color: {rgba: [0.72, 0.55, 0.35, 1.0]}
+object_catalog: package://ramo_drake/object_types.yaml
+clutter:
+  count: 5
+  types: [can, parcel, envelope, can, ball]
+  seed: 0
+  settle_time: 2.0
+simulation_duration: 2.0
+plant_config:
+  time_step: 0.002
+  contact_model: hydroelastic_with_fallback
+  discrete_contact_approximation: lagged
+simulator_config:
+  target_realtime_rate: 1.0
+  publish_every_time_step: false
+cameras:
+  # Two depth cameras looking down into the bin from either side.
+  - name: camera_bin_left
+    depth: true
+    rgb: false
+    label: true
+    fps: 10.0
+    X_PB:
+      translation: [-0.35, -0.52, 0.75]
+      rotation: !Rpy {deg: [-145.0, 0.0, -90.0]}
+  - name: camera_bin_right
+    depth: true
+    rgb: false
+    label: true
+    fps: 10.0
+    X_PB:
+      translation: [0.35, -0.52, 0.75]
+      rotation: !Rpy {deg: [-145.0, 0.0, 90.0]}
+visualization:
+  publish_period: 0.02
+  publish_contacts: true
+  publish_inertia: false
+  enable_alpha_sliders: true
+meshcat_camera:
+  eye: [1.5, -1.3, 1.2]
+  target: [0.0, -0.15, 0.25]

@@ -1,0 +1,118 @@
+"""`MakeRamoStation`: the whole bin-picking Diagram, built from a scenario.
+
+For now the station holds the robot at its home configuration (a constant desired
+state into the plant's PD-controlled joints, plus gravity compensation computed by
+Drake's `InverseDynamics` on a robot-only plant) while the clutter settles; later
+stages put the reactive controller where the constant source is.
+
+.. pydrake_system::
+
+    name: ramo_station
+    output_ports:
+    - robot_state
+    - body_poses
+    - query_object
+    - contact_results
+    - <camera name>_depth_image (one per depth camera)
+    - <camera name>_label_image (one per label camera)
+"""
+
+import typing
+from pathlib import Path
+
+import numpy as np
+from pydrake.geometry import Meshcat
+from pydrake.multibody.plant import MultibodyPlant
+from pydrake.systems.controllers import InverseDynamics
+from pydrake.systems.framework import Diagram, DiagramBuilder
+from pydrake.systems.lcm import ApplyLcmBusConfig
+from pydrake.lcm import DrakeLcmParams
+from pydrake.systems.primitives import ConstantVectorSource, SharedPointerSystem
+from pydrake.systems.sensors import ApplyCameraConfig
+from pydrake.visualization import ApplyVisualizationConfig
+
+from ramo_drake.scenario import LoadedScenario, Scenario, check_scenario
+from ramo_drake.scene import AddBinPickingScene, Scene, add_robot
+
+
+class Station(typing.NamedTuple):
+    """The station Diagram and handles into its plant."""
+
+    diagram: Diagram
+    scene: Scene
+
+
+def MakeRamoStation(scenario: typing.Union[Scenario, LoadedScenario],
+                    meshcat: typing.Optional[Meshcat] = None) -> Diagram:
+    """Builds the station Diagram (named "ramo_station") for `scenario`; see
+    `build_station`."""
+    return build_station(scenario, meshcat).diagram
+
+
+def build_station(scenario: typing.Union[Scenario, LoadedScenario],
+                  meshcat: typing.Optional[Meshcat] = None) -> Station:
+    """Builds the station Diagram for `scenario`, with handles into its plant.
+
+    `scenario` is a `LoadedScenario` (from `load_scenario`) or a bare `Scenario`,
+    which is checked first with paths relative to the working directory. With a
+    `meshcat`, the plant is drawn there as the scenario's `visualization` says.
+    The scenario is not modified. Every system and exported port is named.
+    """
+    loaded = _checked(scenario)
+    builder = DiagramBuilder()
+    scene = AddBinPickingScene(loaded, builder)
+    plant = scene.plant
+
+    home_state = np.concatenate([scene.home_q, np.zeros(plant.num_velocities(scene.robot))])
+    command = builder.AddNamedSystem("robot_command", ConstantVectorSource(home_state))
+    builder.Connect(command.get_output_port(), plant.get_desired_state_input_port(scene.robot))
+
+    # The diagram owns the robot-only plant, which must outlive InverseDynamics.
+    robot_plant = make_robot_plant(loaded)
+    builder.AddNamedSystem("robot_plant_owner", SharedPointerSystem(robot_plant))
+    gravity = builder.AddNamedSystem(
+        "gravity_compensation",
+        InverseDynamics(robot_plant,
+                        InverseDynamics.InverseDynamicsMode.kGravityCompensation))
+    builder.Connect(plant.get_state_output_port(scene.robot),
+                    gravity.get_input_port_estimated_state())
+    builder.Connect(gravity.get_output_port_generalized_force(),
+                    plant.get_actuation_input_port(scene.robot))
+
+    # Nothing here speaks LCM: a null bus keeps Drake's config functions offline.
+    lcm_buses = ApplyLcmBusConfig({"default": DrakeLcmParams(lcm_url="memq://null")}, builder)
+    for camera in loaded.scenario.cameras:
+        ApplyCameraConfig(config=camera, builder=builder, lcm_buses=lcm_buses)
+        sensor = builder.GetSubsystemByName(f"rgbd_sensor_{camera.name}")
+        if camera.depth:
+            builder.ExportOutput(sensor.depth_image_32F_output_port(),
+                                 f"{camera.name}_depth_image")
+        if camera.label:
+            builder.ExportOutput(sensor.label_image_output_port(), f"{camera.name}_label_image")
+    if meshcat is not None:
+        ApplyVisualizationConfig(loaded.scenario.visualization, builder, lcm_buses=lcm_buses,
+                                 meshcat=meshcat)
+        eye, target = loaded.scenario.meshcat_camera.eye, loaded.scenario.meshcat_camera.target
+        meshcat.SetCameraPose(camera_in_world=eye, target_in_world=target)
+
+    builder.ExportOutput(plant.get_state_output_port(scene.robot), "robot_state")
+    builder.ExportOutput(plant.get_body_poses_output_port(), "body_poses")
+    builder.ExportOutput(scene.scene_graph.get_query_output_port(), "query_object")
+    builder.ExportOutput(plant.get_contact_results_output_port(), "contact_results")
+    diagram = builder.Build()
+    diagram.set_name("ramo_station")
+    return Station(diagram=diagram, scene=scene)
+
+
+def make_robot_plant(loaded: LoadedScenario) -> MultibodyPlant:
+    """A finalized plant of only the arm and its tool, for model-based control."""
+    plant = MultibodyPlant(time_step=0.0)
+    add_robot(plant, loaded)
+    plant.Finalize()
+    return plant
+
+
+def _checked(scenario: typing.Union[Scenario, LoadedScenario]) -> LoadedScenario:
+    if isinstance(scenario, LoadedScenario):
+        return scenario
+    return check_scenario(scenario, source="scenario", base_dir=Path.cwd())

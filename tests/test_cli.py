@@ -1,0 +1,65 @@
+"""The command line: simulate writes a replay, diagram an SVG, settle a snapshot."""
+
+import base64
+import re
+
+import pytest
+
+from ramo_drake.cli import main
+from ramo_drake.scenario import DEFAULT_SCENARIO, load_scenario
+from ramo_drake.scene import clutter_drop_poses
+
+
+def _replay_payload(path) -> bytes:
+    """The scene commands a Meshcat replay carries (base64 blobs in the HTML)."""
+    blobs = re.findall(r"data:application/octet-binary;base64,([A-Za-z0-9+/=]+)",
+                       path.read_text())
+    return b"".join(base64.b64decode(blob) for blob in blobs)
+
+
+def test_simulate_writes_a_replay_of_the_scene(tmp_path, capsys):
+    replay = tmp_path / "replay.html"
+    assert main(["simulate", "--no-live", "--duration", "0.3", "--replay", str(replay)]) == 0
+    payload = _replay_payload(replay)
+    for name in [b"iiwa_link_7", b"suction_tool", b"bin_wall_+x", b"box_floor", b"floor"]:
+        assert name in payload, name
+    for pose in clutter_drop_poses(load_scenario(DEFAULT_SCENARIO)):
+        assert pose.name.encode() in payload, pose.name
+    assert b"animation" in payload  # the recording, not just the final frame
+    assert b"/Cameras/default" in payload  # the viewer opens on the cell
+    out = capsys.readouterr().out
+    assert "Replay:" in out and "Simulated 0.3 s" in out
+
+
+def test_diagram_renders_svg(tmp_path):
+    svg = tmp_path / "station.svg"
+    assert main(["diagram", "-o", str(svg)]) == 0
+    text = svg.read_text()
+    assert text.lstrip().startswith("<?xml") and "<svg" in text
+    for name in ["plant", "scene_graph", "gravity_compensation", "robot_command"]:
+        assert name in text, name
+
+
+def test_settle_writes_a_loadable_snapshot_and_never_overwrites(tmp_path, capsys):
+    snapshot = tmp_path / "snapshot.yaml"
+    assert main(["settle", "--seed", "4", "-o", str(snapshot)]) == 0
+    loaded = load_scenario(snapshot)
+    assert loaded.scenario.clutter is None
+    assert len(loaded.scenario.objects) == 5
+    before = snapshot.read_text()
+    assert main(["settle", "-o", str(snapshot)]) == 2
+    assert "exists already" in capsys.readouterr().err
+    assert snapshot.read_text() == before
+
+
+def test_seed_without_clutter_is_refused(tmp_path, capsys):
+    snapshot = tmp_path / "snapshot.yaml"
+    assert main(["settle", "-o", str(snapshot)]) == 0
+    assert main(["simulate", "--scenario", str(snapshot), "--seed", "3", "--no-live"]) == 2
+    assert "--seed given, but the scenario has no clutter" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("duration", ["0", "-1"])
+def test_non_positive_duration_is_refused(capsys, duration):
+    assert main(["simulate", "--no-live", "--duration", duration]) == 2
+    assert "--duration: expected a positive number" in capsys.readouterr().err

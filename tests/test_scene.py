@@ -1,0 +1,132 @@
+"""The bin-picking scene: it builds, the clutter settles in the bin, the arm holds still,
+and the arm's kinematics are those of the KUKA LBR iiwa 14."""
+
+import numpy as np
+import pytest
+from pydrake.systems.framework import Diagram
+
+from pydrake.math import RigidTransform
+
+from ramo_drake.objects import SphereShape
+from ramo_drake.scene import items_not_in_bin
+from ramo_drake.scenario import with_seed
+from ramo_drake.simulation import settle, simulate
+from ramo_drake.station import build_station
+
+
+def _all_systems(diagram):
+    for system in diagram.GetSystems():
+        yield system
+        if isinstance(system, Diagram):
+            yield from _all_systems(system)
+
+
+def test_every_system_and_port_is_named(default_scenario):
+    diagram = build_station(default_scenario).diagram
+    assert diagram.get_name() == "ramo_station"
+    names = [system.get_name() for system in _all_systems(diagram)]
+    assert all(names) and len(set(names)) == len(names)
+    for system in [diagram, *_all_systems(diagram)]:
+        ports = [system.get_input_port(i) for i in range(system.num_input_ports())] + [
+            system.get_output_port(i) for i in range(system.num_output_ports())]
+        assert all(port.get_name() for port in ports), system.get_name()
+    exported = {diagram.get_output_port(i).get_name() for i in range(diagram.num_output_ports())}
+    assert {"robot_state", "body_poses", "query_object", "contact_results",
+            "camera_bin_left_depth_image", "camera_bin_right_label_image"} <= exported
+
+
+@pytest.fixture(scope="module")
+def snapshots(default_scenario):
+    """Settled scenarios: seed 0 twice and seed 1."""
+    return [settle(default_scenario), settle(default_scenario),
+            settle(with_seed(default_scenario, 1))]
+
+
+def _poses(snapshot):
+    return {o.name: o.X_WO.GetDeterministicValue() for o in snapshot.scenario.objects}
+
+
+def test_settled_clutter_rests_inside_the_bin_below_the_rim(default_scenario, snapshots):
+    for snapshot in snapshots:
+        assert snapshot.scenario.clutter is None
+        assert len(snapshot.scenario.objects) == 5
+        assert items_not_in_bin(snapshot, _poses(snapshot)) == []
+
+
+def test_the_bin_check_sees_an_item_outside(default_scenario, snapshots):
+    poses = _poses(snapshots[0])
+    name = next(iter(poses))
+    lifted = RigidTransform([0, 0, 0.2]) @ poses[name]  # above the rim now
+    assert items_not_in_bin(snapshots[0], {**poses, name: lifted}) == [name]
+
+
+def test_same_seed_same_poses_other_seed_other_poses(snapshots):
+    first, again, other = (_poses(s) for s in snapshots)
+    assert first.keys() == again.keys()
+    for name in first:
+        assert np.allclose(first[name].translation(), again[name].translation(), atol=1e-6)
+        assert np.allclose(first[name].rotation().matrix(), again[name].rotation().matrix(),
+                           atol=1e-6)
+    moved = [np.linalg.norm(first[n].translation() - other[n].translation())
+             for n in first.keys() & other.keys()]
+    assert first.keys() != other.keys() or min(moved) > 0.01
+
+
+def test_snapshot_loads_back_at_rest(snapshots):
+    snapshot = snapshots[0]
+    run = simulate(snapshot, 0.5)
+    for obj in snapshot.scenario.objects:
+        drift = np.linalg.norm(run.object_poses()[obj.name].translation()
+                               - obj.X_WO.GetDeterministicValue().translation())
+        # A ball on a slope rolls on a little: the model has no rolling resistance.
+        rolls = isinstance(snapshot.catalog.types[obj.type].shape, SphereShape)
+        assert drift < (5e-3 if rolls else 1e-4), obj.name
+
+
+def test_robot_holds_home_within_a_millimetre(default_scenario):
+    run = simulate(default_scenario, 0.0)
+    start = run.tool_pose().translation()
+    worst = 0.0
+    for t in np.arange(0.1, 2.0001, 0.1):
+        run.simulator.AdvanceTo(t)
+        worst = max(worst, np.linalg.norm(run.tool_pose().translation() - start))
+    assert worst < 1e-3
+    # and the cup points down into the bin, as the home configuration promises
+    assert run.tool_pose().rotation().matrix()[:, 2] @ [0, 0, -1] > np.cos(np.radians(1))
+
+
+def _tool_position_from_published_dh(q):
+    """KUKA LBR iiwa 14 R820: d_bs 0.36, d_se 0.42, d_ew 0.40, d_wf 0.126 m (standard
+    Denavit-Hartenberg, all a_i = 0), plus the suction tool's 0.17 m to the cup lip."""
+    d = [0.36, 0.0, 0.42, 0.0, 0.40, 0.0, 0.126 + 0.17]
+    alpha = np.pi / 2 * np.array([-1, 1, 1, -1, -1, 1, 0])
+    X = np.eye(4)
+    for qi, di, ai in zip(q, d, alpha):
+        ct, st, ca, sa = np.cos(qi), np.sin(qi), np.cos(ai), np.sin(ai)
+        X = X @ np.array([[ct, -st * ca, st * sa, 0], [st, ct * ca, -ct * sa, 0],
+                          [0, sa, ca, di], [0, 0, 0, 1]])
+    return X[:3, 3]
+
+
+@pytest.mark.parametrize("q_deg", [
+    [0, 0, 0, 0, 0, 0, 0],
+    [20, 35, -15, -70, 25, 45, 10],
+    [-90, 9.39, 0, -62.93, 0, 107.63, 0],
+    [-70, 50, 60, -100, -40, 65, 120],
+])
+def test_forward_kinematics_matches_published_link_offsets(default_scenario, q_deg):
+    scene = build_station(default_scenario).scene
+    context = scene.plant.CreateDefaultContext()
+    scene.plant.SetPositions(context, scene.robot, np.radians(q_deg))
+    p_WT = scene.tool_frame.CalcPoseInWorld(context).translation()
+    np.testing.assert_allclose(p_WT, _tool_position_from_published_dh(np.radians(q_deg)),
+                               atol=1e-6)
+
+
+def test_joint_limits_are_the_published_ones(default_scenario):
+    scene = build_station(default_scenario).scene
+    plant = scene.plant
+    upper = np.degrees(plant.GetPositionsFromArray(scene.robot, plant.GetPositionUpperLimits()))
+    speed = np.degrees(plant.GetVelocitiesFromArray(scene.robot, plant.GetVelocityUpperLimits()))
+    np.testing.assert_allclose(upper, [170, 120, 170, 120, 170, 120, 175], atol=1e-6)
+    np.testing.assert_allclose(speed, [85, 85, 100, 75, 130, 135, 135], atol=1e-6)
