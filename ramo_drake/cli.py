@@ -1,4 +1,4 @@
-"""The `ramo-drake` command: simulate | settle | diagram | learn.
+"""The `ramo-drake` command: simulate | settle | diagram | teleop | learn.
 
 The only place that parses arguments. A mistake of the user's (a bad scenario, a
 missing file, a refused overwrite) ends with a one-line message and exit code 2.
@@ -15,6 +15,8 @@ from ramo_drake.errors import RamoInputError
 from ramo_drake.scenario import DEFAULT_SCENARIO, LoadedScenario, load_scenario, with_seed
 
 EXIT_USER_ERROR = 2
+# Recorded tool trajectories are sampled at this period (s).
+RECORD_PERIOD = 0.01
 
 
 def main(argv: typing.Optional[typing.Sequence[str]] = None) -> int:
@@ -43,7 +45,54 @@ def _make_parser() -> argparse.ArgumentParser:
                           help="write the run as a self-contained Meshcat replay")
     simulate.add_argument("--no-live", action="store_true",
                           help="no live viewer: run as fast as possible")
+    _add_record_argument(simulate, required=False)
     simulate.set_defaults(run=_simulate)
+
+    teleop = commands.add_parser(
+        "teleop", help="drive the tool from Meshcat and record it as a demonstration")
+    _add_scenario_arguments(teleop)
+    _add_record_argument(teleop, required=True)
+    teleop.add_argument("--duration", type=float, default=300.0,
+                        help="stop after this many simulated seconds (default 300)")
+    teleop.set_defaults(run=_teleop)
+
+    synthesize = commands.add_parser(
+        "synthesize-demos",
+        help="write seeded, human-like demonstrations for the scenario's cell "
+             "(approaches to or departs from the bin's 8 corners)")
+    synthesize.add_argument("--scenario", type=Path, default=DEFAULT_SCENARIO,
+                            metavar="FILE.yaml", help="the cell (default: the default scenario)")
+    synthesize.add_argument("--seed", type=int,
+                            help="seed of the variability (default 0 for approach, 1 for depart)")
+    synthesize.add_argument("--kind", choices=["approach", "depart"], required=True)
+    synthesize.add_argument("--per-corner", type=int, default=2,
+                            help="demonstrations per bin corner (default 2)")
+    synthesize.add_argument("-o", "--output", type=Path, required=True, metavar="DIR",
+                            help="folder for KIND_cCORNER_I.csv files (never overwritten)")
+    synthesize.set_defaults(run=_synthesize)
+
+    learn = commands.add_parser(
+        "learn", help="learn a PPCA motion model from demonstrations (CSV or NPZ)")
+    learn.add_argument("demos", nargs="+", type=Path, metavar="DEMO")
+    size = learn.add_mutually_exclusive_group()
+    size.add_argument("-k", "--components", type=int,
+                      help="number of principal components (latent variables)")
+    size.add_argument("--explained-variance", type=float, default=0.98,
+                      help="keep the fewest components explaining this share of the "
+                           "variance (default 0.98)")
+    learn.add_argument("--samples", type=int, default=100,
+                       help="samples of the path variable s per demonstration (default 100)")
+    learn.add_argument("--by", choices=["time", "arc_length"], default="time",
+                       help="what s normalizes (default time)")
+    learn.add_argument("-o", "--output", type=Path, required=True, metavar="MODEL.npz")
+    learn.add_argument("--kind", help="what the model is of, stored in it (default: the "
+                                      "output's name without '_model', e.g. approach)")
+    learn.add_argument("--plot", type=Path, metavar="FILE.png",
+                       help="also plot the model (mean and +-0.5, +-1 sigma per component)")
+    learn.add_argument("--scenario", type=Path, default=DEFAULT_SCENARIO, metavar="FILE.yaml",
+                       help="the cell drawn in the plot (default: the default scenario)")
+    learn.add_argument("--force", action="store_true", help="replace existing output files")
+    learn.set_defaults(run=_learn)
 
     settle = commands.add_parser(
         "settle", help="drop the scenario's clutter, let it settle, save a snapshot scenario")
@@ -55,8 +104,8 @@ def _make_parser() -> argparse.ArgumentParser:
     diagram = commands.add_parser("diagram", help="render the scenario's system diagram")
     _add_scenario_arguments(diagram)
     diagram.add_argument("-o", "--output", type=Path, required=True, metavar="FILE.svg")
-    diagram.add_argument("--depth", type=int, default=1,
-                         help="how many levels of subdiagrams to expand (default 1)")
+    diagram.add_argument("--depth", type=int, default=2,
+                         help="how many levels of subdiagrams to expand (default 2)")
     diagram.set_defaults(run=_diagram)
     return parser
 
@@ -65,6 +114,20 @@ def _add_scenario_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--scenario", type=Path, default=DEFAULT_SCENARIO, metavar="FILE.yaml",
                         help=f"scenario file (default: {DEFAULT_SCENARIO.name})")
     parser.add_argument("--seed", type=int, help="seed of the random clutter")
+
+
+def _add_record_argument(parser: argparse.ArgumentParser, required: bool) -> None:
+    parser.add_argument("--record-demo", type=Path, required=required, metavar="FILE.csv",
+                        help="record the tool trajectory as a demonstration (CSV or NPZ; "
+                             "never overwritten)")
+
+
+def _refuse_existing(*paths: typing.Optional[Path], hint: str = "") -> None:
+    """Stops before any work if an output would replace a file the user has."""
+    for path in paths:
+        if path is not None and path.exists():
+            raise RamoInputError(
+                f"{path}: exists already; choose another name or remove it{hint}")
 
 
 def _load(args) -> LoadedScenario:
@@ -79,18 +142,87 @@ def _simulate(args) -> None:
 
     loaded = _load(args)
     duration = loaded.scenario.simulation_duration if args.duration is None else args.duration
-    if not duration > 0:
-        raise RamoInputError(f"--duration: expected a positive number of seconds, got {duration}")
+    _require_positive_duration(duration)
+    _refuse_existing(args.record_demo)
     meshcat = StartMeshcat() if (args.replay or not args.no_live) else None
     if meshcat is not None and not args.no_live:
         print(f"Meshcat: {meshcat.web_url()}", flush=True)
-    run = simulate(loaded, duration, meshcat=meshcat, realtime=not args.no_live)
+    run = simulate(loaded, duration, meshcat=meshcat, realtime=not args.no_live,
+                   record_tool_period=RECORD_PERIOD if args.record_demo else None)
     print(f"Simulated {duration:g} s of {loaded.source}.")
     for name, X_WO in run.object_poses().items():
         print(f"  {name:14s} at {X_WO.translation().round(4)}")
     if args.replay:
         write_replay(meshcat, args.replay)
         print(f"Replay: {args.replay}")
+    if args.record_demo:
+        _save_demo(run, args.record_demo, f"recorded from simulation of {loaded.source}")
+
+
+def _teleop(args) -> None:
+    from pydrake.geometry import StartMeshcat
+
+    from ramo_drake.recording import STOP_BUTTON, teleoperate
+
+    loaded = _load(args)
+    _require_positive_duration(args.duration)
+    _refuse_existing(args.record_demo)
+    meshcat = StartMeshcat()
+    print(f"Meshcat: {meshcat.web_url()}\nDrive the tool with the sliders (or keys Q/E, A/D, "
+          f"S/W for x, y, z); press '{STOP_BUTTON}' when done.", flush=True)
+    run = teleoperate(loaded, meshcat, args.duration, RECORD_PERIOD)
+    _save_demo(run, args.record_demo, f"taught by teleoperation in {loaded.source}")
+
+
+def _save_demo(run, path: Path, source: str) -> None:
+    from ramo_drake.demonstrations import save_demonstration
+
+    demo = run.recorded_demonstration(source)
+    save_demonstration(demo, path)
+    print(f"Demonstration of {demo.duration:.2f} s ({len(demo.t)} samples): {path}")
+
+
+def _require_positive_duration(duration: float) -> None:
+    if not duration > 0:
+        raise RamoInputError(f"--duration: expected a positive number of seconds, got {duration}")
+
+
+def _synthesize(args) -> None:
+    from ramo_drake.demonstrations import write_synthetic_demo_set
+    from ramo_drake.recording import cell_demo_geometry
+
+    if args.per_corner < 1:
+        raise RamoInputError(f"--per-corner: expected 1 or more, got {args.per_corner}")
+    loaded = load_scenario(args.scenario)
+    paths = write_synthetic_demo_set(args.output, args.kind, seed=args.seed,
+                                     per_corner=args.per_corner,
+                                     geometry=cell_demo_geometry(loaded))
+    print(f"{len(paths)} {args.kind} demonstrations for the cell of {loaded.source}: "
+          f"{args.output}")
+
+
+def _learn(args) -> None:
+    from ramo_drake.demonstrations import load_demonstrations
+    from ramo_drake.motion_model import MotionModel
+
+    if not args.force:
+        _refuse_existing(args.output, args.plot, hint=" (or pass --force)")
+    demos = load_demonstrations(args.demos)
+    model = MotionModel.fit(demos, n_components=args.components,
+                            explained_variance=args.explained_variance,
+                            n_samples=args.samples, by=args.by,
+                            kind=args.kind or args.output.stem.removesuffix("_model"))
+    model.save(args.output, overwrite=args.force)
+    print(f"Learned {model.n_components} components from {len(demos)} demonstrations "
+          f"(explained variance {model.explained_variance_ratio.sum():.3f}, noise sigma "
+          f"{1000 * model.noise_variance ** 0.5:.1f} mm): {args.output}")
+    if args.plot:
+        from ramo_drake.model_plot import plot_motion_model
+        from ramo_drake.recording import cell_demo_geometry
+
+        plot_motion_model(model, args.plot, cell_demo_geometry(load_scenario(args.scenario)),
+                          overwrite=args.force)
+        print(f"Plot: {args.plot}")
 
 
 def _settle(args) -> None:
@@ -98,8 +230,7 @@ def _settle(args) -> None:
     from ramo_drake.simulation import settle
     from ramo_drake.yaml_io import dump_typed_yaml
 
-    if args.output.exists():
-        raise RamoInputError(f"{args.output}: exists already; choose another name or remove it")
+    _refuse_existing(args.output)
     snapshot = settle(_load(args))
     dump_typed_yaml(snapshot.scenario, args.output)
     print(f"Snapshot of {len(snapshot.scenario.objects)} settled objects: {args.output}")
@@ -110,13 +241,13 @@ def _settle(args) -> None:
 
 
 def _diagram(args) -> None:
-    from ramo_drake.station import MakeRamoStation
     from ramo_drake.files import write_text_atomically
+    from ramo_drake.simulation import build_simulation
 
     dot = shutil.which("dot")
     if dot is None:
         raise RamoInputError("Graphviz 'dot' is not installed; the README's set-up installs it")
-    diagram = MakeRamoStation(_load(args))
+    diagram = build_simulation(_load(args)).diagram
     svg = subprocess.run([dot, "-Tsvg"], input=diagram.GetGraphvizString(max_depth=args.depth),
                          capture_output=True, text=True, check=True).stdout
     write_text_atomically(args.output, svg)

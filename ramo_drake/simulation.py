@@ -1,27 +1,49 @@
-"""Running a station in time: simulate, settle clutter into a snapshot, save a replay."""
+"""Running the station in time: a commander drives the arm, the simulator advances,
+and the run can be recorded (Meshcat replay, tool trajectory as a demonstration).
 
-import copy
+The top-level Diagram ("ramo_simulation") is the station plus a *commander*: a
+function that adds the systems commanding the arm and returns the output port that
+feeds the station's `robot_desired_state`. The default commander holds the home
+configuration; teleoperation and the reactive controller are other commanders.
+"""
+
 import dataclasses as dc
 import typing
 from pathlib import Path
 
+import numpy as np
 from pydrake.common.schema import Transform
 from pydrake.geometry import Meshcat
 from pydrake.math import RigidTransform
 from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
-from pydrake.systems.framework import Context
+from pydrake.systems.framework import Context, Diagram, DiagramBuilder, OutputPort
+from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput, VectorLogSink
 
+from ramo_drake.demonstrations import Demonstration
+from ramo_drake.files import write_text_atomically
 from ramo_drake.scenario import LoadedScenario, ObjectInstance
 from ramo_drake.station import Station, build_station
-from ramo_drake.files import write_text_atomically
+
+# Adds systems to the builder that command the arm; returns the desired-state port.
+Commander = typing.Callable[[DiagramBuilder, Station, typing.Optional[Meshcat]], OutputPort]
+
+
+def hold_home(builder: DiagramBuilder, station: Station, meshcat=None) -> OutputPort:
+    """The commander that holds the arm at its home configuration."""
+    scene = station.scene
+    home = np.concatenate([scene.home_q, np.zeros(len(scene.home_q))])
+    return builder.AddNamedSystem("robot_command", ConstantVectorSource(home)).get_output_port()
 
 
 @dc.dataclass
 class SimulationRun:
-    """A station and the simulator that advanced it."""
+    """A built simulation: the diagram, the station in it, and its simulator."""
 
+    diagram: Diagram
     station: Station
     simulator: Simulator
+    # Logs X_WT when the run records the tool trajectory.
+    tool_log: typing.Optional[VectorLogSink] = None
 
     @property
     def plant_context(self) -> Context:
@@ -37,29 +59,59 @@ class SimulationRun:
         """Pose X_WT of the tool frame now."""
         return self.station.scene.tool_frame.CalcPoseInWorld(self.plant_context)
 
+    def recorded_demonstration(self, source: str = "recorded from simulation") -> Demonstration:
+        """The tool trajectory logged so far, as a demonstration (with orientation)."""
+        if self.tool_log is None:
+            raise ValueError("this run was built without record_tool_period")
+        log = self.tool_log.FindLog(self.simulator.get_context())
+        t, X = log.sample_times(), log.data()
+        return Demonstration(t=t, p_WT=X[:3].T, quat_WT=X[3:].T, source=source)
+
+
+def build_simulation(loaded: LoadedScenario, *, meshcat: typing.Optional[Meshcat] = None,
+                     commander: Commander = hold_home,
+                     record_tool_period: typing.Optional[float] = None) -> SimulationRun:
+    """The station with `commander` driving it, in a Simulator configured by the
+    scenario (not yet advanced). With `record_tool_period`, X_WT is logged that often."""
+    builder = DiagramBuilder()
+    station = build_station(loaded, meshcat)
+    builder.AddSystem(station.diagram)
+    builder.Connect(commander(builder, station, meshcat),
+                    station.diagram.GetInputPort("robot_desired_state"))
+    tool_log = None
+    if record_tool_period is not None:
+        tool_log = LogVectorOutput(station.diagram.GetOutputPort("X_WT"), builder,
+                                   record_tool_period)
+        tool_log.set_name("tool_trajectory_log")
+    diagram = builder.Build()
+    diagram.set_name("ramo_simulation")
+    simulator = Simulator(diagram)
+    ApplySimulatorConfig(loaded.scenario.simulator_config, simulator)
+    return SimulationRun(diagram=diagram, station=station, simulator=simulator,
+                         tool_log=tool_log)
+
 
 def simulate(loaded: LoadedScenario, duration: float, *, meshcat: typing.Optional[Meshcat] = None,
-             realtime: bool = False) -> SimulationRun:
-    """Builds the station and advances it by `duration` simulated seconds.
+             realtime: bool = False, commander: Commander = hold_home,
+             record_tool_period: typing.Optional[float] = None) -> SimulationRun:
+    """Builds the simulation and advances it by `duration` simulated seconds.
 
     With `realtime`, the scenario's target real-time rate applies (for watching it
     live); otherwise it runs as fast as it can. With a `meshcat`, the run is recorded
     there for `write_replay`.
     """
-    station = build_station(loaded, meshcat)
-    simulator = Simulator(station.diagram)
-    config = copy.copy(loaded.scenario.simulator_config)
+    run = build_simulation(loaded, meshcat=meshcat, commander=commander,
+                           record_tool_period=record_tool_period)
     if not realtime:
-        config.target_realtime_rate = 0.0
-    ApplySimulatorConfig(config, simulator)
-    simulator.Initialize()
+        run.simulator.set_target_realtime_rate(0.0)
+    run.simulator.Initialize()
     if meshcat is not None:
         meshcat.StartRecording(set_visualizations_while_recording=realtime)
-    simulator.AdvanceTo(config.start_time + duration)
+    run.simulator.AdvanceTo(run.simulator.get_context().get_time() + duration)
     if meshcat is not None:
         meshcat.StopRecording()
         meshcat.PublishRecording()
-    return SimulationRun(station=station, simulator=simulator)
+    return run
 
 
 def settle(loaded: LoadedScenario) -> LoadedScenario:

@@ -1,15 +1,19 @@
-"""`MakeRamoStation`: the whole bin-picking Diagram, built from a scenario.
+"""`MakeRamoStation`: the simulated cell as one Diagram, built from a scenario.
 
-For now the station holds the robot at its home configuration (a constant desired
-state into the plant's PD-controlled joints, plus gravity compensation computed by
-Drake's `InverseDynamics` on a robot-only plant) while the clutter settles; later
-stages put the reactive controller where the constant source is.
+The station is the hardware side: plant and scene graph, the arm's PD-controlled
+joints with gravity compensation (Drake's `InverseDynamics` on a robot-only plant),
+depth cameras and Meshcat visualization. What commands the arm (a hold, a
+teleoperation, the reactive controller) is connected to its `robot_desired_state`
+input from outside, as with a real robot's driver.
 
 .. pydrake_system::
 
     name: ramo_station
+    input_ports:
+    - robot_desired_state
     output_ports:
     - robot_state
+    - X_WT
     - body_poses
     - query_object
     - contact_results
@@ -27,12 +31,13 @@ from pydrake.systems.controllers import InverseDynamics
 from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.lcm import ApplyLcmBusConfig
 from pydrake.lcm import DrakeLcmParams
-from pydrake.systems.primitives import ConstantVectorSource, SharedPointerSystem
+from pydrake.systems.primitives import SharedPointerSystem
 from pydrake.systems.sensors import ApplyCameraConfig
 from pydrake.visualization import ApplyVisualizationConfig
 
 from ramo_drake.scenario import LoadedScenario, Scenario, check_scenario
 from ramo_drake.scene import AddBinPickingScene, Scene, add_robot
+from ramo_drake.sensors import ToolPoseSensor
 
 
 class Station(typing.NamedTuple):
@@ -63,21 +68,22 @@ def build_station(scenario: typing.Union[Scenario, LoadedScenario],
     scene = AddBinPickingScene(loaded, builder)
     plant = scene.plant
 
-    home_state = np.concatenate([scene.home_q, np.zeros(plant.num_velocities(scene.robot))])
-    command = builder.AddNamedSystem("robot_command", ConstantVectorSource(home_state))
-    builder.Connect(command.get_output_port(), plant.get_desired_state_input_port(scene.robot))
-
+    # The joints' PD controllers take the desired state from outside the station;
+    # gravity is compensated inside it.
+    builder.ExportInput(plant.get_desired_state_input_port(scene.robot), "robot_desired_state")
     # The diagram owns the robot-only plant, which must outlive InverseDynamics.
     robot_plant = make_robot_plant(loaded)
     builder.AddNamedSystem("robot_plant_owner", SharedPointerSystem(robot_plant))
     gravity = builder.AddNamedSystem(
         "gravity_compensation",
-        InverseDynamics(robot_plant,
-                        InverseDynamics.InverseDynamicsMode.kGravityCompensation))
+        InverseDynamics(robot_plant, InverseDynamics.InverseDynamicsMode.kGravityCompensation))
     builder.Connect(plant.get_state_output_port(scene.robot),
                     gravity.get_input_port_estimated_state())
     builder.Connect(gravity.get_output_port_generalized_force(),
                     plant.get_actuation_input_port(scene.robot))
+    tool_pose = builder.AddNamedSystem("tool_pose_sensor",
+                                       ToolPoseSensor(plant, scene.tool_frame))
+    builder.Connect(plant.get_body_poses_output_port(), tool_pose.body_poses_input)
 
     # Nothing here speaks LCM: a null bus keeps Drake's config functions offline.
     lcm_buses = ApplyLcmBusConfig({"default": DrakeLcmParams(lcm_url="memq://null")}, builder)
@@ -96,6 +102,7 @@ def build_station(scenario: typing.Union[Scenario, LoadedScenario],
         meshcat.SetCameraPose(camera_in_world=eye, target_in_world=target)
 
     builder.ExportOutput(plant.get_state_output_port(scene.robot), "robot_state")
+    builder.ExportOutput(tool_pose.X_WT_output, "X_WT")
     builder.ExportOutput(plant.get_body_poses_output_port(), "body_poses")
     builder.ExportOutput(scene.scene_graph.get_query_output_port(), "query_object")
     builder.ExportOutput(plant.get_contact_results_output_port(), "contact_results")
@@ -105,10 +112,12 @@ def build_station(scenario: typing.Union[Scenario, LoadedScenario],
 
 
 def make_robot_plant(loaded: LoadedScenario) -> MultibodyPlant:
-    """A finalized plant of only the arm and its tool, for model-based control."""
+    """A finalized plant of only the arm and its tool, for model-based control; its
+    default configuration is the scenario's home configuration."""
     plant = MultibodyPlant(time_step=0.0)
-    add_robot(plant, loaded)
+    robot, _, _ = add_robot(plant, loaded)
     plant.Finalize()
+    plant.SetDefaultPositions(robot, np.radians(loaded.scenario.robot.home_q_deg))
     return plant
 
 

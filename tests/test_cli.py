@@ -36,7 +36,8 @@ def test_diagram_renders_svg(tmp_path):
     assert main(["diagram", "-o", str(svg)]) == 0
     text = svg.read_text()
     assert text.lstrip().startswith("<?xml") and "<svg" in text
-    for name in ["plant", "scene_graph", "gravity_compensation", "robot_command"]:
+    for name in ["ramo_simulation", "ramo_station", "plant", "scene_graph",
+                 "gravity_compensation", "robot_command", "robot_desired_state"]:
         assert name in text, name
 
 

@@ -10,7 +10,7 @@ from pydrake.math import RigidTransform
 from ramo_drake.objects import SphereShape
 from ramo_drake.scene import items_not_in_bin
 from ramo_drake.scenario import with_seed
-from ramo_drake.simulation import settle, simulate
+from ramo_drake.simulation import build_simulation, settle, simulate
 from ramo_drake.station import build_station
 
 
@@ -22,17 +22,22 @@ def _all_systems(diagram):
 
 
 def test_every_system_and_port_is_named(default_scenario):
-    diagram = build_station(default_scenario).diagram
-    assert diagram.get_name() == "ramo_station"
-    names = [system.get_name() for system in _all_systems(diagram)]
+    run = build_simulation(default_scenario, record_tool_period=0.01)
+    diagram = run.diagram
+    assert diagram.get_name() == "ramo_simulation"
+    systems = list(_all_systems(diagram))
+    names = [system.get_name() for system in systems]
     assert all(names) and len(set(names)) == len(names)
-    for system in [diagram, *_all_systems(diagram)]:
+    assert {"ramo_station", "plant", "robot_command", "tool_trajectory_log"} <= set(names)
+    for system in [diagram, *systems]:
         ports = [system.get_input_port(i) for i in range(system.num_input_ports())] + [
             system.get_output_port(i) for i in range(system.num_output_ports())]
         assert all(port.get_name() for port in ports), system.get_name()
-    exported = {diagram.get_output_port(i).get_name() for i in range(diagram.num_output_ports())}
-    assert {"robot_state", "body_poses", "query_object", "contact_results",
+    station = run.station.diagram
+    exported = {station.get_output_port(i).get_name() for i in range(station.num_output_ports())}
+    assert {"robot_state", "X_WT", "body_poses", "query_object", "contact_results",
             "camera_bin_left_depth_image", "camera_bin_right_label_image"} <= exported
+    assert station.GetInputPort("robot_desired_state").size() == 14
 
 
 @pytest.fixture(scope="module")
