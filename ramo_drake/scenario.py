@@ -25,6 +25,8 @@ from pydrake.visualization import VisualizationConfig
 
 from ramo_drake.errors import RamoInputError
 from ramo_drake.objects import ObjectCatalog, load_object_catalog
+from ramo_drake.perception import PerceptionConfig, check_perception_config
+from ramo_drake.pose_estimation import PoseEstimationConfig, check_pose_estimation_config
 from ramo_drake.yaml_io import load_typed_yaml
 
 MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
@@ -111,6 +113,74 @@ class MeshcatCameraConfig:
 
 
 @dc.dataclass
+class ControllerConfig:
+    """Tuning of the reactive controller; the defaults suit the shipped cell."""
+
+    # Control period in seconds (100 Hz).
+    period: float = 0.01
+    # Motion models (package URL, or path relative to the scenario file).
+    approach_model: str = "package://ramo_drake/approach_model.npz"
+    depart_model: str = "package://ramo_drake/depart_model.npz"
+    # Diameter of the suction cup's lip (m): it shrinks the allowable surfaces.
+    cup_diameter: float = 0.035
+    # Margin m of the augmented surface: the approach ends this far out along n (m).
+    approach_margin: float = 0.03
+    # Speed of the last motion along -n onto the surface (m/s).
+    contact_speed: float = 0.05
+    # Nominal path speed (1/s): s goes 0 -> 1 in about 1 / nominal_sdot seconds.
+    nominal_sdot: float = 0.35
+    # Clearance kept to the point cloud by the virtual tools and by the arm (m).
+    tool_clearance: float = 0.01
+    robot_clearance: float = 0.01
+    # ...and by the tool at the grasp pose (lip on the surface), with this weight.
+    grasp_clearance: float = 0.005
+    grasp_clearance_weight: float = 100.0
+    # Where the virtual tools sit ahead of the current s.
+    lookahead: typing.List[float] = dc.field(default_factory=lambda: [0.04, 0.12, 0.25, 0.45])
+    # Cloud points within this distance of the target's primitive are the target (the
+    # sensor's noise; clutter lying on the target must stay visible).
+    target_margin: float = 0.004
+    # Latent variables stay within this many standard deviations.
+    chi_limit: float = 2.5
+    # Ticks at the start of a motion in which only chi and the features move (arm frozen).
+    init_ticks: int = 1
+    # The approach has converged when the tool is this close to the end of the
+    # trajectory in position (m) and orientation (deg).
+    converged_distance: float = 0.003
+    converged_angle_deg: float = 1.5
+    # The contact motion stops with the cup's rim this close to the item (m).
+    contact_tolerance: float = 0.001
+    # Row gains (1/s) and weights.
+    tracking_gain: float = 8.0
+    endpoint_gain: float = 10.0
+    damper_gain: float = 4.0
+    limit_gain: float = 4.0
+    tracking_weight: float = 100.0
+    orientation_weight: float = 10.0
+    endpoint_weight: float = 1000.0
+    preferred_weight: float = 0.5
+    prior_weight: float = 0.01
+    speed_weight: float = 1.0
+    # Joint limits are kept this far away (deg).
+    joint_limit_margin_deg: float = 2.0
+    # The arm stops if the tool falls this far behind the trajectory (m).
+    max_tracking_error: float = 0.1
+
+
+TASK_COMMANDS = ("hold", "approach")
+
+
+@dc.dataclass
+class TaskConfig:
+    """What the arm is asked to do in a run."""
+
+    # "hold" (stay at home), "approach" (one reactive approach to the target).
+    command: str = "hold"
+    # The item to approach, by name; "" lets the pose estimator's strategy choose.
+    target: str = ""
+
+
+@dc.dataclass
 class Scenario:
     """Everything a run needs; see `diagrams/bin_picking.yaml` for a commented example."""
 
@@ -134,6 +204,13 @@ class Scenario:
     cameras: typing.List[CameraConfig] = dc.field(default_factory=list)
     visualization: VisualizationConfig = dc.field(default_factory=VisualizationConfig)
     meshcat_camera: MeshcatCameraConfig = dc.field(default_factory=MeshcatCameraConfig)
+    # Where the controller's point cloud comes from, and the sensor's effects.
+    perception: PerceptionConfig = dc.field(default_factory=PerceptionConfig)
+    # How the target is chosen and its pose estimated.
+    pose_estimation: PoseEstimationConfig = dc.field(default_factory=PoseEstimationConfig)
+    # The reactive controller's tuning.
+    controller: ControllerConfig = dc.field(default_factory=ControllerConfig)
+    task: TaskConfig = dc.field(default_factory=TaskConfig)
 
 
 @dc.dataclass
@@ -238,8 +315,31 @@ def check_scenario(scenario: Scenario, *, source: str, base_dir: Path) -> Loaded
             f"got {scenario.simulation_duration}")
     if len(scenario.meshcat_camera.eye) != 3 or len(scenario.meshcat_camera.target) != 3:
         raise RamoInputError(f"{source}: meshcat_camera: expected eye and target as [x, y, z]")
+    check_perception_config(scenario.perception, f"{source}: perception")
+    check_pose_estimation_config(scenario.pose_estimation, f"{source}: pose_estimation")
+    _check_controller(scenario.controller, package_map, base_dir, source)
+    if scenario.task.command not in TASK_COMMANDS:
+        raise RamoInputError(f"{source}: task.command: unknown command "
+                             f"'{scenario.task.command}'; expected one of {list(TASK_COMMANDS)}")
     return LoadedScenario(scenario=scenario, source=source, catalog=catalog,
                           package_map=package_map, base_dir=base_dir)
+
+
+def _check_controller(config: ControllerConfig, package_map: PackageMap, base_dir: Path,
+                      source: str) -> None:
+    for field in ("approach_model", "depart_model"):
+        resolve_model_path(getattr(config, field), package_map, base_dir, source,
+                           f"controller.{field}")
+    for field in dc.fields(config):
+        value = getattr(config, field.name)
+        if isinstance(value, float) and not (np.isfinite(value) and value > 0):
+            raise RamoInputError(f"{source}: controller.{field.name}: expected a positive "
+                                 f"number, got {value}")
+    if not config.lookahead or not all(0 < x <= 1 for x in config.lookahead):
+        raise RamoInputError(f"{source}: controller.lookahead: expected values of s in (0, 1], "
+                             f"got {config.lookahead}")
+    if config.init_ticks < 0:
+        raise RamoInputError(f"{source}: controller.init_ticks: expected 0 or more")
 
 
 def with_seed(loaded: LoadedScenario, seed: int) -> LoadedScenario:

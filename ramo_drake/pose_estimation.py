@@ -1,0 +1,560 @@
+"""Which item to pick next and where it is: target selection and primitive pose fits.
+
+The paper's vision system (§V-C, [3]) gives the pose of the target item and its type,
+to which a shape primitive is attached. Here the simulated cameras' label images
+segment the depth images per item (Drake's MultibodyPlant labels every geometry with
+its body's index), the target is chosen by a recorded strategy, and the item's
+primitive (cylinder, box, envelope, sphere) is fitted to its points: several initial
+orientations from a RANSAC plane and principal axes, refined by point-to-plane ICP
+(open3d) against points sampled on the primitive, and the best kept by how many
+points lie on a camera-facing face of the fitted primitive.
+
+Fit quality is inlier ratio x visible-surface fraction: the share of the primitive's
+camera-facing surface (as fitted) that the cameras actually saw; an item partly
+hidden under others scores lower. Mode "ground_truth" reads the plant's body poses
+instead, with optional seeded noise, as in the paper's simulation where "the exact
+pose and geometric properties of the object were known".
+"""
+
+import dataclasses as dc
+import typing
+
+import numpy as np
+from pydrake.common.eigen_geometry import AngleAxis
+from pydrake.common.value import Value
+from pydrake.math import RigidTransform, RotationMatrix
+from pydrake.systems.framework import BasicVector, Context, LeafSystem, State
+from pydrake.systems.sensors import CameraConfig, ImageDepth32F, ImageLabel16I
+
+from ramo_drake.errors import RamoInputError
+from ramo_drake.objects import (BoxShape, CylinderShape, ObjectShape,
+                                SphereShape, drake_shape, half_extent_along)
+from ramo_drake.perception import (CameraRays, signed_distance, surface_samples,
+                                   voxel_downsample, work_volume, PerceptionConfig)
+
+MODES = ("fit", "ground_truth")
+STRATEGIES = ("highest", "most_exposed")
+
+
+@dc.dataclass
+class PoseEstimationConfig:
+    """How the target item is chosen and its pose estimated. Meant to be a field of
+    `Scenario`."""
+
+    # "fit" (primitive fitted to the cameras' points) or "ground_truth" (the plant's
+    # poses, plus the noise below).
+    mode: str = "fit"
+    # Seconds between estimates.
+    period: float = 0.1
+    # "highest" (the item whose top is highest) or "most_exposed" (the largest seen
+    # share of its surface).
+    strategy: str = "highest"
+    # Keep the chosen target while it is still seen, instead of choosing anew.
+    keep_target: bool = True
+    # Items with fewer points than this (after thinning) are not considered seen.
+    min_points: int = 30
+    # Thinning of each item's points before fitting (m).
+    voxel_size: float = 0.003
+    # A point is an inlier within this distance of the fitted primitive's surface (m).
+    inlier_tolerance: float = 0.003
+    # A camera-facing surface sample counts as seen with a point within this (m).
+    coverage_tolerance: float = 0.006
+    # Ground-truth noise: position (m, per axis) and rotation angle (deg), seeded.
+    position_noise_std: float = 0.0
+    orientation_noise_std_deg: float = 0.0
+    seed: int = 0
+
+
+def check_pose_estimation_config(config: PoseEstimationConfig,
+                                 where: str = "pose_estimation") -> None:
+    """Refuses a config that cannot work, naming the field."""
+    if config.mode not in MODES:
+        raise RamoInputError(f"{where}.mode: unknown mode '{config.mode}'; expected one of "
+                             f"{list(MODES)}")
+    if config.strategy not in STRATEGIES:
+        raise RamoInputError(f"{where}.strategy: unknown strategy '{config.strategy}'; "
+                             f"expected one of {list(STRATEGIES)}")
+    for field in ("period", "voxel_size", "inlier_tolerance", "coverage_tolerance"):
+        value = getattr(config, field)
+        if not (np.isfinite(value) and value > 0):
+            raise RamoInputError(f"{where}.{field}: expected a positive number, got {value}")
+    for field in ("position_noise_std", "orientation_noise_std_deg"):
+        value = getattr(config, field)
+        if not (np.isfinite(value) and value >= 0):
+            raise RamoInputError(f"{where}.{field}: expected 0 or more, got {value}")
+    if config.min_points < 1:
+        raise RamoInputError(f"{where}.min_points: expected 1 or more, got {config.min_points}")
+
+
+# ---------------------------------------------------------------------------------------
+# Observations and target selection.
+
+@dc.dataclass
+class ObjectObservation:
+    """What the cameras saw of one item."""
+
+    name: str
+    type_name: str
+    shape: ObjectShape
+    # Its points in the world (3 x N), and the index of the camera each came from.
+    points_W: np.ndarray
+    camera: np.ndarray
+    # Points after thinning on the estimator's voxel grid (the "seen" measure).
+    thinned_count: int = 0
+    # Seen area (thinned count x voxel area) and the primitive's whole surface, m^2.
+    visible_area: float = 0.0
+    surface_area: float = 1.0
+    # Height of its top (98th percentile of z, robust to stray points), m.
+    top_z: float = -np.inf
+
+    @property
+    def exposure(self) -> float:
+        """Seen share of the surface, in [0, 1] (about half at most from above)."""
+        return float(min(1.0, self.visible_area / self.surface_area))
+
+
+def surface_area(shape: ObjectShape) -> float:
+    """Area of the primitive's surface, m^2."""
+    if isinstance(shape, CylinderShape):
+        r = shape.diameter / 2
+        return float(2 * np.pi * r * shape.height + 2 * np.pi * r**2)
+    if isinstance(shape, SphereShape):
+        return float(np.pi * shape.diameter**2)
+    if isinstance(shape, BoxShape):
+        a, b, c = shape.size
+    else:
+        a, b, c = shape.length, shape.width, shape.thickness
+    return float(2 * (a * b + b * c + a * c))
+
+
+def select_target(observations: typing.Sequence[ObjectObservation], strategy: str,
+                  min_points: int = 1) -> typing.Tuple[str, str]:
+    """The item to pick next and why: (name, reason); ("", reason) if none is seen.
+
+    "highest": the item whose top is highest (the least buried). "most_exposed": the
+    item with the largest seen share of its surface. Ties go to the name first in
+    alphabetical order, so the choice is deterministic.
+    """
+    if strategy not in STRATEGIES:
+        raise ValueError(f"strategy: unknown '{strategy}'; expected one of {list(STRATEGIES)}")
+    seen = sorted((o for o in observations if o.thinned_count >= min_points),
+                  key=lambda o: o.name)
+    if not seen:
+        return "", f"{strategy}: no item seen with at least {min_points} points"
+    if strategy == "highest":
+        ranked = sorted(seen, key=lambda o: -o.top_z)
+        best = ranked[0]
+        reason = f"highest: {best.name} ({best.type_name}) top at z = {best.top_z:.3f} m"
+        if len(ranked) > 1:
+            reason += f"; next {ranked[1].name} at {ranked[1].top_z:.3f} m"
+    else:
+        ranked = sorted(seen, key=lambda o: -o.exposure)
+        best = ranked[0]
+        reason = (f"most_exposed: {best.name} ({best.type_name}) shows "
+                  f"{100 * best.exposure:.0f}% of its surface")
+        if len(ranked) > 1:
+            reason += f"; next {ranked[1].name} {100 * ranked[1].exposure:.0f}%"
+    return best.name, reason + f" (of {len(seen)} seen)"
+
+
+# ---------------------------------------------------------------------------------------
+# Fitting a primitive.
+
+@dc.dataclass
+class PrimitiveFit:
+    """A primitive's fitted pose and how well it explains what was seen."""
+
+    X_WO: RigidTransform
+    # Share of the item's points on a camera-facing face of the fitted primitive.
+    inlier_ratio: float
+    # Share of the fitted primitive's camera-facing surface that was seen.
+    visible_fraction: float
+    # RMS distance of the inliers to the surface, m.
+    rmse: float
+
+    @property
+    def quality(self) -> float:
+        return float(self.inlier_ratio * self.visible_fraction)
+
+
+def _unit(v):
+    return v / np.linalg.norm(v)
+
+
+def _right_handed(E: np.ndarray) -> np.ndarray:
+    E = E.copy()
+    if np.linalg.det(E) < 0:
+        E[:, 2] = -E[:, 2]
+    return E
+
+
+def _frame_candidates(points: np.ndarray) -> typing.List[np.ndarray]:
+    """Candidate frames (columns: directions in W): principal axes, and the normal of the
+    largest RANSAC plane with the principal axes of that plane's points."""
+    import open3d as o3d
+    centred = points - points.mean(axis=1, keepdims=True)
+    _, vectors = np.linalg.eigh(centred @ centred.T)
+    frames = [_right_handed(vectors[:, ::-1])]
+    if points.shape[1] >= 20:
+        cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points.T))
+        o3d.utility.random.seed(0)
+        plane, inliers = cloud.segment_plane(0.002, 3, 200)
+        if len(inliers) >= 10:
+            n = _unit(np.asarray(plane[:3]))
+            on_plane = points[:, inliers]
+            q = on_plane - on_plane.mean(axis=1, keepdims=True)
+            q -= np.outer(n, n @ q)
+            _, vectors = np.linalg.eigh(q @ q.T)
+            e1 = _unit(vectors[:, -1] - n * (n @ vectors[:, -1]))
+            frames.append(_right_handed(np.column_stack([e1, np.cross(n, e1), n])))
+    return frames
+
+
+def _orientations(shape: ObjectShape, points: np.ndarray) -> typing.List[RotationMatrix]:
+    """Initial orientations R_WO to try for the primitive."""
+    frames = _frame_candidates(points)
+    if isinstance(shape, SphereShape):
+        return [RotationMatrix()]
+    out = []
+    if isinstance(shape, CylinderShape):
+        for E in frames:
+            for k in range(3):
+                axis = E[:, k]
+                other = E[:, (k + 1) % 3]
+                out.append(RotationMatrix(_right_handed(
+                    np.column_stack([other, np.cross(axis, other), axis]))))
+        return out
+    for E in frames:
+        for perm in ((0, 1, 2), (1, 2, 0), (2, 0, 1), (1, 0, 2), (0, 2, 1), (2, 1, 0)):
+            out.append(RotationMatrix(_right_handed(E[:, perm])))
+    return out
+
+
+def _surface_normals(p_O: np.ndarray, shape) -> np.ndarray:
+    """Outward unit normals of a Drake shape at (near-surface) points, by central
+    differences of the signed distance."""
+    h = 1e-4
+    grad = np.stack([(signed_distance(p_O + h * e[:, None], shape)
+                      - signed_distance(p_O - h * e[:, None], shape)) / (2 * h)
+                     for e in np.eye(3)])
+    return grad / np.maximum(np.linalg.norm(grad, axis=0), 1e-12)
+
+
+def _facing(p_W: np.ndarray, n_W: np.ndarray, camera_W: np.ndarray,
+            min_cos: float = 0.0) -> np.ndarray:
+    to_camera = camera_W - p_W
+    return np.sum(n_W * to_camera, axis=0) > min_cos * np.linalg.norm(to_camera, axis=0)
+
+
+def fit_primitive(points_W: np.ndarray, camera_index: np.ndarray, shape: ObjectShape,
+                  cameras: typing.Sequence[CameraRays], *, voxel_size: float = 0.003,
+                  inlier_tolerance: float = 0.003,
+                  coverage_tolerance: float = 0.006) -> typing.Optional[PrimitiveFit]:
+    """Fits the primitive `shape` to the points of one item seen by `cameras`
+    (`camera_index[i]` saw point i); None with too few points."""
+    import open3d as o3d
+    shape_G = drake_shape(shape)
+    points_W = np.asarray(points_W, dtype=float)
+    thinned, thinned_camera = [], []
+    for k in range(len(cameras)):
+        mine = voxel_downsample(points_W[:, camera_index == k], voxel_size)
+        thinned.append(mine)
+        thinned_camera.append(np.full(mine.shape[1], k))
+    obs = np.hstack(thinned)
+    obs_camera = np.concatenate(thinned_camera)
+    if obs.shape[1] < 10:
+        return None
+    camera_p = np.stack([c.X_WC.translation() for c in cameras], axis=1)
+    obs_camera_p = camera_p[:, obs_camera]
+
+    centroid = obs.mean(axis=1)
+    view = _unit(centroid - obs_camera_p.mean(axis=1))
+    model_p, model_n = surface_samples(shape_G, max(voxel_size, 0.002))
+    model = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(model_p.T))
+    model.normals = o3d.utility.Vector3dVector(model_n.T)
+    source = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(obs.T))
+    estimation = o3d.pipelines.registration.TransformationEstimationPointToPlane()
+
+    def score(X_WO: RigidTransform):
+        X_OW = X_WO.inverse()
+        p_O = X_OW.rotation().matrix() @ obs + X_OW.translation()[:, None]
+        d = np.abs(signed_distance(p_O, shape_G))
+        n_W = X_WO.rotation().matrix() @ _surface_normals(p_O, shape_G)
+        inlier = (d < inlier_tolerance) & _facing(obs, n_W, obs_camera_p)
+        ratio = float(inlier.mean())
+        rmse = float(np.sqrt(np.mean(d[inlier]**2))) if inlier.any() else np.inf
+        return ratio, rmse
+
+    def icp(X_WO: RigidTransform, cloud, distance: float, iterations: int) -> RigidTransform:
+        result = o3d.pipelines.registration.registration_icp(
+            cloud, model, distance, X_WO.inverse().GetAsMatrix4(), estimation,
+            o3d.pipelines.registration.ICPConvergenceCriteria(max_iteration=iterations))
+        X_WO = RigidTransform(result.transformation).inverse()
+        return RigidTransform(RotationMatrix(_orthonormal(X_WO.rotation().matrix())),
+                              X_WO.translation())
+
+    # Coarse: every initial orientation, on a sparser cloud; fine: the two best.
+    coarse = source.voxel_down_sample(2 * voxel_size)
+    candidates = []
+    for R_WO in _orientations(shape, obs):
+        reach = half_extent_along(shape, R_WO.inverse() @ view)
+        X_WO = icp(RigidTransform(R_WO, centroid + view * reach * 0.8), coarse, 0.02, 20)
+        ratio, rmse = score(X_WO)
+        candidates.append((ratio, -rmse, len(candidates), X_WO))
+    best = None
+    for _, _, _, X_WO in sorted(candidates, key=lambda c: c[:3], reverse=True)[:2]:
+        for distance in (0.008, 0.004):
+            X_WO = icp(X_WO, source, distance, 30)
+        ratio, rmse = score(X_WO)
+        if best is None or (ratio, -rmse) > (best[0], -best[1]):
+            best = (ratio, rmse, X_WO)
+    ratio, rmse, X_WO = best
+    visible = visible_fraction(X_WO, shape, points_W, cameras, coverage_tolerance)
+    return PrimitiveFit(X_WO=X_WO, inlier_ratio=ratio, visible_fraction=visible, rmse=rmse)
+
+
+def _orthonormal(R: np.ndarray) -> np.ndarray:
+    u, _, vt = np.linalg.svd(R)
+    R = u @ vt
+    return R if np.linalg.det(R) > 0 else u @ np.diag([1, 1, -1]) @ vt
+
+
+def visible_fraction(X_WO: RigidTransform, shape: ObjectShape, points_W: np.ndarray,
+                     cameras: typing.Sequence[CameraRays], tolerance: float = 0.006,
+                     spacing: float = 0.004) -> float:
+    """Share of the primitive's surface (at X_WO) facing some camera, inside its image
+    and not grazing (within 75 degrees of the view ray), that has a seen point within
+    `tolerance`: 1 for an item in full view, less when others hide part of it."""
+    import open3d as o3d
+    p_O, n_O = surface_samples(drake_shape(shape), spacing)
+    R = X_WO.rotation().matrix()
+    p_W = R @ p_O + X_WO.translation()[:, None]
+    n_W = R @ n_O
+    expected = np.zeros(p_W.shape[1], dtype=bool)
+    for camera in cameras:
+        p_C = camera.X_WC.inverse() @ p_W
+        z = p_C[2]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            u = camera.intrinsics.focal_x() * p_C[0] / z + camera.intrinsics.center_x()
+            v = camera.intrinsics.focal_y() * p_C[1] / z + camera.intrinsics.center_y()
+        in_image = ((z > 0) & (u >= 0) & (u <= camera.width - 1)
+                    & (v >= 0) & (v <= camera.height - 1))
+        camera_W = camera.X_WC.translation()[:, None]
+        expected |= in_image & _facing(p_W, n_W, camera_W, np.cos(np.radians(75)))
+    if not expected.any():
+        return 0.0
+    target = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.asarray(points_W).T))
+    query = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(p_W[:, expected].T))
+    distance = np.asarray(query.compute_point_cloud_distance(target))
+    return float(np.mean(distance < tolerance))
+
+
+def rotation_error_deg(shape: ObjectShape, R_a: RotationMatrix, R_b: RotationMatrix) -> float:
+    """Angle (deg) between two orientations of the primitive, modulo its symmetries:
+    a cylinder's axis only (spin about it and end-for-end flips are the same shape), a
+    box's or envelope's rotations by 180 degrees about its axes; 0 for a sphere."""
+    if isinstance(shape, SphereShape):
+        return 0.0
+    A, B = R_a.matrix(), R_b.matrix()
+    if isinstance(shape, CylinderShape):
+        return float(np.degrees(np.arccos(np.clip(abs(A[:, 2] @ B[:, 2]), 0, 1))))
+    errors = []
+    for flip in (np.diag([1, 1, 1]), np.diag([1, -1, -1]), np.diag([-1, 1, -1]),
+                 np.diag([-1, -1, 1])):
+        relative = A.T @ B @ flip
+        errors.append(np.degrees(np.arccos(np.clip((np.trace(relative) - 1) / 2, -1, 1))))
+    return float(min(errors))
+
+
+# ---------------------------------------------------------------------------------------
+# The system.
+
+class ObjectPoseEstimator(LeafSystem):
+    """Chooses the item to pick next and estimates its pose, periodically.
+
+    .. pydrake_system::
+
+        name: object_pose_estimator
+        input_ports:
+        - <camera name>_depth_image (one per camera)
+        - <camera name>_label_image (one per camera)
+        - body_poses
+        - target_object
+        output_ports:
+        - X_WO
+        - object_name
+        - type_name
+        - fit_quality
+        - selection_reason
+
+    ``target_object`` (optional, abstract str) asks for a given item; unconnected or
+    "" lets the strategy choose. ``object_name`` is "" while no item is seen; then
+    ``fit_quality`` is 0. ``body_poses`` is used in mode "ground_truth" (and by
+    selection when there are no cameras).
+    """
+
+    def __init__(self, scene, loaded, cameras: typing.Sequence[CameraConfig],
+                 config: PoseEstimationConfig = PoseEstimationConfig()):
+        super().__init__()
+        check_pose_estimation_config(config, f"{loaded.source}: pose_estimation")
+        self._config = config
+        self._scene = scene
+        plant = scene.plant
+        self._shapes = {name: loaded.catalog.types[type_name].shape
+                        for name, type_name in scene.object_types.items()}
+        self._label_to_name = {int(body.index()): name for name, body in scene.objects.items()}
+        volume = work_volume(loaded, PerceptionConfig())
+        self._cameras = []
+        self.depth_image_inputs, self.label_image_inputs = [], []
+        for camera in cameras:
+            if not (camera.depth and camera.label):
+                raise RamoInputError(f"{loaded.source}: cameras: '{camera.name}': the pose "
+                                     f"estimator needs depth: true and label: true")
+            rays = CameraRays(camera, 1, volume, f"{loaded.source}: cameras")
+            self._cameras.append(rays)
+            self.depth_image_inputs.append(self.DeclareAbstractInputPort(
+                f"{camera.name}_depth_image", Value(ImageDepth32F(rays.width, rays.height))))
+            self.label_image_inputs.append(self.DeclareAbstractInputPort(
+                f"{camera.name}_label_image", Value(ImageLabel16I(rays.width, rays.height))))
+        if config.mode == "fit" and not self._cameras:
+            raise RamoInputError(f"{loaded.source}: pose_estimation.mode: 'fit' needs at least "
+                                 f"one depth+label camera; use 'ground_truth' or add cameras")
+        self.body_poses_input = self.DeclareAbstractInputPort(
+            "body_poses", Value([RigidTransform()] * plant.num_bodies()))
+        self.target_object_input = self.DeclareAbstractInputPort("target_object", Value(""))
+
+        self._X_WO_index = self.DeclareAbstractState(Value(RigidTransform()))
+        self._name_index = self.DeclareAbstractState(Value(""))
+        self._type_index = self.DeclareAbstractState(Value(""))
+        self._reason_index = self.DeclareAbstractState(Value("not estimated yet"))
+        # [fit quality, estimate ticks so far]
+        self._quality_index = self.DeclareDiscreteState([0.0, 0.0])
+        self.X_WO_output = self.DeclareStateOutputPort("X_WO", self._X_WO_index)
+        self.object_name_output = self.DeclareStateOutputPort("object_name", self._name_index)
+        self.type_name_output = self.DeclareStateOutputPort("type_name", self._type_index)
+        self.fit_quality_output = self.DeclareVectorOutputPort(
+            "fit_quality", 1, self._calc_quality,
+            {self.discrete_state_ticket(self._quality_index)})
+        self.selection_reason_output = self.DeclareStateOutputPort("selection_reason",
+                                                                   self._reason_index)
+        self.DeclareInitializationUnrestrictedUpdateEvent(self._update)
+        self.DeclarePeriodicUnrestrictedUpdateEvent(config.period, config.period, self._update)
+
+    def observe(self, context: Context) -> typing.List[ObjectObservation]:
+        """Each item's points in the current images (reads the inputs only)."""
+        points = {name: [] for name in self._shapes}
+        origin = {name: [] for name in self._shapes}
+        for k, (rays, depth_port, label_port) in enumerate(
+                zip(self._cameras, self.depth_image_inputs, self.label_image_inputs)):
+            p_W, index = rays.points_W(rays.depth_values(depth_port.Eval(context)))
+            labels = np.asarray(label_port.Eval(context).data).reshape(-1)[index]
+            for label in np.unique(labels):
+                name = self._label_to_name.get(int(label))
+                if name is not None:
+                    mine = labels == label
+                    points[name].append(p_W[:, mine].astype(float))
+                    origin[name].append(np.full(int(mine.sum()), k))
+        observations = []
+        voxel = self._config.voxel_size
+        for name, parts in points.items():
+            if not parts:
+                continue
+            p_W = np.hstack(parts)
+            thinned = voxel_downsample(p_W, voxel).shape[1]
+            observations.append(ObjectObservation(
+                name=name, type_name=self._scene.object_types[name], shape=self._shapes[name],
+                points_W=p_W, camera=np.concatenate(origin[name]), thinned_count=thinned,
+                visible_area=thinned * voxel**2, surface_area=surface_area(self._shapes[name]),
+                top_z=float(np.percentile(p_W[2], 98))))
+        return observations
+
+    def _observe_poses(self, context: Context) -> typing.List[ObjectObservation]:
+        """Without cameras: every item counts as seen, its top from its true pose."""
+        X_WB = self.body_poses_input.Eval(context)
+        out = []
+        for name, body in self._scene.objects.items():
+            X_WO = X_WB[int(body.index())]
+            shape = self._shapes[name]
+            top = X_WO.translation()[2] + half_extent_along(
+                shape, X_WO.rotation().inverse() @ np.array([0.0, 0.0, 1.0]))
+            out.append(ObjectObservation(
+                name=name, type_name=self._scene.object_types[name], shape=shape,
+                points_W=np.zeros((3, 0)), camera=np.zeros(0, dtype=int),
+                thinned_count=self._config.min_points, visible_area=1.0,
+                surface_area=1.0, top_z=float(top)))
+        return out
+
+    def _update(self, context: Context, state: State) -> None:
+        config = self._config
+        quality, ticks = context.get_discrete_state(self._quality_index).value()
+        tick = int(ticks)
+        observations = self.observe(context) if self._cameras else self._observe_poses(context)
+        seen = {o.name: o for o in observations if o.thinned_count >= config.min_points}
+        requested = (self.target_object_input.Eval(context)
+                     if self.target_object_input.HasValue(context) else "")
+        previous = context.get_abstract_state(self._name_index).get_value()
+        if requested:
+            if requested not in self._shapes:
+                raise ValueError(f"target_object: unknown item '{requested}'")
+            name, reason = requested, f"requested: {requested}"
+        elif config.keep_target and previous in seen:
+            name = previous
+            reason = context.get_abstract_state(self._reason_index).get_value()
+            if not reason.startswith("kept: "):
+                reason = f"kept: {reason}"
+        else:
+            name, reason = select_target(observations, config.strategy, config.min_points)
+
+        X_WO, quality = RigidTransform(), 0.0
+        if name and config.mode == "ground_truth":
+            X_WO = self._noisy(self.body_poses_input.Eval(context)[
+                int(self._scene.objects[name].index())], tick)
+            quality = 1.0
+        elif name and name in seen:
+            observation = seen[name]
+            fit = fit_primitive(observation.points_W, observation.camera, observation.shape,
+                                self._cameras, voxel_size=config.voxel_size,
+                                inlier_tolerance=config.inlier_tolerance,
+                                coverage_tolerance=config.coverage_tolerance)
+            if fit is not None:
+                X_WO, quality = fit.X_WO, fit.quality
+        elif name:
+            reason += f"; {name} is not seen"
+        state.get_mutable_abstract_state(self._X_WO_index).set_value(X_WO)
+        state.get_mutable_abstract_state(self._name_index).set_value(name)
+        state.get_mutable_abstract_state(self._type_index).set_value(
+            self._scene.object_types.get(name, ""))
+        state.get_mutable_abstract_state(self._reason_index).set_value(reason)
+        state.get_mutable_discrete_state(self._quality_index).set_value([quality, tick + 1])
+
+    def _noisy(self, X_WO: RigidTransform, tick: int) -> RigidTransform:
+        """X_WO with the configured noise, drawn from (seed, tick) only."""
+        config = self._config
+        if config.position_noise_std == 0 and config.orientation_noise_std_deg == 0:
+            return X_WO
+        rng = np.random.default_rng([config.seed, tick])
+        dp = rng.normal(0.0, config.position_noise_std, 3)
+        axis = _unit(rng.normal(size=3))
+        angle = np.radians(rng.normal(0.0, config.orientation_noise_std_deg))
+        R = RotationMatrix(AngleAxis(angle, axis)) @ X_WO.rotation()
+        return RigidTransform(R, X_WO.translation() + dp)
+
+    def _calc_quality(self, context: Context, output: BasicVector) -> None:
+        output.SetFromVector([context.get_discrete_state(self._quality_index).value()[0]])
+
+
+def AddObjectPoseEstimator(builder, station, loaded,
+                           config: PoseEstimationConfig = PoseEstimationConfig()
+                           ) -> ObjectPoseEstimator:
+    """Adds the estimator, named "object_pose_estimator", wired to the station's depth
+    and label images of every camera that has both, and to its body poses."""
+    cameras = [c for c in loaded.scenario.cameras if c.depth and c.label]
+    estimator = builder.AddNamedSystem(
+        "object_pose_estimator", ObjectPoseEstimator(station.scene, loaded, cameras, config))
+    diagram = station.diagram
+    for camera, depth, label in zip(cameras, estimator.depth_image_inputs,
+                                    estimator.label_image_inputs):
+        builder.Connect(diagram.GetOutputPort(f"{camera.name}_depth_image"), depth)
+        builder.Connect(diagram.GetOutputPort(f"{camera.name}_label_image"), label)
+    builder.Connect(diagram.GetOutputPort("body_poses"), estimator.body_poses_input)
+    return estimator
