@@ -1,4 +1,5 @@
-"""The `ramo-drake` command: simulate | settle | diagram | teleop | learn.
+"""The `ramo-drake` command: simulate | settle | diagram | teleop | synthesize-demos |
+learn | bench.
 
 The only place that parses arguments. A mistake of the user's (a bad scenario, a
 missing file, a refused overwrite) ends with a one-line message and exit code 2.
@@ -10,6 +11,8 @@ import subprocess
 import sys
 import typing
 from pathlib import Path
+
+import numpy as np
 
 from ramo_drake.errors import RamoInputError
 from ramo_drake.scenario import DEFAULT_SCENARIO, LoadedScenario, load_scenario, with_seed
@@ -70,6 +73,13 @@ def _make_parser() -> argparse.ArgumentParser:
     synthesize.add_argument("-o", "--output", type=Path, required=True, metavar="DIR",
                             help="folder for KIND_cCORNER_I.csv files (never overwritten)")
     synthesize.set_defaults(run=_synthesize)
+
+    bench = commands.add_parser(
+        "bench", help="measure a per-tick path on this machine and print JSON")
+    bench.add_argument("name", choices=["perception", "controller"])
+    bench.add_argument("--scenario", type=Path, default=DEFAULT_SCENARIO, metavar="FILE.yaml")
+    bench.add_argument("--json", type=Path, metavar="FILE", help="also write the JSON here")
+    bench.set_defaults(run=_bench)
 
     learn = commands.add_parser(
         "learn", help="learn a PPCA motion model from demonstrations (CSV or NPZ)")
@@ -138,7 +148,7 @@ def _load(args) -> LoadedScenario:
 def _simulate(args) -> None:
     from pydrake.geometry import StartMeshcat
 
-    from ramo_drake.simulation import simulate, write_replay
+    from ramo_drake.simulation import hold_home, simulate, write_replay
 
     loaded = _load(args)
     duration = loaded.scenario.simulation_duration if args.duration is None else args.duration
@@ -147,9 +157,23 @@ def _simulate(args) -> None:
     meshcat = StartMeshcat() if (args.replay or not args.no_live) else None
     if meshcat is not None and not args.no_live:
         print(f"Meshcat: {meshcat.web_url()}", flush=True)
+    commander = hold_home
+    if loaded.scenario.task.command == "approach":
+        from ramo_drake.reactive import reactive_commander
+
+        commander = reactive_commander(loaded)
     run = simulate(loaded, duration, meshcat=meshcat, realtime=not args.no_live,
+                   commander=commander,
                    record_tool_period=RECORD_PERIOD if args.record_demo else None)
     print(f"Simulated {duration:g} s of {loaded.source}.")
+    if loaded.scenario.task.command == "approach":
+        controller = run.diagram.GetSubsystemByName("reactive_controller")
+        status = controller.status_output.Eval(controller.GetMyContextFromRoot(
+            run.simulator.get_context()))
+        print(f"  controller: {status.phase} {status.message}".rstrip())
+        print(f"  grasp point on {status.target_type} {status.grasp_surface}: features "
+              f"{np.round(status.grasp_features, 4).tolist()}, clearance to the cloud "
+              f"{1000 * status.min_clearance:.1f} mm")
     for name, X_WO in run.object_poses().items():
         print(f"  {name:14s} at {X_WO.translation().round(4)}")
     if args.replay:
@@ -199,6 +223,26 @@ def _synthesize(args) -> None:
                                      geometry=cell_demo_geometry(loaded))
     print(f"{len(paths)} {args.kind} demonstrations for the cell of {loaded.source}: "
           f"{args.output}")
+
+
+def _bench(args) -> None:
+    import json
+
+    from ramo_drake.files import write_text_atomically
+
+    loaded = load_scenario(args.scenario)
+    if args.name == "perception":
+        from ramo_drake.perception import benchmark_perception
+
+        result = benchmark_perception(loaded)
+    else:
+        from ramo_drake.bench import benchmark_controller
+
+        result = benchmark_controller(loaded)
+    text = json.dumps(result, indent=2)
+    print(text)
+    if args.json:
+        write_text_atomically(args.json, text + "\n")
 
 
 def _learn(args) -> None:

@@ -701,7 +701,12 @@ def save_cloud_file(path: typing.Union[str, os.PathLike], xyz: np.ndarray,
         raise RamoInputError(f"{path}: exists already; choose another name or remove it")
     if not path.parent.is_dir():
         raise RamoInputError(f"{path}: directory {path.parent} does not exist")
-    xyz = np.asarray(xyz, dtype=float).reshape(3, -1)
+    xyz = np.asarray(xyz, dtype=float)
+    if xyz.ndim != 2 or 3 not in xyz.shape:
+        raise RamoInputError(f"{path}: expected points as a 3 x N or N x 3 array, got shape "
+                             f"{xyz.shape}")
+    if xyz.shape[0] != 3:
+        xyz = xyz.T
     tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp{suffix}")
     try:
         if suffix == ".npy":

@@ -134,7 +134,7 @@ class ControllerConfig:
     robot_clearance: float = 0.01
     # ...and by the tool at the grasp pose (lip on the surface), with this weight.
     grasp_clearance: float = 0.005
-    grasp_clearance_weight: float = 100.0
+    grasp_clearance_weight: float = 10.0
     # Where the virtual tools sit ahead of the current s.
     lookahead: typing.List[float] = dc.field(default_factory=lambda: [0.04, 0.12, 0.25, 0.45])
     # Cloud points within this distance of the target's primitive are the target (the
@@ -158,8 +158,9 @@ class ControllerConfig:
     tracking_weight: float = 100.0
     orientation_weight: float = 10.0
     endpoint_weight: float = 1000.0
-    preferred_weight: float = 0.5
+    preferred_weight: float = 5.0
     prior_weight: float = 0.01
+    virtual_tool_weight: float = 100.0
     speed_weight: float = 1.0
     # Joint limits are kept this far away (deg).
     joint_limit_margin_deg: float = 2.0

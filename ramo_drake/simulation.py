@@ -114,15 +114,18 @@ def simulate(loaded: LoadedScenario, duration: float, *, meshcat: typing.Optiona
     return run
 
 
-def settle(loaded: LoadedScenario) -> LoadedScenario:
-    """The scenario with its clutter dropped and come to rest: a snapshot.
+def settle(loaded: LoadedScenario, duration: typing.Optional[float] = None) -> LoadedScenario:
+    """The scenario with its items come to rest: a snapshot.
 
-    Every item (explicit or random) is listed in `objects` at its pose after the
-    clutter's `settle_time`, and `clutter` is removed, so that loading the snapshot
-    starts from the same rest state. The input is not modified.
+    Every item (explicit or random) is listed in `objects` at its pose after
+    `duration` (default: the clutter's `settle_time`, or 0 without clutter), and
+    `clutter` is removed, so that loading the snapshot starts from the same rest
+    state. The arm holds its home configuration meanwhile. The input is not modified.
     """
     clutter = loaded.scenario.clutter
-    run = simulate(loaded, clutter.settle_time if clutter is not None else 0.0)
+    if duration is None:
+        duration = clutter.settle_time if clutter is not None else 0.0
+    run = simulate(loaded, duration)
     types = run.station.scene.object_types
     objects = [ObjectInstance(name=name, type=types[name], X_WO=Transform(X_WO))
                for name, X_WO in run.object_poses().items()]

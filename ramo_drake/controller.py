@@ -1,0 +1,646 @@
+"""`ReactiveController`: the learned motion adapted on-line, one QP per tick (eTaSL style).
+
+Each tick solves for the velocities v = [qdot, sdot, chidot, fdot, alphadot]: joint
+rates, path speed, rates of the latent variables of the motion model
+f(s, chi) = W(s) chi + b(s), rates of the grasp-surface features (for a can's side:
+theta, h) and of the cup's spin alpha about its axis. The rows (DESIGN.md section 4.2):
+
+1. the tool tracks f(s, chi); its orientation tracks R(s), the axis-angle
+   interpolation from the start orientation (s = 0) to the one fixed by the surface
+   normal at the grasp point and alpha (s = 1);
+2. the trajectory's end f(1, chi) lies on the augmented surface P(f) + m n(f);
+3. the features stay within the grasp limits, near the preferred point at low weight;
+4. chi stays within its prior (|chi_j| <= c) with a weak pull to 0;
+5. virtual tools placed at (f(s_i, chi), R(s_i)) ahead of s, and spheres on the arm,
+   keep their clearance to the point cloud (velocity dampers);
+6. joint position and velocity limits; sdot pulled to a nominal speed, s <= 1.
+
+The program is compiled once per motion model (`ramo_drake.task`); per tick only its
+coefficients change. Phases: ``approach`` -> ``contact`` (straight along -n onto the
+surface) -> ``at_grasp``; ``depart`` runs the same rows with the depart model and
+f(0, chi) pinned to the pick-up position instead of row 2, ending at ``departed``.
+``stopped`` holds the arm after a fault, with the reason on the status port: no
+exception leaves a tick and no NaN leaves the controller.
+"""
+
+import dataclasses as dc
+import typing
+
+import numpy as np
+from pydrake.common.eigen_geometry import AngleAxis
+from pydrake.common.value import AbstractValue, Value
+from pydrake.math import RigidTransform, RotationMatrix
+from pydrake.perception import PointCloud
+from pydrake.systems.framework import BasicVector, Context, LeafSystem, State
+
+from ramo_drake.distance import (CloudDistance, Sphere, crowding, points_near_shape,
+                                 signed_distance_to_shape, suction_tool_spheres)
+from ramo_drake.kinematics import RobotKinematics
+from ramo_drake.motion_model import MotionModel
+from ramo_drake.objects import ObjectType
+from ramo_drake.primitives import GraspSurface, augmented_point, choose_surface, grasp_surfaces
+from ramo_drake.scenario import ControllerConfig, LoadedScenario
+from ramo_drake.task import CompiledTask, TaskSpec
+
+COMMANDS = ("hold", "approach", "depart")
+# Crowding (m^2, see `distance.crowding`) of a few points a centimetre deep: the unit
+# of the grasp-clearance rows.
+CROWDING_SCALE = 0.03
+# The path damper slows s exponentially towards 1; this close counts as the end.
+END_OF_PATH = 1e-3
+VARIABLES = ("qdot", "sdot", "chidot", "fdot", "alphadot")
+
+
+@dc.dataclass(frozen=True)
+class ControllerStatus:
+    """What the controller reports each tick."""
+
+    phase: str = "idle"
+    solver_ok: bool = True
+    message: str = ""
+    s: float = 0.0
+    # Distance of f(1, chi) from the augmented surface (approach), of f(0, chi) from
+    # the pick-up point (depart), or of the cup lip from the surface (contact), in m.
+    endpoint_distance: float = float("nan")
+    # Smallest clearance of the virtual tools and the arm to the point cloud (m).
+    min_clearance: float = float("inf")
+    # The target's type, the surface of it the grasp point is on, and the point's features.
+    target_type: str = ""
+    grasp_surface: str = ""
+    grasp_features: typing.Tuple[float, ...] = ()
+    solve_time_s: float = 0.0
+
+
+@dc.dataclass(frozen=True)
+class _Memory:
+    """The controller's discrete state; a new instance each tick."""
+
+    phase: str
+    q: np.ndarray  # commanded joint positions
+    qdot: np.ndarray
+    command: str = ""
+    s: float = 0.0
+    chi: np.ndarray = dc.field(default_factory=lambda: np.zeros(0))
+    features: np.ndarray = dc.field(default_factory=lambda: np.zeros(2))
+    alpha: float = 0.0
+    surface: typing.Optional[GraspSurface] = None
+    R_start: RotationMatrix = dc.field(default_factory=RotationMatrix)
+    p_pick: np.ndarray = dc.field(default_factory=lambda: np.zeros(3))
+    tick: int = 0
+    status: ControllerStatus = ControllerStatus()
+    # The distance field of the cloud without the target, and what it was built from.
+    field: typing.Optional[CloudDistance] = None
+    field_key: typing.Tuple = ()
+
+    def __deepcopy__(self, memo):
+        # Drake copies abstract state values; this one is never mutated in place (each
+        # tick makes a new one), so a copy may share everything, the k-d tree included.
+        return self
+
+
+class _Fault(Exception):
+    """A reason to stop the arm; reported on the status port, never raised out."""
+
+
+class ReactiveController(LeafSystem):
+    """Reactive approach and depart motions to an item seen in a point cloud.
+
+    .. pydrake_system::
+
+        name: reactive_controller
+        input_ports:
+        - robot_state
+        - point_cloud_W
+        - X_WO
+        - target_type
+        - task_command
+        output_ports:
+        - robot_desired_state
+        - X_WT_target
+        - trajectory_W
+        - virtual_tools_W
+        - grasp_surface
+        - status
+
+    ``X_WO`` (RigidTransform) and ``target_type`` (str, a catalog type name) name the
+    item to pick; ``task_command`` (str) is "hold", "approach" or "depart", and a new
+    command starts that motion. ``robot_desired_state`` goes to the station's PD
+    joints. ``X_WT_target`` is the grasp pose (lip on the surface, cup along -n);
+    ``trajectory_W`` (3, 50) samples the predicted trajectory f(s, chi) over s in
+    [0, 1]; ``virtual_tools_W`` lists the virtual tools as (X_WT, spheres);
+    ``grasp_surface`` is the target's allowable surface in use (a `GraspSurface`, in
+    the target's frame, or None); ``status`` is a `ControllerStatus`. Until the pose
+    estimator names a target (``target_type`` ""), an approach waits.
+    """
+
+    def __init__(self, loaded: LoadedScenario, config: ControllerConfig = ControllerConfig()):
+        super().__init__()
+        self.set_name("reactive_controller")
+        self._config = config
+        self._kin = RobotKinematics(loaded)
+        self._nq = self._kin.plant.num_positions()
+        self._catalog = loaded.catalog
+        self._models = {
+            "approach": MotionModel.load(loaded.resolve(config.approach_model,
+                                                        "controller.approach_model")),
+            "depart": MotionModel.load(loaded.resolve(config.depart_model,
+                                                      "controller.depart_model")),
+        }
+        self._tool_spheres: typing.List[Sphere] = suction_tool_spheres()
+        self._tool_centers_T = np.array([sphere.center for sphere in self._tool_spheres])
+        self._tool_radii = np.array([sphere.radius for sphere in self._tool_spheres])
+        # Points on the cup's rim (lip) in the tool frame.
+        angles = np.linspace(0, 2 * np.pi, 24, endpoint=False)
+        radius = config.cup_diameter / 2
+        self._rim_T = np.vstack([radius * np.cos(angles), radius * np.sin(angles),
+                                 np.zeros_like(angles)])
+        self._tasks = {name: self._compile(model) for name, model in self._models.items()}
+
+        nq = self._nq
+        self.robot_state_input = self.DeclareVectorInputPort("robot_state", 2 * nq)
+        self.point_cloud_input = self.DeclareAbstractInputPort(
+            "point_cloud_W", Value(PointCloud(0)))
+        self.X_WO_input = self.DeclareAbstractInputPort("X_WO", Value(RigidTransform()))
+        self.target_type_input = self.DeclareAbstractInputPort("target_type", Value(""))
+        self.task_command_input = self.DeclareAbstractInputPort("task_command", Value("hold"))
+
+        self._memory = self.DeclareAbstractState(
+            Value(_Memory(phase="idle", q=self._kin.home_q.copy(), qdot=np.zeros(nq))))
+        self.DeclareInitializationUnrestrictedUpdateEvent(self._initialize)
+        self.DeclarePeriodicUnrestrictedUpdateEvent(config.period, 0.0, self._tick)
+        memory_ticket = {self.abstract_state_ticket(self._memory)}
+        self.desired_state_output = self.DeclareVectorOutputPort(
+            "robot_desired_state", 2 * nq, self._calc_desired_state, memory_ticket)
+        self.X_WT_target_output = self.DeclareAbstractOutputPort(
+            "X_WT_target", lambda: Value(RigidTransform()), self._calc_X_WT_target)
+        self.trajectory_output = self.DeclareAbstractOutputPort(
+            "trajectory_W", lambda: Value(np.zeros((3, 0))), self._calc_trajectory)
+        self.virtual_tools_output = self.DeclareAbstractOutputPort(
+            "virtual_tools_W", lambda: Value([]), self._calc_virtual_tools)
+        self.grasp_surface_output = self.DeclareAbstractOutputPort(
+            "grasp_surface", lambda: AbstractValue.Make(object()), self._calc_grasp_surface,
+            memory_ticket)
+        self.status_output = self.DeclareAbstractOutputPort(
+            "status", lambda: Value(ControllerStatus()), self._calc_status, memory_ticket)
+
+    @property
+    def config(self) -> ControllerConfig:
+        return self._config
+
+    def task(self, motion: str) -> CompiledTask:
+        """The compiled program of a motion ("approach" or "depart"), for inspection."""
+        return self._tasks[motion]
+
+    # ------------------------------------------------------------------ the program
+
+    def _compile(self, model: MotionModel) -> CompiledTask:
+        c = self._config
+        k = model.n_components
+        spec = TaskSpec({"qdot": self._nq, "sdot": 1, "chidot": k, "fdot": 2, "alphadot": 1})
+        spec.add_soft_equality("position", 3, c.tracking_weight, c.tracking_gain)
+        spec.add_soft_equality("orientation", 3, c.orientation_weight, c.tracking_gain)
+        spec.add_soft_equality("endpoint", 3, c.endpoint_weight, c.endpoint_gain)
+        spec.add_soft_equality("preferred", 2, c.preferred_weight, 1.0)
+        spec.add_soft_equality("prior", k, c.prior_weight, 1.0)
+        spec.add_soft_equality("speed", 1, c.speed_weight, 1.0)
+        spec.add_hard_inequality("feature_limits", 4, c.limit_gain)
+        spec.add_hard_inequality("chi_limits", 2 * k, c.limit_gain)
+        spec.add_hard_inequality("joint_limits", 2 * self._nq, c.limit_gain)
+        spec.add_hard_inequality("path_end", 1, c.limit_gain)
+        # Virtual tools are predictions: a soft damper, which also pushes the predicted
+        # path out of clutter that appears on it. The arm's own clearance is hard.
+        spec.add_soft_inequality("tool_clearance",
+                                 len(c.lookahead) * len(self._tool_spheres),
+                                 c.virtual_tool_weight, c.damper_gain)
+        spec.add_hard_inequality("robot_clearance", self._kin.num_spheres, c.damper_gain)
+        # The tool at the grasp pose itself (lip on the surface) must be clear of the
+        # clutter: its crowding is pulled to zero, sliding the grasp point out from
+        # under clutter.
+        spec.add_soft_equality("grasp_clearance", len(self._tool_spheres),
+                               c.grasp_clearance_weight, c.damper_gain)
+        spec.set_variable_limits("qdot", -self._kin.v_upper, self._kin.v_upper)
+        spec.set_variable_limits("sdot", [0.0], [3 * c.nominal_sdot])
+        spec.set_variable_limits("fdot", [-2.0, -2.0], [2.0, 2.0])
+        spec.set_variable_limits("alphadot", [-2.0], [2.0])
+        return spec.compile()
+
+    # ------------------------------------------------------------------ events
+
+    def _initialize(self, context: Context, state: State) -> None:
+        q = np.array(self.robot_state_input.Eval(context)[:self._nq])
+        state.get_mutable_abstract_state(self._memory).set_value(
+            _Memory(phase="idle", q=q, qdot=np.zeros(self._nq)))
+
+    def _tick(self, context: Context, state: State) -> None:
+        memory: _Memory = context.get_abstract_state(self._memory).get_value()
+        try:
+            new = self._step(context, memory)
+        except _Fault as fault:
+            new = _stopped(memory, str(fault))
+        state.get_mutable_abstract_state(self._memory).set_value(new)
+
+    def _step(self, context: Context, memory: _Memory) -> _Memory:
+        command = self.task_command_input.Eval(context)
+        if command not in COMMANDS:
+            raise _Fault(f"unknown task command '{command}'; expected one of {COMMANDS}")
+        if command != memory.command:  # a new command starts its motion
+            if command == "approach" and self.target_type_input.Eval(context) == "":
+                return _holding(memory, "waiting", "waiting for a target")
+            memory = dc.replace(memory, command=command)
+            if command == "hold":
+                return _holding(memory, "hold", "holding")
+            memory = self._start(context, memory, command)
+        if memory.phase in ("stopped", "hold", "idle", "waiting", "at_grasp", "departed"):
+            return _holding(memory, memory.phase, memory.status.message)
+        if memory.phase == "contact":
+            return self._contact_step(context, memory)
+        return self._motion_step(context, memory)
+
+    def _start(self, context: Context, memory: _Memory, command: str) -> _Memory:
+        """Initial chi (and grasp point) of a new motion from the current tool pose."""
+        self._kin.set_positions(memory.q)
+        X_WT = self._kin.tool_pose()
+        model = self._models[command]
+        if command == "depart":
+            p = X_WT.translation()
+            return dc.replace(memory, phase="depart", s=0.0, tick=0, R_start=X_WT.rotation(),
+                              chi=model.condition_on_endpoint(p, s=0.0), p_pick=p.copy(),
+                              surface=None, status=ControllerStatus(phase="depart"))
+        object_type, X_WO = self._target(context)
+        # The learned approaches enter the bin vertically: the grasp starts on the
+        # surface facing up, at its top (a ball's cone of grasp directions points up).
+        up_O = X_WO.rotation().inverse().multiply(np.array([0.0, 0.0, 1.0]))
+        surfaces = grasp_surfaces(object_type.shape, self._config.cup_diameter,
+                                  sphere_direction_O=up_O)
+        surface, features = choose_surface(surfaces, X_WO,
+                                           X_WO.translation() + np.array([0.0, 0.0, 1.0]))
+        p_end = X_WO.multiply(augmented_point(surface, features, self._config.approach_margin))
+        if np.linalg.norm(p_end - self._kin.shoulder) > self._kin.reach:
+            raise _Fault(f"target out of reach: its grasp point is "
+                         f"{np.linalg.norm(p_end - self._kin.shoulder):.2f} m from the "
+                         f"shoulder, the arm reaches {self._kin.reach:.2f} m")
+        return dc.replace(memory, phase="approach", s=0.0, tick=0, R_start=X_WT.rotation(),
+                          chi=model.condition_on_endpoint(p_end, s=1.0),
+                          features=np.array(features, dtype=float), alpha=0.0,
+                          surface=surface, status=ControllerStatus(phase="approach"))
+
+    # ------------------------------------------------------------------ inputs
+
+    def _target(self, context: Context) -> typing.Tuple[ObjectType, RigidTransform]:
+        type_name = self.target_type_input.Eval(context)
+        if type_name not in self._catalog.types:
+            raise _Fault(f"unknown object type '{type_name}'; expected one of "
+                         f"{sorted(self._catalog.types)}")
+        X_WO = self.X_WO_input.Eval(context)
+        if not np.all(np.isfinite(X_WO.GetAsMatrix34())):
+            raise _Fault("target pose X_WO is not finite")
+        return self._catalog.types[type_name], X_WO
+
+    def _with_field(self, context: Context, memory: _Memory) -> _Memory:
+        """The memory with the distance field of the current cloud, without the target's
+        own points; rebuilt only when the cloud or the target (to the millimetre and
+        the degree) changes. An unusable cloud stops the arm."""
+        cloud = self.point_cloud_input.Eval(context)
+        n = cloud.size()
+        type_name = self.target_type_input.Eval(context)
+        X_WO = self.X_WO_input.Eval(context).GetAsMatrix4()
+        # A fingerprint of the cloud (its size and a few points) and of the target.
+        key = (n, tuple(cloud.xyz(i).tobytes() for i in range(0, n, max(1, n // 16))),
+               type_name, np.round(X_WO[:3, 3], 3).tobytes(),
+               np.round(X_WO[:3, :3], 2).tobytes())
+        if key == memory.field_key:
+            return memory
+        if n == 0:
+            raise _Fault("the point cloud is empty: no view of the bin")
+        points = cloud.xyzs().T
+        finite = np.all(np.isfinite(points), axis=1)
+        if not finite.all():
+            raise _Fault(f"the point cloud has {int((~finite).sum())} non-finite points")
+        if type_name in self._catalog.types and np.all(np.isfinite(X_WO)):
+            points = points[~points_near_shape(points, X_WO, self._catalog.types[
+                type_name].shape, self._config.target_margin)]
+        return dc.replace(memory, field=CloudDistance(points), field_key=key)
+
+    # ------------------------------------------------------------------ geometry
+
+    def _end_orientation(self, context: Context, memory: _Memory):
+        """R_end at s = 1, its z axis and dz/dfeatures (3, 2)."""
+        if memory.phase == "depart":
+            z = np.array([0.0, 0.0, -1.0])  # cup down over the box
+            return _tool_rotation(z, 0.0, memory.R_start), z, np.zeros((3, 2))
+        _, X_WO = self._target(context)
+        surface = memory.surface
+        R_WO = X_WO.rotation().matrix()
+        z = -R_WO @ surface.normal(memory.features)
+        dz_df = -R_WO @ surface.normal_jacobian(memory.features)
+        return _tool_rotation(z, memory.alpha, memory.R_start), z, dz_df
+
+    def _orientation_path(self, R_end: RotationMatrix, memory: _Memory):
+        """a = log(R_end R_start^T): R(s) = exp(s a) R_start."""
+        return _log(R_end.multiply(memory.R_start.inverse()))
+
+    def _virtual_tools(self, memory: _Memory, model: MotionModel, a: np.ndarray):
+        """Look-ahead values s_i and the virtual tool poses X_WT(s_i)."""
+        s_ahead = np.minimum(1.0, memory.s + np.asarray(self._config.lookahead))
+        f_ahead = model.evaluate(s_ahead, memory.chi)
+        poses = [RigidTransform(_exp(si * a).multiply(memory.R_start), f)
+                 for si, f in zip(s_ahead, f_ahead)]
+        return s_ahead, poses
+
+    # ------------------------------------------------------------------ per tick
+
+    def _motion_step(self, context: Context, memory: _Memory) -> _Memory:
+        c = self._config
+        approach = memory.phase == "approach"
+        model = self._models[memory.phase]
+        task = self._tasks[memory.phase]
+        memory = self._with_field(context, memory)
+        field = memory.field
+        k = model.n_components
+        sl = {name: task.slice(name) for name in VARIABLES}
+
+        def rows(n):
+            return np.zeros((n, task.nv))
+
+        self._kin.set_positions(memory.q)
+        X_WT = self._kin.tool_pose()
+        J_WT = self._kin.tool_jacobian()
+        s = memory.s
+        f_s, df_s, W_s = model.evaluate_all(s, memory.chi)
+        if np.linalg.norm(X_WT.translation() - f_s) > c.max_tracking_error:
+            raise _Fault(f"the arm cannot follow the trajectory (tool "
+                         f"{np.linalg.norm(X_WT.translation() - f_s):.3f} m from f(s, chi))")
+
+        # 1. Position tracking, e = p_WT - f(s, chi).
+        J = rows(3)
+        J[:, sl["qdot"]] = J_WT[3:]
+        J[:, sl["sdot"]] = -df_s[:, None]
+        J[:, sl["chidot"]] = -W_s
+        task.set_row("position", J, X_WT.translation() - f_s)
+
+        # 1b. Orientation tracking of R(s) = exp(s a) R_start; R_end turns with the
+        # surface normal (features) and with alpha about the cup axis.
+        R_end, z_end, dz_df = self._end_orientation(context, memory)
+        a = self._orientation_path(R_end, memory)
+        R_des = _exp(s * a).multiply(memory.R_start)
+        J = rows(3)
+        J[:, sl["qdot"]] = J_WT[:3]
+        J[:, sl["sdot"]] = -a[:, None]
+        J[:, sl["fdot"]] = -s * np.cross(z_end[:, None], dz_df, axis=0)
+        J[:, sl["alphadot"]] = -s * z_end[:, None]
+        task.set_row("orientation", J, _log(X_WT.rotation().multiply(R_des.inverse())))
+
+        # 2. The end on the augmented surface (approach), or the start pinned (depart).
+        J = rows(3)
+        if approach:
+            _, X_WO = self._target(context)
+            surface = memory.surface
+            R_WO = X_WO.rotation().matrix()
+            m = c.approach_margin
+            J[:, sl["chidot"]] = model.basis(1.0)
+            J[:, sl["fdot"]] = -R_WO @ (surface.point_jacobian(memory.features)
+                                         + m * surface.normal_jacobian(memory.features))
+            e_end = model.evaluate(1.0, memory.chi) - X_WO.multiply(
+                augmented_point(surface, memory.features, m))
+        else:
+            J[:, sl["chidot"]] = model.basis(0.0)
+            e_end = model.evaluate(0.0, memory.chi) - memory.p_pick
+        task.set_row("endpoint", J, e_end)
+
+        # 3. Grasp limits and the preferred point (approach only; features fixed else).
+        J, J4 = rows(2), rows(4)
+        e_pref, e_limits = np.zeros(2), np.ones(4)
+        if approach:
+            weight = np.asarray(surface.preferred_weight, dtype=float)
+            J[:, sl["fdot"]] = np.diag(weight)
+            e_pref = weight * (memory.features - surface.preferred)
+            J4[:2, sl["fdot"]] = np.eye(2)
+            J4[2:, sl["fdot"]] = -np.eye(2)
+            e_limits = np.concatenate([
+                np.where(np.isfinite(surface.lower), memory.features - surface.lower, 1.0),
+                np.where(np.isfinite(surface.upper), surface.upper - memory.features, 1.0)])
+        task.set_row("preferred", J, e_pref)
+        task.set_row("feature_limits", J4, e_limits)
+        feature_speed = 2.0 if approach else 0.0
+        task.set_variable_limits("fdot", [-feature_speed] * 2, [feature_speed] * 2)
+        task.set_variable_limits("alphadot", [-feature_speed], [feature_speed])
+
+        # 4. Latent prior.
+        J = rows(k)
+        J[:, sl["chidot"]] = np.eye(k)
+        task.set_row("prior", J, memory.chi)
+        J = rows(2 * k)
+        J[:k, sl["chidot"]] = np.eye(k)
+        J[k:, sl["chidot"]] = -np.eye(k)
+        task.set_row("chi_limits", J, np.concatenate([c.chi_limit + memory.chi,
+                                                      c.chi_limit - memory.chi]))
+
+        # 5. Clearance of the virtual tools ahead, of the arm, and of the tool at the
+        # grasp pose.
+        min_clearance = self._clearance_rows(field, memory, model, task, sl, a)
+        J = rows(len(self._tool_spheres))
+        e_grasp = np.zeros(len(self._tool_spheres))
+        if approach:
+            p_grasp = X_WO.multiply(surface.point(memory.features))
+            centers = p_grasp + self._tool_centers_T @ R_end.matrix().T
+            e_grasp, grad = crowding(field, centers, self._tool_radii + c.grasp_clearance)
+            J[:, sl["fdot"]] = grad @ (R_WO @ surface.point_jacobian(memory.features))
+        task.set_row("grasp_clearance", J / CROWDING_SCALE, e_grasp / CROWDING_SCALE)
+
+        # 6. Joint limits (the arm frozen while the features initialise), path speed.
+        J = rows(2 * self._nq)
+        J[:self._nq, sl["qdot"]] = np.eye(self._nq)
+        J[self._nq:, sl["qdot"]] = -np.eye(self._nq)
+        margin = np.radians(c.joint_limit_margin_deg)
+        task.set_row("joint_limits", J, np.concatenate([
+            memory.q - self._kin.q_lower - margin, self._kin.q_upper - margin - memory.q]))
+        moving = 0.0 if memory.tick < c.init_ticks else 1.0
+        task.set_variable_limits("qdot", -moving * self._kin.v_upper, moving * self._kin.v_upper)
+        J = rows(1)
+        J[0, sl["sdot"]] = 1.0
+        task.set_row("speed", J, [-c.nominal_sdot * moving])
+        J = rows(1)
+        J[0, sl["sdot"]] = -1.0
+        task.set_row("path_end", J, [1.0 - s])
+
+        solution = task.solve()
+        if not solution.success:
+            return _stopped(memory, f"QP failed: {solution.status}", solver_ok=False)
+        v, dt = solution.v, c.period
+        new = dc.replace(
+            memory, q=memory.q + dt * v[sl["qdot"]], qdot=v[sl["qdot"]].copy(),
+            s=_path_variable(s + dt * float(v[sl["sdot"]][0])), chi=memory.chi + dt * v[sl["chidot"]],
+            features=memory.features + dt * v[sl["fdot"]],
+            alpha=memory.alpha + dt * float(v[sl["alphadot"]][0]), tick=memory.tick + 1)
+        phase = memory.phase
+        if s >= 1.0 - END_OF_PATH:
+            position_error = np.linalg.norm(X_WT.translation() - f_s)
+            angle = np.degrees(np.linalg.norm(_log(X_WT.rotation().multiply(R_end.inverse()))))
+            if position_error < c.converged_distance and (
+                    angle < c.converged_angle_deg or not approach):
+                phase = "contact" if approach else "departed"
+        status = ControllerStatus(
+            phase=phase, s=new.s, endpoint_distance=float(np.linalg.norm(e_end)),
+            min_clearance=min_clearance, grasp_surface=surface.name if approach else "",
+            target_type=self.target_type_input.Eval(context) if approach else "",
+            grasp_features=tuple(float(x) for x in new.features) if approach else (),
+            solve_time_s=solution.solve_time_s)
+        return dc.replace(new, phase=phase, status=status)
+
+    def _clearance_rows(self, field: CloudDistance, memory: _Memory, model: MotionModel,
+                        task: CompiledTask, sl, a: np.ndarray) -> float:
+        """Dampers d_i - d_safe >= 0 for the virtual tools and the arm's spheres;
+        returns the smallest clearance."""
+        c = self._config
+        s_ahead, poses = self._virtual_tools(memory, model, a)
+        _, df_ahead, W_ahead = model.evaluate_all(s_ahead, memory.chi)
+        offsets = np.array([sphere.center for sphere in self._tool_spheres])
+        radii = np.array([sphere.radius for sphere in self._tool_spheres])
+        centers = np.concatenate([X.translation() + offsets @ X.rotation().matrix().T
+                                  for X in poses])
+        centers_arm, radii_arm, J_arm = self._kin.sphere_kinematics()
+        n_tools = len(centers)
+        d_all, grad_all, _ = field.query(np.concatenate([centers, centers_arm]),
+                                         np.concatenate([np.tile(radii, len(poses)), radii_arm]))
+        d, grad = d_all[:n_tools], grad_all[:n_tools]
+        d_arm, grad_arm = d_all[n_tools:], grad_all[n_tools:]
+        n = len(radii)
+        J = np.zeros((n_tools, task.nv))
+        for i in range(len(poses)):
+            g = grad[i * n:(i + 1) * n]
+            J[i * n:(i + 1) * n, sl["sdot"]] = (g @ df_ahead[i])[:, None]
+            J[i * n:(i + 1) * n, sl["chidot"]] = g @ W_ahead[i]
+        task.set_row("tool_clearance", J, d - c.tool_clearance)  # +inf: no point near
+        J = np.zeros((len(d_arm), task.nv))
+        J[:, sl["qdot"]] = np.einsum("ni,nij->nj", grad_arm, J_arm)
+        task.set_row("robot_clearance", J, d_arm - c.robot_clearance)
+        return float(min(d.min(initial=np.inf), d_arm.min(initial=np.inf)))
+
+    def _contact_step(self, context: Context, memory: _Memory) -> _Memory:
+        """The last motion: straight along -n onto the grasp point, orientation held,
+        by resolved rates (a few centimetres in a straight line need none of the
+        approach's rows), until the cup's rim touches the item."""
+        c = self._config
+        object_type, X_WO = self._target(context)
+        surface = memory.surface
+        self._kin.set_positions(memory.q)
+        X_WT = self._kin.tool_pose()
+        p_grasp = X_WO.multiply(surface.point(memory.features))
+        n_W = X_WO.rotation().matrix() @ surface.normal(memory.features)
+        R_end = _tool_rotation(-n_W, memory.alpha, memory.R_start)
+        # How far the rim is from the item: on a curved surface it touches before the
+        # cup's centre does.
+        rim_W = X_WT.multiply(self._rim_T)
+        gap = float(signed_distance_to_shape(X_WO.inverse().multiply(rim_W).T,
+                                             object_type.shape).min())
+        offset = X_WT.translation() - p_grasp
+        lateral = offset - float(n_W @ offset) * n_W
+        # Slow down over the last centimetre, so the cup does not shove the item.
+        along = min(c.contact_speed, max(gap, 0.0) / 0.2)
+        v_des = -c.tracking_gain * lateral - along * n_W
+        w_des = -c.tracking_gain * _log(X_WT.rotation().multiply(R_end.inverse()))
+        qdot = np.linalg.lstsq(self._kin.tool_jacobian(), np.concatenate([w_des, v_des]),
+                               rcond=1e-6)[0]
+        qdot = np.clip(qdot, -self._kin.v_upper, self._kin.v_upper)
+        done = gap <= c.contact_tolerance
+        phase = "at_grasp" if done else "contact"
+        status = dc.replace(memory.status, phase=phase, endpoint_distance=gap,
+                            message="cup rim on the item" if done else "")
+        return dc.replace(memory, phase=phase, q=memory.q + c.period * qdot,
+                          qdot=np.zeros(self._nq) if done else qdot, tick=memory.tick + 1,
+                          status=status)
+
+    # ------------------------------------------------------------------ outputs
+
+    def _memory_of(self, context: Context) -> _Memory:
+        return context.get_abstract_state(self._memory).get_value()
+
+    def _calc_desired_state(self, context: Context, output: BasicVector) -> None:
+        memory = self._memory_of(context)
+        output.SetFromVector(np.concatenate([memory.q, memory.qdot]))
+
+    def _calc_grasp_surface(self, context: Context, value: AbstractValue) -> None:
+        value.set_value(self._memory_of(context).surface)
+
+    def _calc_status(self, context: Context, value: AbstractValue) -> None:
+        value.set_value(self._memory_of(context).status)
+
+    def _calc_X_WT_target(self, context: Context, value: AbstractValue) -> None:
+        memory = self._memory_of(context)
+        X = RigidTransform()
+        if memory.surface is not None and memory.phase in ("approach", "contact", "at_grasp"):
+            try:
+                _, X_WO = self._target(context)
+                surface = memory.surface
+                n_W = X_WO.rotation().matrix() @ surface.normal(memory.features)
+                X = RigidTransform(_tool_rotation(-n_W, memory.alpha, memory.R_start),
+                                   X_WO.multiply(surface.point(memory.features)))
+            except _Fault:
+                pass
+        value.set_value(X)
+
+    def _calc_trajectory(self, context: Context, value: AbstractValue) -> None:
+        memory = self._memory_of(context)
+        if memory.phase not in ("approach", "depart"):
+            value.set_value(np.zeros((3, 0)))
+            return
+        value.set_value(self._models[memory.phase].evaluate(np.linspace(0, 1, 50),
+                                                            memory.chi).T)
+
+    def _calc_virtual_tools(self, context: Context, value: AbstractValue) -> None:
+        memory = self._memory_of(context)
+        if memory.phase not in ("approach", "depart"):
+            value.set_value([])
+            return
+        try:
+            R_end, _, _ = self._end_orientation(context, memory)
+        except _Fault:
+            value.set_value([])
+            return
+        a = self._orientation_path(R_end, memory)
+        _, poses = self._virtual_tools(memory, self._models[memory.phase], a)
+        value.set_value([(X, self._tool_spheres) for X in poses])
+
+
+def _path_variable(s: float) -> float:
+    """s kept in [0, 1], snapped to 1 at the end of the path."""
+    return 1.0 if s >= 1.0 - END_OF_PATH else max(0.0, s)
+
+
+def _holding(memory: _Memory, phase: str, message: str) -> _Memory:
+    status = dc.replace(memory.status, phase=phase, message=message)
+    return dc.replace(memory, phase=phase, qdot=np.zeros_like(memory.qdot), status=status,
+                      tick=memory.tick + 1)
+
+
+def _stopped(memory: _Memory, message: str, solver_ok: bool = True) -> _Memory:
+    status = dc.replace(memory.status, phase="stopped", message=message, solver_ok=solver_ok)
+    return dc.replace(memory, phase="stopped", qdot=np.zeros_like(memory.qdot), status=status,
+                      tick=memory.tick + 1)
+
+
+def _log(R: RotationMatrix) -> np.ndarray:
+    """The axis-angle vector of a rotation."""
+    angle_axis = R.ToAngleAxis()
+    return angle_axis.angle() * angle_axis.axis()
+
+
+def _exp(w: np.ndarray) -> RotationMatrix:
+    """The rotation of an axis-angle vector."""
+    angle = float(np.linalg.norm(w))
+    if angle < 1e-12:
+        return RotationMatrix()
+    return RotationMatrix(AngleAxis(angle, w / angle))
+
+
+def _tool_rotation(z: np.ndarray, alpha: float, R_start: RotationMatrix) -> RotationMatrix:
+    """The tool orientation with its z axis along `z`: R_start turned by the smallest
+    rotation that takes its z axis to `z`, then spun by `alpha` about `z`."""
+    z_start = R_start.col(2)
+    axis = np.cross(z_start, z)
+    sin, cos = float(np.linalg.norm(axis)), float(z_start @ z)
+    if sin < 1e-9:
+        align = RotationMatrix() if cos > 0 else RotationMatrix(AngleAxis(np.pi, R_start.col(0)))
+    else:
+        align = RotationMatrix(AngleAxis(np.arctan2(sin, cos), axis / sin))
+    return RotationMatrix(AngleAxis(alpha, z)).multiply(align).multiply(R_start)

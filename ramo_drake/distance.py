@@ -1,0 +1,251 @@
+"""Virtual tools and their distances to the point cloud (paper Sec. IV, DESIGN §4.2 row 5).
+
+The controller places virtual copies of the suction tool at poses ahead along the
+evolving trajectory and keeps each at a safe distance from the sensed point cloud
+through velocity-damper rows. A tool is modelled as a few spheres (`Sphere`,
+`suction_tool_spheres`), because the distance from a sphere to a point set and its
+gradient with respect to the sphere's centre are exact, cheap and smooth almost
+everywhere: d = |c - p*| - r and dd/dc = (c - p*)/|c - p*|, p* the nearest point.
+
+`CloudDistance` builds a k-d tree over the cloud once (the cloud changes at the
+sensor's rate, the queries at the controller's), and answers all spheres of a tick in
+one batch. The helpers below it select which points count as obstacles: the target
+object's own points (`points_near_shape`) and the corridor of the last straight motion
+(`points_in_approach_zone`) are typically excluded before building the tree.
+"""
+
+from __future__ import annotations
+
+import dataclasses as dc
+
+import numpy as np
+import open3d.core as o3c
+
+from ramo_drake.errors import RamoInputError
+from ramo_drake.objects import (
+    BoxShape,
+    CylinderShape,
+    EnvelopeShape,
+    ObjectShape,
+    SphereShape,
+)
+
+# Suction tool geometry in the tool frame T (from models/suction_tool.sdf): z along
+# the cup axis, out of the cup; the lip at z = 0.
+CUP_RADIUS = 0.0175
+CUP_Z = (-0.02, 0.0)
+TUBE_RADIUS = 0.01
+TUBE_Z = (-0.15, -0.02)
+PLATE_RADIUS = 0.04
+PLATE_Z = (-0.17, -0.15)
+
+
+@dc.dataclass(frozen=True)
+class Sphere:
+    """A sphere of a virtual tool: centre (3,) in the tool's frame, radius in m."""
+
+    center: np.ndarray
+    radius: float
+
+    def __post_init__(self) -> None:
+        center = np.array(self.center, dtype=float).reshape(3)
+        center.setflags(write=False)
+        object.__setattr__(self, "center", center)
+        object.__setattr__(self, "radius", float(self.radius))
+
+
+def cover_cylinder(radius: float, z0: float, z1: float, count: int) -> list[Sphere]:
+    """`count` equal spheres on the z axis that together contain the solid cylinder of
+    `radius` between z0 and z1: each holds a slab of length L = (z1 - z0)/count, so its
+    radius is hypot(radius, L/2)."""
+    length = (z1 - z0) / count
+    r = float(np.hypot(radius, length / 2))
+    return [Sphere(np.array([0.0, 0.0, z0 + (i + 0.5) * length]), r) for i in range(count)]
+
+
+def suction_tool_spheres() -> list[Sphere]:
+    """Six spheres in the tool frame T that contain the cup, the tube and the plate.
+
+    The cup (one sphere about its middle) is covered up to and slightly beyond the lip
+    (to z = +1 cm), so the lip region is protected too; the tube takes four spheres, the
+    mounting plate one. Conservative by construction (each sphere contains its slab)."""
+    return (cover_cylinder(CUP_RADIUS, *CUP_Z, 1)
+            + cover_cylinder(TUBE_RADIUS, *TUBE_Z, 4)
+            + cover_cylinder(PLATE_RADIUS, *PLATE_Z, 1))
+
+
+def sphere_arrays(spheres: list[Sphere]) -> tuple[np.ndarray, np.ndarray]:
+    """(centers (n, 3), radii (n,)) of a list of spheres, for batch transforms."""
+    return (np.array([s.center for s in spheres]).reshape(-1, 3),
+            np.array([s.radius for s in spheres], dtype=float))
+
+
+def _as_points(points, what: str) -> np.ndarray:
+    array = np.asarray(points, dtype=float)
+    if array.size == 0:
+        return np.zeros((0, 3))
+    if array.ndim != 2 or array.shape[1] != 3:
+        raise RamoInputError(f"{what}: expected an (N, 3) array of points, got {array.shape}")
+    return array
+
+
+class CloudDistance:
+    """Nearest-point distances from spheres to a fixed point cloud (in world).
+
+    Non-finite points are dropped. The k-d tree is built once in the constructor with
+    open3d's batched `open3d.core.nns.NearestNeighborSearch` (one call answers all the
+    spheres of a tick; about 3x faster than looping over `KDTreeFlann` queries in
+    Python). An empty cloud answers d = +inf, grad = 0.
+    """
+
+    def __init__(self, points_W: np.ndarray) -> None:
+        points = _as_points(points_W, "CloudDistance points_W")
+        points = points[np.all(np.isfinite(points), axis=1)]
+        self._points = np.ascontiguousarray(points)
+        self._points.setflags(write=False)
+        self._nns = None
+        if len(points):
+            self._nns = o3c.nns.NearestNeighborSearch(o3c.Tensor(self._points))
+            if not self._nns.knn_index():
+                raise RuntimeError("open3d could not build the k-d tree of the cloud")
+
+    @property
+    def num_points(self) -> int:
+        return len(self._points)
+
+    @property
+    def points(self) -> np.ndarray:
+        """The (finite) cloud points, (N, 3), read-only."""
+        return self._points
+
+    def nearest_indices(self, centers_W: np.ndarray) -> np.ndarray:
+        """Index (n,) of the nearest cloud point to each of the finite centres (n, 3);
+        the cloud must not be empty."""
+        indices, _ = self._nns.knn_search(
+            o3c.Tensor(np.ascontiguousarray(centers_W, dtype=np.float64)), 1)
+        return indices.numpy()[:, 0]
+
+    def query(self, centers_W, radii) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Signed clearance of each sphere from the cloud.
+
+        Args:
+            centers_W: (n, 3) sphere centres in world.
+            radii: (n,) sphere radii (or a scalar).
+
+        Returns:
+            d: (n,) distance from each sphere's surface to its nearest cloud point,
+                negative when the point is inside the sphere (NaN for a non-finite
+                centre, +inf for an empty cloud).
+            grad: (n, 3) d(d)/d(center), the unit vector from the nearest point to the
+                centre (0 where they coincide, for an empty cloud or a bad centre).
+            nearest: (n, 3) the nearest cloud points (NaN where there is none).
+        """
+        centers = np.asarray(centers_W, dtype=float).reshape(-1, 3)
+        radii = np.broadcast_to(np.asarray(radii, dtype=float), (len(centers),))
+        n = len(centers)
+        if self._nns is None or n == 0:
+            return np.full(n, np.inf), np.zeros((n, 3)), np.full((n, 3), np.nan)
+        if not np.isfinite(centers).all():  # a NaN centre has no nearest point
+            finite = np.isfinite(centers).all(axis=1)
+            d, grad, nearest = np.full(n, np.nan), np.zeros((n, 3)), np.full((n, 3), np.nan)
+            if finite.any():
+                d[finite], grad[finite], nearest[finite] = self.query(
+                    centers[finite], radii[finite])
+            return d, grad, nearest
+        nearest = self._points[self.nearest_indices(centers)]
+        delta = centers - nearest
+        dist = np.sqrt(np.einsum("ij,ij->i", delta, delta))
+        grad = delta / np.maximum(dist, 1e-300)[:, None]  # exactly 0 where dist == 0
+        return dist - radii, grad, nearest
+
+
+def crowding(field: "CloudDistance", centers_W, reach, k: int = 96):
+    """How crowded by cloud points the spheres' surroundings are, and which way is
+    out: phi = sum over the k nearest points p of max(0, reach - |c - p|)^2, and its
+    gradient (n, 3) with respect to the centre c.
+
+    Unlike the distance to the single nearest point, whose gradient is vertical under
+    a flat sheet of clutter, the crowding of a neighbourhood also falls towards the
+    sheet's edge: it tells a grasp point under clutter which way to slide.
+    """
+    centers = np.asarray(centers_W, dtype=float).reshape(-1, 3)
+    reach = np.broadcast_to(np.asarray(reach, dtype=float), (len(centers),))
+    if field.num_points == 0 or len(centers) == 0:
+        return np.zeros(len(centers)), np.zeros((len(centers), 3))
+    k = min(k, field.num_points)
+    indices, _ = field._nns.knn_search(o3c.Tensor(np.ascontiguousarray(centers)), k)
+    neighbours = field.points[indices.numpy()]  # (n, k, 3)
+    delta = centers[:, None, :] - neighbours
+    dist = np.linalg.norm(delta, axis=2)
+    depth = np.maximum(reach[:, None] - dist, 0.0)
+    phi = np.sum(depth**2, axis=1)
+    grad = -2.0 * np.einsum("nk,nkj->nj", depth / np.maximum(dist, 1e-9), delta)
+    return phi, grad
+
+
+def exclude_points(points_W: np.ndarray, keep_mask: np.ndarray) -> np.ndarray:
+    """The points where keep_mask is True (a copy), e.g. ``exclude_points(P,
+    ~points_near_shape(P, X_WO, shape, m))``."""
+    points = _as_points(points_W, "exclude_points points_W")
+    mask = np.asarray(keep_mask, dtype=bool).reshape(-1)
+    if mask.shape != (len(points),):
+        raise RamoInputError(
+            f"exclude_points: keep_mask has {mask.shape[0]} entries for {len(points)} points")
+    return points[mask]
+
+
+def signed_distance_to_shape(points_O: np.ndarray, shape: ObjectShape) -> np.ndarray:
+    """Exact signed distance (N,) from points in the object frame to the primitive
+    (negative inside), vectorised. Box and envelope are boxes; the cylinder's axis is z."""
+    p = _as_points(points_O, "signed_distance_to_shape points_O")
+    if isinstance(shape, SphereShape):
+        return np.linalg.norm(p, axis=1) - shape.diameter / 2
+    if isinstance(shape, CylinderShape):
+        q = np.column_stack([np.hypot(p[:, 0], p[:, 1]) - shape.diameter / 2,
+                             np.abs(p[:, 2]) - shape.height / 2])
+    elif isinstance(shape, BoxShape):
+        q = np.abs(p) - np.asarray(shape.size, dtype=float) / 2
+    elif isinstance(shape, EnvelopeShape):
+        q = np.abs(p) - np.array([shape.length, shape.width, shape.thickness]) / 2
+    else:
+        raise RamoInputError(f"signed_distance_to_shape: unknown shape primitive {shape!r}")
+    outside = np.linalg.norm(np.maximum(q, 0.0), axis=1)
+    inside = np.minimum(q.max(axis=1), 0.0)
+    return outside + inside
+
+
+def _pose(X_WO) -> tuple[np.ndarray, np.ndarray]:
+    if hasattr(X_WO, "rotation") and hasattr(X_WO, "translation"):
+        return np.asarray(X_WO.rotation().matrix()), np.asarray(X_WO.translation())
+    X = np.asarray(X_WO, dtype=float)
+    if X.shape != (4, 4):
+        raise RamoInputError(f"X_WO: expected a RigidTransform or a 4x4 matrix, got {X.shape}")
+    return X[:3, :3], X[:3, 3]
+
+
+def points_near_shape(points_W: np.ndarray, X_WO, shape: ObjectShape,
+                      margin: float) -> np.ndarray:
+    """Mask (N,) of the points within `margin` of the primitive posed at X_WO (signed
+    distance <= margin, so points inside count too): the object's own points, which
+    must not repel the tool that is meant to touch it."""
+    points = _as_points(points_W, "points_near_shape points_W")
+    R_WO, p_WO = _pose(X_WO)
+    points_O = (points - p_WO) @ R_WO  # rows: R_WO^T (p - p_WO)
+    return signed_distance_to_shape(points_O, shape) <= margin
+
+
+def points_in_approach_zone(points_W: np.ndarray, p_W_grasp, n_W, radius: float,
+                            length: float) -> np.ndarray:
+    """Mask (N,) of the points in the solid cylinder of `radius` whose axis starts at the
+    grasp point and runs `length` along the outward normal n_W: the corridor the tool
+    sweeps in its last straight motion along -n."""
+    points = _as_points(points_W, "points_in_approach_zone points_W")
+    n = np.asarray(n_W, dtype=float).reshape(3)
+    norm = np.linalg.norm(n)
+    if not (np.isfinite(norm) and norm > 1e-12):
+        raise RamoInputError(f"points_in_approach_zone: n_W must be a nonzero vector, got {n_W}")
+    n = n / norm
+    rel = points - np.asarray(p_W_grasp, dtype=float).reshape(3)
+    along = rel @ n
+    radial_sq = np.einsum("ij,ij->i", rel, rel) - along**2
+    return (along >= 0.0) & (along <= length) & (radial_sq <= radius**2)

@@ -1,0 +1,128 @@
+"""What the controller needs of the arm each tick: the tool pose and Jacobian, and
+spheres covering the arm's links with their positions and Jacobians.
+
+`RobotKinematics` owns a robot-only plant (arm and tool, with their collision
+geometry) and one Context for it, so the kinematics cache is shared by all queries
+after one `set_positions`. The link spheres are derived once from the plant's own
+collision shapes (cylinders become rows of spheres, spheres stay spheres), so they
+follow whatever robot model the scenario names.
+"""
+
+import dataclasses as dc
+import typing
+
+import numpy as np
+from pydrake.geometry import Box, Capsule, Cylinder, Sphere
+from pydrake.math import RigidTransform
+from pydrake.multibody.plant import AddMultibodyPlantSceneGraph, MultibodyPlant
+from pydrake.multibody.tree import Frame, JacobianWrtVariable
+from pydrake.systems.framework import DiagramBuilder
+
+from ramo_drake.errors import RamoInputError
+from ramo_drake.scenario import LoadedScenario
+from ramo_drake.scene import add_robot
+
+
+@dc.dataclass(frozen=True)
+class LinkSpheres:
+    """Spheres fixed to one body: centres (3, n) in the body frame, radii (n,)."""
+
+    frame: Frame
+    centers_B: np.ndarray
+    radii: np.ndarray
+
+
+class RobotKinematics:
+    """Tool pose, tool Jacobian and link-sphere kinematics of the arm."""
+
+    def __init__(self, loaded: LoadedScenario):
+        builder = DiagramBuilder()
+        plant, scene_graph = AddMultibodyPlantSceneGraph(builder, 0.0)
+        robot, tool, tool_frame = add_robot(plant, loaded)
+        plant.Finalize()
+        self._diagram = builder.Build()  # owns plant and scene graph
+        self.plant: MultibodyPlant = plant
+        self.tool_frame: Frame = tool_frame
+        self.home_q = np.radians(loaded.scenario.robot.home_q_deg)
+        self.q_lower = plant.GetPositionLowerLimits()
+        self.q_upper = plant.GetPositionUpperLimits()
+        self.v_upper = plant.GetVelocityUpperLimits()
+        self._context = plant.CreateDefaultContext()
+        self.links = _link_spheres(plant, scene_graph, [robot, tool])
+        self.num_spheres = sum(len(link.radii) for link in self.links)
+        # The shoulder (second joint's origin) and how far the tool frame can be from
+        # it: the distance with the arm stretched (all joints at 0).
+        stretched = plant.CreateDefaultContext()
+        plant.SetPositions(stretched, np.zeros(plant.num_positions()))
+        joints = [plant.get_joint(j) for j in plant.GetJointIndices(robot)
+                  if plant.get_joint(j).num_positions() == 1]
+        shoulder_frame = joints[1].frame_on_child() if len(joints) > 1 else plant.world_frame()
+        self.shoulder = shoulder_frame.CalcPoseInWorld(stretched).translation()
+        self.reach = float(np.linalg.norm(
+            tool_frame.CalcPoseInWorld(stretched).translation() - self.shoulder))
+
+    def set_positions(self, q: np.ndarray) -> None:
+        self.plant.SetPositions(self._context, q)
+
+    def tool_pose(self) -> RigidTransform:
+        return self.tool_frame.CalcPoseInWorld(self._context)
+
+    def tool_jacobian(self) -> np.ndarray:
+        """(6, nq) spatial velocity Jacobian of T in W: rows [w; v]."""
+        return self.plant.CalcJacobianSpatialVelocity(
+            self._context, JacobianWrtVariable.kQDot, self.tool_frame, np.zeros(3),
+            self.plant.world_frame(), self.plant.world_frame())
+
+    def sphere_kinematics(self) -> typing.Tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Centres (n, 3) in W, radii (n,) and translational Jacobians (n, 3, nq)."""
+        world = self.plant.world_frame()
+        centers, jacobians = [], []
+        for link in self.links:
+            X_WB = link.frame.CalcPoseInWorld(self._context)
+            centers.append((X_WB.multiply(link.centers_B)).T)
+            J = self.plant.CalcJacobianTranslationalVelocity(
+                self._context, JacobianWrtVariable.kQDot, link.frame, link.centers_B, world,
+                world)
+            jacobians.append(J.reshape(-1, 3, J.shape[1]))
+        return (np.concatenate(centers), np.concatenate([l.radii for l in self.links]),
+                np.concatenate(jacobians))
+
+
+def _link_spheres(plant, scene_graph, instances) -> typing.List[LinkSpheres]:
+    inspector = scene_graph.model_inspector()
+    links = []
+    for instance in instances:
+        for index in plant.GetBodyIndices(instance):
+            body = plant.get_body(index)
+            centers, radii = [], []
+            for geometry in plant.GetCollisionGeometriesForBody(body):
+                X_BG = inspector.GetPoseInFrame(geometry)
+                c, r = _spheres_of(inspector.GetShape(geometry))
+                centers.append(X_BG.multiply(c))
+                radii.append(r)
+            if centers:
+                links.append(LinkSpheres(frame=body.body_frame(),
+                                         centers_B=np.concatenate(centers, axis=1),
+                                         radii=np.concatenate(radii)))
+    return links
+
+
+def _spheres_of(shape) -> typing.Tuple[np.ndarray, np.ndarray]:
+    """Spheres (centres (3, n) in the shape frame, radii) that cover a shape."""
+    if isinstance(shape, Sphere):
+        return np.zeros((3, 1)), np.array([shape.radius()])
+    if isinstance(shape, (Cylinder, Capsule)):
+        r, length = shape.radius(), shape.length()
+        # Centres at most r apart along the axis, ends included: a sphere of radius
+        # hypot(r, gap / 2) then covers its slice of a cylinder (r itself for a capsule).
+        n = int(np.ceil(length / r)) + 1
+        z = np.linspace(-length / 2, length / 2, n)
+        gap = length / (n - 1)
+        radius = r if isinstance(shape, Capsule) else float(np.hypot(r, gap / 2))
+        return np.vstack([np.zeros((2, n)), z]), np.full(n, radius)
+    if isinstance(shape, Box):
+        size = np.array([shape.width(), shape.depth(), shape.height()])
+        return np.zeros((3, 1)), np.array([np.linalg.norm(size) / 2])
+    raise RamoInputError(
+        f"robot model: collision shape {type(shape).__name__} is not supported for "
+        f"clearance checks; use spheres, cylinders, capsules or boxes")

@@ -1,0 +1,94 @@
+"""The reactive pipeline as a commander of the station: point cloud -> target pose ->
+reactive controller -> the arm's desired state, with Meshcat drawing.
+
+`reactive_commander(loaded)` is what `simulate` uses when the scenario's task is an
+approach (see `ramo_drake.simulation` for commanders).
+"""
+
+import typing
+
+from pydrake.common.value import AbstractValue
+from pydrake.geometry import Meshcat
+from pydrake.systems.framework import DiagramBuilder, OutputPort
+from pydrake.systems.primitives import ConstantValueSource
+
+from ramo_drake.controller import ReactiveController
+from ramo_drake.errors import RamoInputError
+from ramo_drake.perception import AddPointCloudSource
+from ramo_drake.pose_estimation import ObjectPoseEstimator
+from ramo_drake.scenario import LoadedScenario
+from ramo_drake.station import Station
+
+
+class ReactiveSystems(typing.NamedTuple):
+    """The systems a reactive commander added, for tests and reports."""
+
+    point_cloud_source: object
+    pose_estimator: ObjectPoseEstimator
+    controller: ReactiveController
+
+
+def AddReactivePipeline(builder: DiagramBuilder, station: Station, loaded: LoadedScenario,
+                        meshcat: typing.Optional[Meshcat] = None,
+                        command: typing.Optional[str] = None) -> ReactiveSystems:
+    """Adds perception, pose estimation and the reactive controller for the scenario's
+    task, wired to the station's outputs. `command` (default: the scenario's
+    task.command) feeds the controller's task_command; the caller connects the
+    controller's robot_desired_state."""
+    scenario = loaded.scenario
+    scene = station.scene
+    diagram = station.diagram
+    target = scenario.task.target
+    if target and target not in scene.objects:
+        raise RamoInputError(f"{loaded.source}: task.target: no item named '{target}'; the "
+                             f"items are {sorted(scene.objects)}")
+    source = AddPointCloudSource(builder, station, loaded, scenario.perception)
+
+    cameras = [c for c in scenario.cameras if c.depth and c.label]
+    if scenario.pose_estimation.mode == "ground_truth":
+        cameras = []
+    estimator = builder.AddNamedSystem(
+        "object_pose_estimator", ObjectPoseEstimator(scene, loaded, cameras,
+                                                     scenario.pose_estimation))
+    for camera, depth, label in zip(cameras, estimator.depth_image_inputs,
+                                    estimator.label_image_inputs):
+        builder.Connect(diagram.GetOutputPort(f"{camera.name}_depth_image"), depth)
+        builder.Connect(diagram.GetOutputPort(f"{camera.name}_label_image"), label)
+    builder.Connect(diagram.GetOutputPort("body_poses"), estimator.GetInputPort("body_poses"))
+    _constant(builder, "target_object", target, estimator.GetInputPort("target_object"))
+
+    controller = builder.AddSystem(ReactiveController(loaded, scenario.controller))
+    builder.Connect(diagram.GetOutputPort("robot_state"), controller.robot_state_input)
+    builder.Connect(source.GetOutputPort("point_cloud_W"), controller.point_cloud_input)
+    builder.Connect(estimator.GetOutputPort("X_WO"), controller.X_WO_input)
+    builder.Connect(estimator.GetOutputPort("type_name"), controller.target_type_input)
+    _constant(builder, "task_command", command or scenario.task.command,
+              controller.task_command_input)
+
+    if meshcat is not None:
+        from ramo_drake.cloud_visualization import AddPointCloudVisualizer
+        from ramo_drake.visualization import ControllerVisualizer
+
+        AddPointCloudVisualizer(builder, source, meshcat)
+        drawing = builder.AddSystem(ControllerVisualizer(meshcat, controller))
+        for name in ("trajectory_W", "virtual_tools_W", "grasp_surface", "status"):
+            builder.Connect(controller.GetOutputPort(name), drawing.GetInputPort(name))
+        builder.Connect(estimator.GetOutputPort("X_WO"), drawing.GetInputPort("X_WO"))
+    return ReactiveSystems(point_cloud_source=source, pose_estimator=estimator,
+                           controller=controller)
+
+
+def reactive_commander(loaded: LoadedScenario, command: typing.Optional[str] = None):
+    """A commander (see `ramo_drake.simulation`) running the reactive pipeline."""
+
+    def add(builder: DiagramBuilder, station: Station,
+            meshcat: typing.Optional[Meshcat]) -> OutputPort:
+        systems = AddReactivePipeline(builder, station, loaded, meshcat, command)
+        return systems.controller.desired_state_output
+
+    return add
+
+
+def _constant(builder: DiagramBuilder, name: str, value: str, port) -> None:
+    source = builder.AddNamedSystem(name, ConstantValueSource(AbstractValue.Make(value)))
+    builder.Connect(source.get_output_port(), port)

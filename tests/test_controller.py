@@ -1,0 +1,277 @@
+"""Systems-level tests of reactive approach motions in the simulated cell.
+
+Each test runs the whole pipeline (station, point-cloud source, pose, controller) on a
+scenario derived from `diagrams/approach.yaml`, samples the controller's status and
+the plant's contacts at every control tick, and checks what the paper promises.
+"""
+
+import dataclasses as dc
+import typing
+
+import numpy as np
+import pytest
+from pydrake.common.schema import Transform
+from pydrake.math import RigidTransform, RollPitchYaw
+
+from ramo_drake.controller import ControllerStatus
+from ramo_drake.perception import save_cloud_file
+from ramo_drake.reactive import reactive_commander
+from ramo_drake.scenario import DEFAULT_SCENARIO, ObjectInstance, load_scenario
+from ramo_drake.simulation import SimulationRun, build_simulation, settle
+
+APPROACH = DEFAULT_SCENARIO.parent / "approach.yaml"
+# The obstacle test puts a ball of points on the predicted path this far along s.
+OBSTACLE_AT_S = 0.65
+# The can of diagrams/approach.yaml: lying along x on the bin floor.
+CAN_POSE = RigidTransform(RollPitchYaw(0, np.pi / 2, 0), [0.02, -0.52, 0.053])
+# Items placed by hand come to rest before the approach (a can lying on the floor
+# rolls onto a facet of its contact mesh first).
+SETTLE_TIME = 3.0
+
+
+@dc.dataclass
+class Trace:
+    """What happened at every control tick of a run."""
+
+    run: SimulationRun
+    statuses: typing.List[ControllerStatus]
+    tool_positions: typing.List[np.ndarray]
+    contacts: typing.List[typing.Tuple[str, str]]  # robot body, other body
+
+    @property
+    def final(self) -> ControllerStatus:
+        return self.statuses[-1]
+
+    def min_clearance(self) -> float:
+        return min(s.min_clearance for s in self.statuses)
+
+
+def _scenario(objects=None, **changes):
+    """diagrams/approach.yaml with `objects` (default: its own) come to rest, and
+    fields of its sections changed."""
+    loaded = load_scenario(APPROACH)
+    scenario = loaded.scenario
+    if objects is not None:
+        scenario = dc.replace(scenario, objects=list(objects))
+    for section, fields in changes.items():
+        scenario = dc.replace(scenario, **{section: dc.replace(getattr(scenario, section),
+                                                               **fields)})
+    return settle(dc.replace(loaded, scenario=scenario), duration=SETTLE_TIME)
+
+
+def _item(name, type_name, X_WO):
+    return ObjectInstance(name=name, type=type_name, X_WO=Transform(X_WO))
+
+
+def _approach(loaded, duration=6.0, during=None) -> Trace:
+    """Runs the approach tick by tick; `during(run, t)` may change the world."""
+    run = build_simulation(loaded, commander=reactive_commander(loaded))
+    run.simulator.set_target_realtime_rate(0.0)
+    run.simulator.Initialize()
+    controller = run.diagram.GetSubsystemByName("reactive_controller")
+    context = controller.GetMyContextFromRoot(run.simulator.get_context())
+    scene = run.station.scene
+    plant = scene.plant
+    robot_bodies = {int(i) for instance in (scene.robot, scene.tool)
+                    for i in plant.GetBodyIndices(instance)}
+    target = scene.objects[loaded.scenario.task.target].index()
+    trace = Trace(run, [], [], [])
+    period = loaded.scenario.controller.period
+    for tick in range(1, int(round(duration / period)) + 1):
+        t = tick * period
+        if during is not None:
+            during(run, t)
+        run.simulator.AdvanceTo(t)
+        trace.statuses.append(controller.status_output.Eval(context))
+        trace.tool_positions.append(run.tool_pose().translation())
+        results = plant.get_contact_results_output_port().Eval(run.plant_context)
+        for i in range(results.num_point_pair_contacts()):
+            info = results.point_pair_contact_info(i)
+            _note_contact(trace, plant, robot_bodies, target, info.bodyA_index(),
+                          info.bodyB_index())
+        for i in range(results.num_hydroelastic_contacts()):
+            info = results.hydroelastic_contact_info(i)
+            surface = info.contact_surface()
+            inspector = scene.scene_graph.model_inspector()
+            bodies = [plant.GetBodyFromFrameId(inspector.GetFrameId(g)).index()
+                      for g in (surface.id_M(), surface.id_N())]
+            _note_contact(trace, plant, robot_bodies, target, *bodies)
+        if trace.final.phase in ("at_grasp", "stopped"):
+            break
+    return trace
+
+
+def _note_contact(trace, plant, robot_bodies, target, a, b) -> None:
+    for robot, other in ((a, b), (b, a)):
+        if int(robot) in robot_bodies and int(other) not in robot_bodies and other != target:
+            trace.contacts.append((plant.get_body(robot).name(), plant.get_body(other).name()))
+
+
+def _lip_on_cylinder(trace: Trace, X_WO: RigidTransform, diameter: float = 0.066,
+                     cup_diameter: float = 0.035):
+    """How far the cup's rim is from the cylinder (its nearest rim point), the angle
+    (deg) of the cup axis from the cylinder's normal under the cup, and the cup's
+    position along the cylinder's axis (h)."""
+    X_WT = trace.run.tool_pose()
+    angles = np.linspace(0, 2 * np.pi, 48, endpoint=False)
+    rim_T = cup_diameter / 2 * np.vstack([np.cos(angles), np.sin(angles), 0 * angles])
+    rim_O = X_WO.inverse().multiply(X_WT.multiply(rim_T))
+    rim_distance = np.min(np.hypot(rim_O[0], rim_O[1]) - diameter / 2)
+    p_O = X_WO.inverse().multiply(X_WT.translation())
+    normal_W = X_WO.rotation().matrix() @ np.array([p_O[0], p_O[1], 0.0]) / np.hypot(
+        p_O[0], p_O[1])
+    cosine = np.clip(-X_WT.rotation().col(2) @ normal_W, -1, 1)
+    return abs(rim_distance), np.degrees(np.arccos(cosine)), p_O[2]
+
+
+def test_empty_bin_approach_ends_on_the_cylinder_along_its_normal():
+    loaded = _scenario()
+    trace = _approach(loaded)
+    assert trace.final.phase == "at_grasp", trace.final
+    distance, angle, h = _lip_on_cylinder(trace, trace.run.object_poses()["target_can"])
+    assert distance < 2e-3 and angle < 2.0, (distance, angle)
+    cup = loaded.scenario.controller.cup_diameter
+    assert -0.06 + cup / 2 - 1e-3 <= h <= 0.06 - cup / 2 + 1e-3
+    # The tool moves within the first two ticks, while the endpoint still converges.
+    moved = np.linalg.norm(trace.tool_positions[1] - trace.tool_positions[0])
+    assert moved > 1e-5
+    assert trace.statuses[1].grasp_features != trace.final.grasp_features
+    assert trace.contacts == []
+
+
+def test_clutter_over_one_half_moves_the_grasp_point_away_collision_free():
+    # An envelope lies across the can's +x end (x > 0.03), its ends on parcels on
+    # both sides: the can's mid-height (x = 0.02) is under its edge.
+    clutter = [
+        _item("parcel_a", "parcel", RigidTransform([0.085, -0.44, 0.045])),
+        _item("parcel_b", "parcel", RigidTransform([0.085, -0.60, 0.045])),
+        _item("cover", "envelope", RigidTransform(RollPitchYaw(0, 0, np.pi / 2),
+                                                  [0.085, -0.52, 0.097])),
+    ]
+    loaded = _scenario([_item("target_can", "can", CAN_POSE)] + clutter)
+    free = _approach(_scenario())
+    trace = _approach(loaded, duration=7.0)
+    assert free.final.phase == trace.final.phase == "at_grasp", (free.final, trace.final)
+    # Without clutter the grasp point stays near mid-height; with it, it slides away
+    # from the cover (towards -x) by more than a centimetre.
+    assert abs(free.final.grasp_features[1]) < 0.01
+    x_free = free.run.tool_pose().translation()[0]
+    x_grasp = trace.run.tool_pose().translation()[0]
+    assert x_grasp < x_free - 0.01, (x_free, x_grasp)
+    config = loaded.scenario.controller
+    assert trace.min_clearance() > min(config.tool_clearance, config.robot_clearance) - 1e-3
+    assert trace.contacts == []
+
+
+def test_obstacle_appearing_on_the_path_is_avoided(tmp_path):
+    loaded = _scenario()
+    # The predicted path of the plain approach, half-way through it.
+    probe = _approach(loaded, duration=1.2)
+    controller = probe.run.diagram.GetSubsystemByName("reactive_controller")
+    path = controller.trajectory_output.Eval(
+        controller.GetMyContextFromRoot(probe.run.simulator.get_context()))
+    ahead = path[:, int(OBSTACLE_AT_S * path.shape[1])]
+    # Cloud files: the bin as sensed (geometry source's cloud now), then the same with
+    # a ball of points (5 cm across) on the path from t = 1.2 s.
+    source = probe.run.diagram.GetSubsystemByName("point_cloud_source")
+    bin_cloud = source.GetOutputPort("point_cloud_W").Eval(
+        source.GetMyContextFromRoot(probe.run.simulator.get_context())).xyzs()
+    rng = np.random.default_rng(0)
+    ball = rng.normal(size=(3, 400))
+    ball = ahead[:, None] + 0.025 * ball / np.linalg.norm(ball, axis=0)
+    save_cloud_file(tmp_path / "bin.npy", bin_cloud)
+    save_cloud_file(tmp_path / "obstacle.npy", np.hstack([bin_cloud, ball]))
+    perception = dc.replace(loaded.scenario.perception, source="file", file="",
+                            file_sequence=[])
+    scenario = dc.replace(loaded.scenario, perception=perception)
+    from ramo_drake.perception import TimedCloudFile
+
+    scenario.perception.file_sequence = [TimedCloudFile(0.0, str(tmp_path / "bin.npy")),
+                                         TimedCloudFile(1.2, str(tmp_path / "obstacle.npy"))]
+    trace = _approach(dc.replace(loaded, scenario=scenario), duration=12.0)
+    assert trace.final.phase == "at_grasp", trace.final
+    distances = [np.linalg.norm(p - ahead) for p in trace.tool_positions[120:]]
+    tool_reach = 0.025 + 0.02  # ball radius + cup sphere
+    assert min(distances) > tool_reach, min(distances)
+
+
+def test_target_moved_during_the_approach_is_still_reached():
+    loaded = _scenario()
+    rest = {o.name: o.X_WO.GetDeterministicValue() for o in loaded.scenario.objects}
+    moved = RigidTransform([0.0, -0.03, 0.0]) @ rest["target_can"]
+
+    def push(run, t):  # as if a neighbour's fall shoved it, at t = 1 s
+        if abs(t - 1.0) < 1e-9:
+            plant = run.station.scene.plant
+            plant.SetFreeBodyPose(run.plant_context, run.station.scene.objects["target_can"],
+                                  moved)
+
+    trace = _approach(loaded, duration=7.0, during=push)
+    assert trace.final.phase == "at_grasp", trace.final
+    X_WO = trace.run.object_poses()["target_can"]
+    distance, angle, _ = _lip_on_cylinder(trace, X_WO)
+    assert distance < 2e-3 and angle < 2.0
+
+
+def test_walls_not_sensed_the_approach_never_touches_a_wall():
+    near_wall = RigidTransform(RollPitchYaw(0, np.pi / 2, 0), [0.0, -0.62, 0.053])
+    loaded = _scenario([_item("target_can", "can", near_wall)],
+                       perception={"walls_sensed": False})
+    trace = _approach(loaded)
+    assert trace.final.phase == "at_grasp", trace.final
+    assert trace.contacts == []
+
+
+@pytest.mark.parametrize("case, expected", [
+    ("out_of_reach", "target out of reach"),
+    ("unknown_type", "unknown object type 'teapot'"),
+    ("empty_cloud", "the point cloud is empty"),
+    ("nan_points", "non-finite points"),
+])
+def test_bad_situations_stop_the_arm_with_a_clear_status(tmp_path, case, expected):
+    from pydrake.common.value import AbstractValue
+    from pydrake.perception import PointCloud
+    from pydrake.systems.analysis import Simulator
+    from pydrake.systems.framework import DiagramBuilder
+    from pydrake.systems.primitives import ConstantValueSource
+
+    from ramo_drake.controller import ReactiveController
+    from ramo_drake.station import build_station
+
+    loaded = _scenario()
+    builder = DiagramBuilder()
+    station = build_station(loaded)
+    builder.AddSystem(station.diagram)
+    controller = builder.AddSystem(ReactiveController(loaded))
+    builder.Connect(station.diagram.GetOutputPort("robot_state"), controller.robot_state_input)
+    builder.Connect(controller.desired_state_output,
+                    station.diagram.GetInputPort("robot_desired_state"))
+    cloud = PointCloud(100)
+    cloud.mutable_xyzs()[:] = np.array([[0.0], [-0.52], [0.02]]) + 0.1 * np.random.default_rng(
+        0).uniform(-1, 1, (3, 100))
+    X_WO, type_name = CAN_POSE, "can"
+    if case == "out_of_reach":
+        X_WO = RigidTransform([1.6, 0.0, 0.1])
+    if case == "unknown_type":
+        type_name = "teapot"
+    if case == "empty_cloud":
+        cloud = PointCloud(0)
+    if case == "nan_points":
+        cloud.mutable_xyzs()[:, :5] = np.nan
+    for port, value in [(controller.point_cloud_input, cloud), (controller.X_WO_input, X_WO),
+                        (controller.target_type_input, type_name),
+                        (controller.task_command_input, "approach")]:
+        source = builder.AddSystem(ConstantValueSource(AbstractValue.Make(value)))
+        builder.Connect(source.get_output_port(), port)
+    simulator = Simulator(builder.Build())
+    simulator.Initialize()
+    context = simulator.get_context()
+    plant = station.scene.plant
+    q0 = plant.GetPositions(plant.GetMyContextFromRoot(context), station.scene.robot)
+    simulator.AdvanceTo(0.5)
+    status = controller.status_output.Eval(controller.GetMyContextFromRoot(context))
+    assert status.phase == "stopped" and expected in status.message, status
+    desired = controller.desired_state_output.Eval(controller.GetMyContextFromRoot(context))
+    assert np.all(np.isfinite(desired)) and np.allclose(desired[7:], 0.0)
+    q = plant.GetPositions(plant.GetMyContextFromRoot(context), station.scene.robot)
+    assert np.linalg.norm(q - q0) < 1e-3

@@ -1,0 +1,201 @@
+"""Virtual tool spheres, cloud distances and gradients, and the point masks."""
+
+import math
+import time
+
+import numpy as np
+import pytest
+from pydrake.math import RigidTransform, RollPitchYaw
+
+from ramo_drake.distance import (
+    CUP_RADIUS,
+    CloudDistance,
+    Sphere,
+    exclude_points,
+    points_in_approach_zone,
+    points_near_shape,
+    signed_distance_to_shape,
+    sphere_arrays,
+    suction_tool_spheres,
+)
+from ramo_drake.errors import RamoInputError
+from ramo_drake.objects import BoxShape, CylinderShape, EnvelopeShape, SphereShape
+
+
+def _brute(points, centers, radii):
+    delta = centers[:, None, :] - points[None, :, :]
+    dist = np.linalg.norm(delta, axis=2)
+    j = dist.argmin(axis=1)
+    d = dist[np.arange(len(centers)), j]
+    return d - radii, delta[np.arange(len(centers)), j] / d[:, None], points[j]
+
+
+def test_tool_spheres_cover_the_tool_geometry():
+    spheres = suction_tool_spheres()
+    assert 5 <= len(spheres) <= 8
+    centers, radii = sphere_arrays(spheres)
+    rng = np.random.default_rng(0)
+    # Random points in each solid cylinder of the SDF (tool frame T), and on the lip.
+    for radius, z0, z1 in ((0.0175, -0.02, 0.0), (0.01, -0.15, -0.02),
+                           (0.04, -0.17, -0.15)):
+        n = 2000
+        r = radius * np.sqrt(rng.uniform(size=n))
+        a = rng.uniform(0, 2 * np.pi, n)
+        p = np.column_stack([r * np.cos(a), r * np.sin(a), rng.uniform(z0, z1, n)])
+        inside = np.linalg.norm(p[:, None] - centers[None], axis=2) <= radii + 1e-12
+        assert inside.any(axis=1).all(), (radius, z0, z1)
+    lip = np.column_stack([CUP_RADIUS * np.cos(np.linspace(0, 6.3, 50)),
+                           CUP_RADIUS * np.sin(np.linspace(0, 6.3, 50)), np.zeros(50)])
+    assert (np.linalg.norm(lip[:, None] - centers[None], axis=2) <= radii + 1e-12).any(1).all()
+    # Spheres are immutable.
+    with pytest.raises(Exception):
+        spheres[0].center[0] = 1.0
+
+
+def test_query_matches_brute_force_and_finite_differences():
+    rng = np.random.default_rng(1)
+    points = rng.uniform(-0.2, 0.2, (3000, 3))
+    cloud = CloudDistance(points)
+    assert cloud.num_points == 3000
+    centers = rng.uniform(-0.25, 0.25, (20, 3))
+    radii = rng.uniform(0.005, 0.03, 20)
+    d, grad, nearest = cloud.query(centers, radii)
+    d_ref, grad_ref, nearest_ref = _brute(points, centers, radii)
+    np.testing.assert_allclose(d, d_ref, atol=1e-12)
+    np.testing.assert_allclose(grad, grad_ref, atol=1e-9)
+    np.testing.assert_allclose(nearest, nearest_ref, atol=0)
+    np.testing.assert_allclose(np.linalg.norm(grad, axis=1), 1.0, atol=1e-12)
+    # Gradient = finite differences of d w.r.t. the centre (nearest point unchanged
+    # for a small step).
+    step = 1e-7
+    for i in range(len(centers)):
+        fd = np.array([(cloud.query(centers[i] + step * e, radii[i])[0][0]
+                        - cloud.query(centers[i] - step * e, radii[i])[0][0]) / (2 * step)
+                       for e in np.eye(3)])
+        np.testing.assert_allclose(grad[i], fd, atol=1e-5)
+
+
+def test_inside_is_negative_and_coincident_has_zero_gradient():
+    cloud = CloudDistance(np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]]))
+    d, grad, _ = cloud.query([[0.01, 0.0, 0.0], [0.0, 0.0, 0.0]], [0.02, 0.02])
+    np.testing.assert_allclose(d, [-0.01, -0.02], atol=1e-15)
+    np.testing.assert_allclose(grad, [[1.0, 0.0, 0.0], [0.0, 0.0, 0.0]], atol=1e-15)
+    # Scalar radius, NaN centre gives NaN d (the task layer then stops), no exception.
+    d, grad, _ = cloud.query([[0.0, 0.0, 0.5], [np.nan, 0.0, 0.0]], 0.1)
+    assert d[0] == pytest.approx(0.4, abs=1e-15) and math.isnan(d[1])
+    np.testing.assert_array_equal(grad[1], [0.0, 0.0, 0.0])
+
+
+def test_empty_cloud_is_infinitely_far():
+    for empty in (np.zeros((0, 3)), [], np.array([[np.nan, 0.0, 0.0]])):
+        cloud = CloudDistance(empty)
+        assert cloud.num_points == 0
+        d, grad, nearest = cloud.query(np.zeros((4, 3)), np.full(4, 0.02))
+        assert np.all(d == np.inf)
+        np.testing.assert_array_equal(grad, np.zeros((4, 3)))
+        assert nearest.shape == (4, 3)
+    with pytest.raises(RamoInputError, match=r"\(N, 3\)"):
+        CloudDistance(np.zeros((5, 2)))
+
+
+@pytest.mark.parametrize("shape,points,expected", [
+    (SphereShape(diameter=0.1), [[0, 0, 0], [0.05, 0, 0], [0, 0.2, 0]], [-0.05, 0, 0.15]),
+    (CylinderShape(diameter=0.066, height=0.12),
+     [[0, 0, 0], [0.033, 0, 0], [0, 0, 0.06], [0.043, 0, 0], [0, 0, 0.1],
+      [0.036, 0.0, 0.064], [0.0, 0.02, 0.05]],
+     [-0.033, 0, 0, 0.01, 0.04, 0.005, -0.01]),
+    (BoxShape(size=[0.1, 0.08, 0.05]),
+     [[0, 0, 0], [0.05, 0, 0], [0.06, 0, 0], [0.08, 0.08, 0.025], [0.04, 0.0, 0.0]],
+     [-0.025, 0, 0.01, 0.05, -0.01]),
+    (EnvelopeShape(length=0.22, width=0.11, thickness=0.01),
+     [[0, 0, 0], [0, 0, 0.005], [0, 0, 0.015], [0.12, 0, 0]],
+     [-0.005, 0, 0.01, 0.01]),
+])
+def test_signed_distance_is_exact_on_simple_points(shape, points, expected):
+    np.testing.assert_allclose(signed_distance_to_shape(np.array(points, float), shape),
+                               expected, atol=1e-12)
+
+
+def test_signed_distance_matches_dense_surface_sampling():
+    """Outside points: the distance equals the distance to a dense surface sample."""
+    rng = np.random.default_rng(2)
+    shape = CylinderShape(diameter=0.066, height=0.12)
+    theta = rng.uniform(0, 2 * np.pi, 40000)
+    side = np.column_stack([0.033 * np.cos(theta), 0.033 * np.sin(theta),
+                            rng.uniform(-0.06, 0.06, 40000)])
+    r = 0.033 * np.sqrt(rng.uniform(size=40000))
+    caps = np.column_stack([r * np.cos(theta), r * np.sin(theta),
+                            np.where(rng.uniform(size=40000) < 0.5, 0.06, -0.06)])
+    surface = np.vstack([side, caps])
+    queries = rng.uniform(-0.12, 0.12, (50, 3))
+    queries = queries[signed_distance_to_shape(queries, shape) > 0]
+    sampled = np.linalg.norm(queries[:, None] - surface[None], axis=2).min(axis=1)
+    np.testing.assert_allclose(signed_distance_to_shape(queries, shape), sampled, atol=2e-3)
+    assert np.all(signed_distance_to_shape(queries, shape) <= sampled + 1e-12)
+
+
+def test_points_near_shape_masks_the_object_not_the_rest():
+    shape = CylinderShape(diameter=0.066, height=0.12)
+    X_WO = RigidTransform(RollPitchYaw(0.3, math.pi / 2, 0.1), [0.5, 0.1, 0.05])
+    theta = np.linspace(0, 2 * np.pi, 30)
+    on_O = np.column_stack([0.033 * np.cos(theta), 0.033 * np.sin(theta),
+                            np.linspace(-0.06, 0.06, 30)])
+    on_W = on_O @ X_WO.rotation().matrix().T + X_WO.translation()
+    inside_W = X_WO.multiply(np.array([[0.0, 0.0, 0.0]]).T).T
+    far_O = on_O * np.array([1.5, 1.5, 1.0])  # 1.65 cm out radially
+    far_W = far_O @ X_WO.rotation().matrix().T + X_WO.translation()
+    points = np.vstack([on_W, inside_W, far_W])
+    mask = points_near_shape(points, X_WO, shape, margin=0.005)
+    assert mask[:31].all() and not mask[31:].any()
+    # 4x4 matrices work too; a larger margin takes the far ring in.
+    assert points_near_shape(points, X_WO.GetAsMatrix4(), shape, 0.02).all()
+    kept = exclude_points(points, ~mask)
+    np.testing.assert_array_equal(kept, far_W)
+    with pytest.raises(RamoInputError, match="keep_mask"):
+        exclude_points(points, mask[:-1])
+
+
+def test_points_in_approach_zone_is_the_corridor_along_the_normal():
+    grasp = np.array([0.1, 0.2, 0.3])
+    n = np.array([0.0, 0.0, 2.0])  # not unit: normalised
+    points = grasp + np.array([
+        [0.0, 0.0, 0.05],  # on the axis, inside
+        [0.019, 0.0, 0.1],  # inside radius 0.02
+        [0.021, 0.0, 0.1],  # just outside radially
+        [0.0, 0.0, 0.21],  # beyond length 0.2
+        [0.0, 0.0, -0.01],  # behind the grasp point (the object)
+        [0.0, 0.0, 0.0],  # the grasp point itself
+    ])
+    mask = points_in_approach_zone(points, grasp, n, radius=0.02, length=0.2)
+    assert mask.tolist() == [True, True, False, False, False, True]
+    with pytest.raises(RamoInputError, match="n_W"):
+        points_in_approach_zone(points, grasp, [0, 0, 0], 0.02, 0.2)
+
+
+def test_query_timing_20_spheres_50k_points():
+    rng = np.random.default_rng(3)
+    points = rng.uniform([-0.3, -0.2, 0.0], [0.3, 0.2, 0.3], (50000, 3))
+    start = time.perf_counter()
+    cloud = CloudDistance(points)
+    build = time.perf_counter() - start
+    centers = rng.uniform([-0.3, -0.2, 0.0], [0.3, 0.2, 0.5], (20, 3))
+    radii = np.full(20, 0.02)
+    for _ in range(20):
+        cloud.query(centers, radii)
+    times = []
+    for _ in range(300):
+        start = time.perf_counter()
+        cloud.query(centers, radii)
+        times.append(time.perf_counter() - start)
+    print(f"\nCloudDistance 50,000 points: build {1e3 * build:.1f} ms, 20 sphere queries "
+          f"median {1e6 * np.median(times):.0f} us, p95 {1e6 * np.percentile(times, 95):.0f} us")
+    # Correct on this cloud too.
+    d, _, _ = cloud.query(centers[:3], radii[:3])
+    np.testing.assert_allclose(d, _brute(points, centers[:3], radii[:3])[0], atol=1e-12)
+
+
+def test_sphere_dataclass_copies_and_freezes():
+    c = np.array([1.0, 2.0, 3.0])
+    s = Sphere(c, 0.1)
+    c[0] = 9.0
+    assert s.center[0] == 1.0 and s.radius == 0.1
