@@ -33,7 +33,8 @@ from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.perception import PointCloud
 from pydrake.systems.framework import BasicVector, Context, LeafSystem, State
 
-from ramo_drake.distance import (CloudDistance, Sphere, crowding, points_near_shape,
+from ramo_drake.distance import (HELD_ITEM_SPHERES, CloudDistance, Sphere, crowding,
+                                 item_spheres, points_near_shape,
                                  signed_distance_to_shape, suction_tool_spheres)
 from ramo_drake.kinematics import RobotKinematics
 from ramo_drake.motion_model import MotionModel
@@ -86,6 +87,9 @@ class _Memory:
     surface: typing.Optional[GraspSurface] = None
     R_start: RotationMatrix = dc.field(default_factory=RotationMatrix)
     p_pick: np.ndarray = dc.field(default_factory=lambda: np.zeros(3))
+    # Spheres of the held item in the tool frame (centres (m, 3), radii) while departing.
+    held_centers_T: np.ndarray = dc.field(default_factory=lambda: np.zeros((0, 3)))
+    held_radii: np.ndarray = dc.field(default_factory=lambda: np.zeros(0))
     tick: int = 0
     status: ControllerStatus = ControllerStatus()
     # The distance field of the cloud without the target, and what it was built from.
@@ -210,7 +214,7 @@ class ReactiveController(LeafSystem):
         # Virtual tools are predictions: a soft damper, which also pushes the predicted
         # path out of clutter that appears on it. The arm's own clearance is hard.
         spec.add_soft_inequality("tool_clearance",
-                                 len(c.lookahead) * len(self._tool_spheres),
+                                 len(c.lookahead) * (len(self._tool_spheres) + HELD_ITEM_SPHERES),
                                  c.virtual_tool_weight, c.damper_gain)
         spec.add_hard_inequality("robot_clearance", self._kin.num_spheres, c.damper_gain)
         # The tool at the grasp pose itself (lip on the surface) must be clear of the
@@ -263,9 +267,17 @@ class ReactiveController(LeafSystem):
         model = self._models[command]
         if command == "depart":
             p = X_WT.translation()
+            held_centers, held_radii = np.zeros((0, 3)), np.zeros(0)
+            if self.target_type_input.Eval(context):  # the item on the cup departs too
+                object_type, X_WO = self._target(context)
+                X_TO = X_WT.inverse() @ X_WO
+                spheres = item_spheres(object_type.shape)
+                held_centers = X_TO.multiply(np.array([sp.center for sp in spheres]).T).T
+                held_radii = np.array([sp.radius for sp in spheres])
             return dc.replace(memory, phase="depart", s=0.0, tick=0, R_start=X_WT.rotation(),
                               chi=model.condition_on_endpoint(p, s=0.0), p_pick=p.copy(),
-                              surface=None, status=ControllerStatus(phase="depart"))
+                              surface=None, held_centers_T=held_centers, held_radii=held_radii,
+                              status=ControllerStatus(phase="depart"))
         object_type, X_WO = self._target(context)
         # The learned approaches enter the bin vertically: the grasp starts on the
         # surface facing up, at its top (a ball's cone of grasp directions points up).
@@ -494,8 +506,12 @@ class ReactiveController(LeafSystem):
         c = self._config
         s_ahead, poses = self._virtual_tools(memory, model, a)
         _, df_ahead, W_ahead = model.evaluate_all(s_ahead, memory.chi)
-        offsets = np.array([sphere.center for sphere in self._tool_spheres])
-        radii = np.array([sphere.radius for sphere in self._tool_spheres])
+        # The tool's spheres, the held item's, and far-away unused rows up to the
+        # compiled size.
+        unused = HELD_ITEM_SPHERES - len(memory.held_radii)
+        offsets = np.concatenate([self._tool_centers_T, memory.held_centers_T,
+                                  np.zeros((unused, 3))])
+        radii = np.concatenate([self._tool_radii, memory.held_radii, np.full(unused, -np.inf)])
         centers = np.concatenate([X.translation() + offsets @ X.rotation().matrix().T
                                   for X in poses])
         centers_arm, radii_arm, J_arm = self._kin.sphere_kinematics()

@@ -23,6 +23,7 @@ import open3d.core as o3c
 
 from ramo_drake.errors import RamoInputError
 from ramo_drake.objects import (
+    extents,
     BoxShape,
     CylinderShape,
     EnvelopeShape,
@@ -72,6 +73,25 @@ def suction_tool_spheres() -> list[Sphere]:
     return (cover_cylinder(CUP_RADIUS, *CUP_Z, 1)
             + cover_cylinder(TUBE_RADIUS, *TUBE_Z, 4)
             + cover_cylinder(PLATE_RADIUS, *PLATE_Z, 1))
+
+
+HELD_ITEM_SPHERES = 4
+
+
+def item_spheres(shape: ObjectShape, count: int = HELD_ITEM_SPHERES) -> list[Sphere]:
+    """`count` spheres, in the object frame, that together cover the primitive: along
+    its longest edge, each wide enough for its slice of the bounding box."""
+    size = extents(shape)
+    long = int(np.argmax(size))
+    cross = float(np.linalg.norm(np.delete(size, long))) / 2
+    gap = size[long] / count
+    radius = float(np.hypot(cross, gap / 2))
+    spheres = []
+    for i in range(count):
+        center = np.zeros(3)
+        center[long] = -size[long] / 2 + gap * (i + 0.5)
+        spheres.append(Sphere(center, radius))
+    return spheres
 
 
 def sphere_arrays(spheres: list[Sphere]) -> tuple[np.ndarray, np.ndarray]:

@@ -30,11 +30,13 @@ class ReactiveSystems(typing.NamedTuple):
 
 def AddReactivePipeline(builder: DiagramBuilder, station: Station, loaded: LoadedScenario,
                         meshcat: typing.Optional[Meshcat] = None,
-                        command: typing.Optional[str] = None) -> ReactiveSystems:
+                        command: typing.Optional[str] = None,
+                        command_port: bool = True) -> ReactiveSystems:
     """Adds perception, pose estimation and the reactive controller for the scenario's
-    task, wired to the station's outputs. `command` (default: the scenario's
-    task.command) feeds the controller's task_command; the caller connects the
-    controller's robot_desired_state."""
+    task, wired to the station's outputs. A constant `command` (default: the
+    scenario's task.command) feeds the controller's task_command, unless
+    `command_port` is false: then the caller connects it (e.g. a sequencer). The
+    caller connects the controller's robot_desired_state."""
     scenario = loaded.scenario
     scene = station.scene
     diagram = station.diagram
@@ -62,8 +64,9 @@ def AddReactivePipeline(builder: DiagramBuilder, station: Station, loaded: Loade
     builder.Connect(source.GetOutputPort("point_cloud_W"), controller.point_cloud_input)
     builder.Connect(estimator.GetOutputPort("X_WO"), controller.X_WO_input)
     builder.Connect(estimator.GetOutputPort("type_name"), controller.target_type_input)
-    _constant(builder, "task_command", command or scenario.task.command,
-              controller.task_command_input)
+    if command_port:
+        _constant(builder, "task_command", command or scenario.task.command,
+                  controller.task_command_input)
 
     if meshcat is not None:
         from ramo_drake.cloud_visualization import AddPointCloudVisualizer

@@ -64,3 +64,17 @@ def test_seed_without_clutter_is_refused(tmp_path, capsys):
 def test_non_positive_duration_is_refused(capsys, duration):
     assert main(["simulate", "--no-live", "--duration", duration]) == 2
     assert "--duration: expected a positive number" in capsys.readouterr().err
+
+
+def test_approach_scenario_replay_shows_trajectory_virtual_tools_surface_and_cloud(
+        tmp_path, capsys):
+    replay = tmp_path / "approach.html"
+    scenario = DEFAULT_SCENARIO.parent / "approach.yaml"
+    assert main(["simulate", "--scenario", str(scenario), "--no-live", "--duration", "1.0",
+                 "--replay", str(replay)]) == 0
+    payload = _replay_payload(replay)
+    for path in [b"/ramo/trajectory/0", b"/ramo/virtual_tools/0/0", b"/ramo/surfaces/",
+                 b"/cloud/0", b"/cloud/5"]:
+        assert path in payload, path
+    out = capsys.readouterr().out
+    assert "controller: approach" in out and "grasp point on can side" in out

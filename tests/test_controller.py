@@ -11,7 +11,9 @@ import typing
 import numpy as np
 import pytest
 from pydrake.common.schema import Transform
+from pydrake.common.value import Value
 from pydrake.math import RigidTransform, RollPitchYaw
+from pydrake.systems.framework import LeafSystem
 
 from ramo_drake.controller import ControllerStatus
 from ramo_drake.perception import save_cloud_file
@@ -275,3 +277,64 @@ def test_bad_situations_stop_the_arm_with_a_clear_status(tmp_path, case, expecte
     assert np.all(np.isfinite(desired)) and np.allclose(desired[7:], 0.0)
     q = plant.GetPositions(plant.GetMyContextFromRoot(context), station.scene.robot)
     assert np.linalg.norm(q - q0) < 1e-3
+
+
+class _DepartWhenGrasped(LeafSystem):
+    """Test driver: commands "approach", then "depart" once the cup is on the item."""
+
+    def __init__(self):
+        super().__init__()
+        self.status_input = self.DeclareAbstractInputPort("status", Value(ControllerStatus()))
+        self._grasped = self.DeclareDiscreteState(1)
+        self.DeclarePeriodicDiscreteUpdateEvent(0.01, 0.0, self._update)
+        self.DeclareAbstractOutputPort("task_command", lambda: Value("approach"), self._calc,
+                                       {self.discrete_state_ticket(self._grasped)})
+
+    def _update(self, context, state):
+        if self.status_input.Eval(context).phase == "at_grasp":
+            state.get_mutable_vector(self._grasped).SetFromVector([1.0])
+
+    def _calc(self, context, value):
+        value.set_value("depart" if context.get_discrete_state(self._grasped)[0] else "approach")
+
+
+def test_depart_starts_at_the_pick_up_point_and_moves_away_from_the_wall_first():
+    from pydrake.systems.analysis import Simulator
+    from pydrake.systems.framework import DiagramBuilder
+
+    from ramo_drake.reactive import AddReactivePipeline
+    from ramo_drake.station import build_station
+
+    near_wall = RigidTransform(RollPitchYaw(0, np.pi / 2, 0), [0.0, -0.62, 0.053])
+    loaded = _scenario([_item("target_can", "can", near_wall)])
+    builder = DiagramBuilder()
+    station = build_station(loaded)
+    builder.AddSystem(station.diagram)
+    systems = AddReactivePipeline(builder, station, loaded, command_port=False)
+    controller = systems.controller
+    builder.Connect(controller.desired_state_output,
+                    station.diagram.GetInputPort("robot_desired_state"))
+    driver = builder.AddSystem(_DepartWhenGrasped())
+    builder.Connect(controller.status_output, driver.status_input)
+    builder.Connect(driver.GetOutputPort("task_command"), controller.task_command_input)
+    simulator = Simulator(builder.Build())
+    simulator.Initialize()
+    context = controller.GetMyContextFromRoot(simulator.get_context())
+    plant = station.scene.plant
+    tool = station.scene.tool_frame
+    path, phases = [], []
+    for tick in range(1, 1401):
+        simulator.AdvanceTo(tick * 0.01)
+        status = controller.status_output.Eval(context)
+        phases.append(status.phase)
+        if status.phase in ("depart", "departed"):
+            path.append(tool.CalcPoseInWorld(plant.GetMyContextFromRoot(
+                simulator.get_context())).translation())
+        if status.phase in ("departed", "stopped"):
+            break
+    assert status.phase == "departed", status
+    path = np.array(path)
+    drop = np.array([0.0, 0.55, 0.50])  # the depart demonstrations' common end
+    assert np.linalg.norm(path[-1] - drop) < 0.03
+    # It first moves away from the near (-y) wall, towards the bin's centre.
+    assert path[min(60, len(path) - 1), 1] > path[0, 1] + 0.01
