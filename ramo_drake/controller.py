@@ -158,7 +158,10 @@ class ReactiveController(LeafSystem):
         radius = config.cup_diameter / 2
         self._rim_T = np.vstack([radius * np.cos(angles), radius * np.sin(angles),
                                  np.zeros_like(angles)])
-        self._tasks = {name: self._compile(model) for name, model in self._models.items()}
+        # Room among the virtual tools for the held item's spheres: departs only.
+        self._held_spheres = {"approach": 0, "depart": HELD_ITEM_SPHERES}
+        self._tasks = {name: self._compile(model, self._held_spheres[name])
+                       for name, model in self._models.items()}
 
         nq = self._nq
         self.robot_state_input = self.DeclareVectorInputPort("robot_state", 2 * nq)
@@ -197,7 +200,7 @@ class ReactiveController(LeafSystem):
 
     # ------------------------------------------------------------------ the program
 
-    def _compile(self, model: MotionModel) -> CompiledTask:
+    def _compile(self, model: MotionModel, held_spheres: int) -> CompiledTask:
         c = self._config
         k = model.n_components
         spec = TaskSpec({"qdot": self._nq, "sdot": 1, "chidot": k, "fdot": 2, "alphadot": 1})
@@ -214,7 +217,7 @@ class ReactiveController(LeafSystem):
         # Virtual tools are predictions: a soft damper, which also pushes the predicted
         # path out of clutter that appears on it. The arm's own clearance is hard.
         spec.add_soft_inequality("tool_clearance",
-                                 len(c.lookahead) * (len(self._tool_spheres) + HELD_ITEM_SPHERES),
+                                 len(c.lookahead) * (len(self._tool_spheres) + held_spheres),
                                  c.virtual_tool_weight, c.damper_gain)
         spec.add_hard_inequality("robot_clearance", self._kin.num_spheres, c.damper_gain)
         # The tool at the grasp pose itself (lip on the surface) must be clear of the
@@ -300,22 +303,25 @@ class ReactiveController(LeafSystem):
 
     def _target(self, context: Context) -> typing.Tuple[ObjectType, RigidTransform]:
         type_name = self.target_type_input.Eval(context)
+        X_WO = self.X_WO_input.Eval(context)
+        return self._check_target(type_name, X_WO), X_WO
+
+    def _check_target(self, type_name: str, X_WO: RigidTransform) -> ObjectType:
         if type_name not in self._catalog.types:
             raise _Fault(f"unknown object type '{type_name}'; expected one of "
                          f"{sorted(self._catalog.types)}")
-        X_WO = self.X_WO_input.Eval(context)
         if not np.all(np.isfinite(X_WO.GetAsMatrix34())):
             raise _Fault("target pose X_WO is not finite")
-        return self._catalog.types[type_name], X_WO
+        return self._catalog.types[type_name]
 
-    def _with_field(self, context: Context, memory: _Memory) -> _Memory:
+    def _with_field(self, context: Context, memory: _Memory, type_name: str,
+                    X_WO_transform: RigidTransform) -> _Memory:
         """The memory with the distance field of the current cloud, without the target's
         own points; rebuilt only when the cloud or the target (to the millimetre and
         the degree) changes. An unusable cloud stops the arm."""
         cloud = self.point_cloud_input.Eval(context)
         n = cloud.size()
-        type_name = self.target_type_input.Eval(context)
-        X_WO = self.X_WO_input.Eval(context).GetAsMatrix4()
+        X_WO = X_WO_transform.GetAsMatrix4()
         # A fingerprint of the cloud (its size and a few points) and of the target.
         key = (n, tuple(cloud.xyz(i).tobytes() for i in range(0, n, max(1, n // 16))),
                type_name, np.round(X_WO[:3, 3], 3).tobytes(),
@@ -335,12 +341,12 @@ class ReactiveController(LeafSystem):
 
     # ------------------------------------------------------------------ geometry
 
-    def _end_orientation(self, context: Context, memory: _Memory):
-        """R_end at s = 1, its z axis and dz/dfeatures (3, 2)."""
+    def _end_orientation(self, memory: _Memory, X_WO: typing.Optional[RigidTransform]):
+        """R_end at s = 1, its z axis and dz/dfeatures (3, 2); X_WO is the target's
+        pose (unused when departing)."""
         if memory.phase == "depart":
             z = np.array([0.0, 0.0, -1.0])  # cup down over the box
             return _tool_rotation(z, 0.0, memory.R_start), z, np.zeros((3, 2))
-        _, X_WO = self._target(context)
         surface = memory.surface
         R_WO = X_WO.rotation().matrix()
         z = -R_WO @ surface.normal(memory.features)
@@ -366,8 +372,12 @@ class ReactiveController(LeafSystem):
         approach = memory.phase == "approach"
         model = self._models[memory.phase]
         task = self._tasks[memory.phase]
-        memory = self._with_field(context, memory)
+        type_name = self.target_type_input.Eval(context)
+        X_WO = self.X_WO_input.Eval(context)
+        memory = self._with_field(context, memory, type_name, X_WO)
         field = memory.field
+        if approach:
+            self._check_target(type_name, X_WO)
         k = model.n_components
         sl = {name: task.slice(name) for name in VARIABLES}
 
@@ -392,7 +402,7 @@ class ReactiveController(LeafSystem):
 
         # 1b. Orientation tracking of R(s) = exp(s a) R_start; R_end turns with the
         # surface normal (features) and with alpha about the cup axis.
-        R_end, z_end, dz_df = self._end_orientation(context, memory)
+        R_end, z_end, dz_df = self._end_orientation(memory, X_WO)
         a = self._orientation_path(R_end, memory)
         R_des = _exp(s * a).multiply(memory.R_start)
         J = rows(3)
@@ -405,7 +415,6 @@ class ReactiveController(LeafSystem):
         # 2. The end on the augmented surface (approach), or the start pinned (depart).
         J = rows(3)
         if approach:
-            _, X_WO = self._target(context)
             surface = memory.surface
             R_WO = X_WO.rotation().matrix()
             m = c.approach_margin
@@ -448,14 +457,17 @@ class ReactiveController(LeafSystem):
                                                       c.chi_limit - memory.chi]))
 
         # 5. Clearance of the virtual tools ahead, of the arm, and of the tool at the
-        # grasp pose.
-        min_clearance = self._clearance_rows(field, memory, model, task, sl, a)
-        J = rows(len(self._tool_spheres))
-        e_grasp = np.zeros(len(self._tool_spheres))
+        # grasp pose (its crowding only where a point is near).
+        grasp_centers = np.zeros((0, 3))
         if approach:
             p_grasp = X_WO.multiply(surface.point(memory.features))
-            centers = p_grasp + self._tool_centers_T @ R_end.matrix().T
-            e_grasp, grad = crowding(field, centers, self._tool_radii + c.grasp_clearance)
+            grasp_centers = p_grasp + self._tool_centers_T @ R_end.matrix().T
+        min_clearance, d_grasp = self._clearance_rows(field, memory, model, task, sl, a,
+                                                      grasp_centers)
+        J = rows(len(self._tool_spheres))
+        e_grasp = np.zeros(len(self._tool_spheres))
+        if approach and np.min(d_grasp, initial=np.inf) < c.grasp_clearance:
+            e_grasp, grad = crowding(field, grasp_centers, self._tool_radii + c.grasp_clearance)
             J[:, sl["fdot"]] = grad @ (R_WO @ surface.point_jacobian(memory.features))
         task.set_row("grasp_clearance", J / CROWDING_SCALE, e_grasp / CROWDING_SCALE)
 
@@ -494,21 +506,24 @@ class ReactiveController(LeafSystem):
         status = ControllerStatus(
             phase=phase, s=new.s, endpoint_distance=float(np.linalg.norm(e_end)),
             min_clearance=min_clearance, grasp_surface=surface.name if approach else "",
-            target_type=self.target_type_input.Eval(context) if approach else "",
+            target_type=type_name if approach else "",
             grasp_features=tuple(float(x) for x in new.features) if approach else (),
             solve_time_s=solution.solve_time_s)
         return dc.replace(new, phase=phase, status=status)
 
     def _clearance_rows(self, field: CloudDistance, memory: _Memory, model: MotionModel,
-                        task: CompiledTask, sl, a: np.ndarray) -> float:
-        """Dampers d_i - d_safe >= 0 for the virtual tools and the arm's spheres;
-        returns the smallest clearance."""
+                        task: CompiledTask, sl, a: np.ndarray,
+                        grasp_centers: np.ndarray) -> typing.Tuple[float, np.ndarray]:
+        """Dampers d_i - d_safe >= 0 for the virtual tools and the arm's spheres.
+
+        Returns the smallest of their clearances, and the clearances of the tool's
+        spheres at `grasp_centers` (one k-d tree query answers all)."""
         c = self._config
         s_ahead, poses = self._virtual_tools(memory, model, a)
         _, df_ahead, W_ahead = model.evaluate_all(s_ahead, memory.chi)
         # The tool's spheres, the held item's, and far-away unused rows up to the
         # compiled size.
-        unused = HELD_ITEM_SPHERES - len(memory.held_radii)
+        unused = self._held_spheres[memory.phase] - len(memory.held_radii)
         offsets = np.concatenate([self._tool_centers_T, memory.held_centers_T,
                                   np.zeros((unused, 3))])
         radii = np.concatenate([self._tool_radii, memory.held_radii, np.full(unused, -np.inf)])
@@ -516,10 +531,14 @@ class ReactiveController(LeafSystem):
                                   for X in poses])
         centers_arm, radii_arm, J_arm = self._kin.sphere_kinematics()
         n_tools = len(centers)
-        d_all, grad_all, _ = field.query(np.concatenate([centers, centers_arm]),
-                                         np.concatenate([np.tile(radii, len(poses)), radii_arm]))
+        n_arm = len(centers_arm)
+        d_all, grad_all, _ = field.query(
+            np.concatenate([centers, centers_arm, grasp_centers]),
+            np.concatenate([np.tile(radii, len(poses)), radii_arm,
+                            self._tool_radii[:len(grasp_centers)]]))
         d, grad = d_all[:n_tools], grad_all[:n_tools]
-        d_arm, grad_arm = d_all[n_tools:], grad_all[n_tools:]
+        d_arm, grad_arm = d_all[n_tools:n_tools + n_arm], grad_all[n_tools:n_tools + n_arm]
+        d_grasp = d_all[n_tools + n_arm:]
         n = len(radii)
         J = np.zeros((n_tools, task.nv))
         for i in range(len(poses)):
@@ -530,7 +549,7 @@ class ReactiveController(LeafSystem):
         J = np.zeros((len(d_arm), task.nv))
         J[:, sl["qdot"]] = np.einsum("ni,nij->nj", grad_arm, J_arm)
         task.set_row("robot_clearance", J, d_arm - c.robot_clearance)
-        return float(min(d.min(initial=np.inf), d_arm.min(initial=np.inf)))
+        return float(min(d.min(initial=np.inf), d_arm.min(initial=np.inf))), d_grasp
 
     def _contact_step(self, context: Context, memory: _Memory) -> _Memory:
         """The last motion: straight along -n onto the grasp point, orientation held,
@@ -608,11 +627,7 @@ class ReactiveController(LeafSystem):
         if memory.phase not in ("approach", "depart"):
             value.set_value([])
             return
-        try:
-            R_end, _, _ = self._end_orientation(context, memory)
-        except _Fault:
-            value.set_value([])
-            return
+        R_end, _, _ = self._end_orientation(memory, self.X_WO_input.Eval(context))
         a = self._orientation_path(R_end, memory)
         _, poses = self._virtual_tools(memory, self._models[memory.phase], a)
         value.set_value([(X, self._tool_spheres) for X in poses])
