@@ -70,6 +70,9 @@ class ControllerStatus:
     grasp_surface: str = ""
     grasp_features: typing.Tuple[float, ...] = ()
     solve_time_s: float = 0.0
+    # Events of the current motion and when they happened (s): "end_reached" (the
+    # tool at the end of the trajectory, aligned), "contact" (the rim on the item).
+    events: typing.Tuple[typing.Tuple[str, float], ...] = ()
 
 
 @dc.dataclass(frozen=True)
@@ -90,6 +93,8 @@ class _Memory:
     # Spheres of the held item in the tool frame (centres (m, 3), radii) while departing.
     held_centers_T: np.ndarray = dc.field(default_factory=lambda: np.zeros((0, 3)))
     held_radii: np.ndarray = dc.field(default_factory=lambda: np.zeros(0))
+    # The task monitors' events of this motion: name -> time fired.
+    events: typing.Dict[str, float] = dc.field(default_factory=dict)
     tick: int = 0
     status: ControllerStatus = ControllerStatus()
     # The distance field of the cloud without the target, and what it was built from.
@@ -225,6 +230,7 @@ class ReactiveController(LeafSystem):
         # under clutter.
         spec.add_soft_equality("grasp_clearance", len(self._tool_spheres),
                                c.grasp_clearance_weight, c.damper_gain)
+        spec.add_monitor("end_reached", 1.0, "below")
         spec.set_variable_limits("qdot", -self._kin.v_upper, self._kin.v_upper)
         spec.set_variable_limits("sdot", [0.0], [3 * c.nominal_sdot])
         spec.set_variable_limits("fdot", [-2.0, -2.0], [2.0, 2.0])
@@ -277,7 +283,8 @@ class ReactiveController(LeafSystem):
                 spheres = item_spheres(object_type.shape)
                 held_centers = X_TO.multiply(np.array([sp.center for sp in spheres]).T).T
                 held_radii = np.array([sp.radius for sp in spheres])
-            return dc.replace(memory, phase="depart", s=0.0, tick=0, R_start=X_WT.rotation(),
+            return dc.replace(memory, phase="depart", s=0.0, tick=0, events={},
+                              R_start=X_WT.rotation(),
                               chi=model.condition_on_endpoint(p, s=0.0), p_pick=p.copy(),
                               surface=None, held_centers_T=held_centers, held_radii=held_radii,
                               status=ControllerStatus(phase="depart"))
@@ -294,7 +301,8 @@ class ReactiveController(LeafSystem):
             raise _Fault(f"target out of reach: its grasp point is "
                          f"{np.linalg.norm(p_end - self._kin.shoulder):.2f} m from the "
                          f"shoulder, the arm reaches {self._kin.reach:.2f} m")
-        return dc.replace(memory, phase="approach", s=0.0, tick=0, R_start=X_WT.rotation(),
+        return dc.replace(memory, phase="approach", s=0.0, tick=0, events={},
+                          R_start=X_WT.rotation(),
                           chi=model.condition_on_endpoint(p_end, s=1.0),
                           features=np.array(features, dtype=float), alpha=0.0,
                           surface=surface, status=ControllerStatus(phase="approach"))
@@ -496,20 +504,26 @@ class ReactiveController(LeafSystem):
             s=_path_variable(s + dt * float(v[sl["sdot"]][0])), chi=memory.chi + dt * v[sl["chidot"]],
             features=memory.features + dt * v[sl["fdot"]],
             alpha=memory.alpha + dt * float(v[sl["alphadot"]][0]), tick=memory.tick + 1)
+        # Monitor "end_reached": at the end of the path with the tool on it (and, for an
+        # approach, aligned with the surface normal). Its events live in the memory.
         phase = memory.phase
+        task.reset_monitors(memory.events)
+        end_error = np.inf
         if s >= 1.0 - END_OF_PATH:
-            position_error = np.linalg.norm(X_WT.translation() - f_s)
             angle = np.degrees(np.linalg.norm(_log(X_WT.rotation().multiply(R_end.inverse()))))
-            if position_error < c.converged_distance and (
-                    angle < c.converged_angle_deg or not approach):
-                phase = "contact" if approach else "departed"
+            end_error = max(np.linalg.norm(X_WT.translation() - f_s) / c.converged_distance,
+                            angle / c.converged_angle_deg if approach else 0.0)
+        if task.update_monitor("end_reached", end_error, context.get_time()):
+            phase = "contact" if approach else "departed"
         status = ControllerStatus(
             phase=phase, s=new.s, endpoint_distance=float(np.linalg.norm(e_end)),
             min_clearance=min_clearance, grasp_surface=surface.name if approach else "",
             target_type=type_name if approach else "",
             grasp_features=tuple(float(x) for x in new.features) if approach else (),
             solve_time_s=solution.solve_time_s)
-        return dc.replace(new, phase=phase, status=status)
+        events = task.monitors()
+        return dc.replace(new, phase=phase, events=events,
+                          status=dc.replace(status, events=tuple(sorted(events.items()))))
 
     def _clearance_rows(self, field: CloudDistance, memory: _Memory, model: MotionModel,
                         task: CompiledTask, sl, a: np.ndarray,
@@ -579,11 +593,13 @@ class ReactiveController(LeafSystem):
         qdot = np.clip(qdot, -self._kin.v_upper, self._kin.v_upper)
         done = gap <= c.contact_tolerance
         phase = "at_grasp" if done else "contact"
+        events = {**memory.events, "contact": context.get_time()} if done else memory.events
         status = dc.replace(memory.status, phase=phase, endpoint_distance=gap,
-                            message="cup rim on the item" if done else "")
+                            message="cup rim on the item" if done else "",
+                            events=tuple(sorted(events.items())))
         return dc.replace(memory, phase=phase, q=memory.q + c.period * qdot,
                           qdot=np.zeros(self._nq) if done else qdot, tick=memory.tick + 1,
-                          status=status)
+                          events=events, status=status)
 
     # ------------------------------------------------------------------ outputs
 

@@ -113,9 +113,10 @@ def _spheres_of(shape) -> typing.Tuple[np.ndarray, np.ndarray]:
         return np.zeros((3, 1)), np.array([shape.radius()])
     if isinstance(shape, (Cylinder, Capsule)):
         r, length = shape.radius(), shape.length()
-        # Centres at most r apart along the axis, ends included: a sphere of radius
-        # hypot(r, gap / 2) then covers its slice of a cylinder (r itself for a capsule).
-        n = int(np.ceil(length / r)) + 1
+        # Centres at most 2 r apart along the axis, ends included: a sphere of radius
+        # hypot(r, gap / 2) <= r sqrt(2) then covers its slice of a cylinder (r itself
+        # for a capsule).
+        n = int(np.ceil(length / (2 * r))) + 1
         z = np.linspace(-length / 2, length / 2, n)
         gap = length / (n - 1)
         radius = r if isinstance(shape, Capsule) else float(np.hypot(r, gap / 2))

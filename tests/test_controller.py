@@ -61,7 +61,7 @@ def _scenario(objects=None, **changes):
     return settle(dc.replace(loaded, scenario=scenario), duration=SETTLE_TIME)
 
 
-def _item(name, type_name, X_WO):
+def _item(name, type_name, X_WO: RigidTransform):
     return ObjectInstance(name=name, type=type_name, X_WO=Transform(X_WO))
 
 
@@ -138,6 +138,8 @@ def test_empty_bin_approach_ends_on_the_cylinder_along_its_normal():
     moved = np.linalg.norm(trace.tool_positions[1] - trace.tool_positions[0])
     assert moved > 1e-5
     assert trace.statuses[1].grasp_features != trace.final.grasp_features
+    events = dict(trace.final.events)
+    assert 0 < events["end_reached"] < events["contact"]
     assert trace.contacts == []
 
 

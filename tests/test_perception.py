@@ -7,10 +7,9 @@ import dataclasses as dc
 import numpy as np
 import open3d as o3d
 import pytest
-from pydrake.common.schema import Transform
 from pydrake.common.yaml import yaml_load_typed
 from pydrake.geometry import Cylinder, Meshcat
-from pydrake.math import RigidTransform, RollPitchYaw
+from pydrake.math import RigidTransform
 from pydrake.systems.analysis import InitializeParams, Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource
@@ -23,17 +22,13 @@ from ramo_drake.perception import (AddPointCloudSource, CameraPointCloudSource, 
                                    distance_to_solids, load_cloud_file, save_cloud_file,
                                    signed_distance, snapshot_cameras, voxel_downsample,
                                    work_volume)
-from ramo_drake.scenario import ObjectInstance, check_scenario
+from ramo_drake.scenario import check_scenario
 from ramo_drake.station import build_station
+from helpers import placed
 
 # The arm reaching over the bin with the tool 0.4 m above the floor, in both cameras'
 # view (found with Drake's InverseKinematics: T at (0.05, -0.50, 0.42), cup down).
 Q_OVER_BIN_DEG = [-78.43, 15.81, -9.62, -80.61, 4.21, 84.62, 89.62]
-
-
-def placed(name, type_name, xyz, rpy_deg):
-    return ObjectInstance(name=name, type=type_name, X_WO=Transform(
-        RigidTransform(RollPitchYaw(np.radians(rpy_deg)), xyz)))
 
 
 # Four items resting apart on the bin floor (its top is at z = 0.02).

@@ -4,8 +4,7 @@ import dataclasses as dc
 
 import numpy as np
 import pytest
-from pydrake.common.schema import Transform
-from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
+from pydrake.math import RigidTransform, RotationMatrix
 
 from ramo_drake.errors import RamoInputError
 from ramo_drake.objects import BoxShape, CylinderShape, SphereShape
@@ -13,12 +12,8 @@ from ramo_drake.perception import snapshot_cameras
 from ramo_drake.pose_estimation import (ObjectObservation, ObjectPoseEstimator,
                                         PoseEstimationConfig, rotation_error_deg,
                                         select_target)
-from ramo_drake.scenario import ObjectInstance, check_scenario
-
-
-def placed(name, type_name, xyz, rpy_deg):
-    return ObjectInstance(name=name, type=type_name, X_WO=Transform(
-        RigidTransform(RollPitchYaw(np.radians(rpy_deg)), xyz)))
+from ramo_drake.scenario import check_scenario
+from helpers import placed
 
 
 # Apart on the bin floor (top at z = 0.02), each in full view.

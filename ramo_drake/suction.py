@@ -1,0 +1,319 @@
+"""The suction cup as a force law (DESIGN §4.3): pressure times sealed area, pulling the
+item under the lip towards the cup, and the equal and opposite pull on the tool.
+
+The item is held by physics only: `SuctionGripper` outputs two
+`ExternallyAppliedSpatialForce`s into the plant's applied-spatial-force input, and
+contact between the cup and the item does the rest. Nothing is welded or moved by
+hand, so an item heavier than the pull stays where it is, and one whose seal is lost
+(peeled off over an edge, knocked sideways, suction switched off) falls.
+
+The model, every time the outputs are evaluated (a pure function of the inputs, so
+the system has no state of its own):
+
+1. The *item under the cup* is the pickable item whose surface is nearest to the
+   centre of the lip (the origin of the tool frame T), by the exact signed distance
+   of `ramo_drake.distance.signed_distance_to_shape`; that distance is the *gap*
+   (negative when the compliant item is pressed into the lip).
+2. The *seal*: `rim_points` points on the lip's rim (radius `cup_radius` about T's
+   origin in T's xy plane, at angles 2 pi (i + 1/2) / n) each seal when the item's
+   surface lies within `seal_reach` of the point *along the cup axis* (+z of T, out
+   of the cup): the give of a compliant lip (bellows) that conforms to a curved
+   surface. A rim point already inside the item seals too. Measuring along the axis
+   keeps edges sharp: a rim point beyond a box's edge never seals, however close the
+   edge is, while a 70 mm ball (the rim 4.7 mm off its surface when the lip's centre
+   touches it) or a 66 mm can's side (5.0 mm) seal fully. The seal fraction is the
+   sealed rim points over all of them.
+3. The *pull*: with suction on, its magnitude is ``vacuum_pressure * pi *
+   cup_radius**2 * seal * falloff(gap)``, where falloff is 1 up to `full_force_gap`
+   and falls linearly to 0 at `zero_force_gap` (about 86.6 N for 90 kPa on a 35 mm
+   cup, fully sealed and touching). It acts on the item along the item's outward
+   surface normal at the point of its surface nearest to the lip's centre (from the
+   surface towards the cup), applied at that surface point; the reaction acts on the
+   tool's body at the same world point, so that forces and moments balance exactly.
+"""
+
+import dataclasses as dc
+import math
+import typing
+
+import numpy as np
+from pydrake.common.value import AbstractValue, Value
+from pydrake.math import RigidTransform
+from pydrake.multibody.math import SpatialForce
+from pydrake.multibody.plant import ExternallyAppliedSpatialForce, MultibodyPlant
+from pydrake.multibody.tree import Body, Frame
+from pydrake.systems.framework import (BasicVector, Context, DiagramBuilder, InputPort,
+                                       LeafSystem, OutputPort, ValueProducer)
+
+from ramo_drake.distance import signed_distance_to_shape
+from ramo_drake.errors import RamoInputError
+from ramo_drake.objects import ObjectShape
+from ramo_drake.scenario import LoadedScenario
+from ramo_drake.scene import Scene
+
+# The seal test samples each rim point's reach along the cup axis at this spacing (m);
+# a surface counts as reached to within half of it.
+SEAL_SAMPLE_STEP = 0.5e-3
+# Step of the central differences that give the item's surface normal (m).
+NORMAL_STEP = 1e-6
+
+
+@dc.dataclass
+class SuctionConfig:
+    """The suction cup's force law; the defaults suit the shipped 35 mm cup."""
+
+    # Vacuum in the cup below ambient pressure, in Pa.
+    vacuum_pressure: float = 90e3
+    # Radius of the cup's lip in m (models/suction_tool.sdf: 17.5 mm).
+    cup_radius: float = 0.0175
+    # Number of points on the rim at which the seal is tested.
+    rim_points: int = 12
+    # How far along the cup axis the compliant lip reaches out to seal, in m.
+    seal_reach: float = 0.006
+    # Gap (lip centre to item surface, m) up to which the full force acts...
+    full_force_gap: float = 0.002
+    # ...and at which it has fallen linearly to zero.
+    zero_force_gap: float = 0.008
+    # The item counts as held from this seal fraction on (see `SuctionGripper`).
+    held_seal_threshold: float = 0.5
+
+
+def check_suction_config(config: SuctionConfig, where: str) -> None:
+    """Refuses a force law that cannot work, naming the field under `where`."""
+    for field in ("vacuum_pressure", "cup_radius", "seal_reach", "zero_force_gap"):
+        value = getattr(config, field)
+        if not (math.isfinite(value) and value > 0):
+            raise RamoInputError(f"{where}.{field}: expected a positive number, got {value}")
+    if not (isinstance(config.rim_points, int) and config.rim_points >= 3):
+        raise RamoInputError(
+            f"{where}.rim_points: expected 3 or more points, got {config.rim_points}")
+    if not (0 <= config.full_force_gap < config.zero_force_gap):
+        raise RamoInputError(
+            f"{where}.full_force_gap: expected 0 <= full_force_gap < zero_force_gap "
+            f"({config.zero_force_gap}), got {config.full_force_gap}")
+    if not (0 < config.held_seal_threshold <= 1):
+        raise RamoInputError(f"{where}.held_seal_threshold: expected a fraction in (0, 1], "
+                             f"got {config.held_seal_threshold}")
+
+
+def max_suction_force(config: SuctionConfig) -> float:
+    """The pull of a full seal at zero gap, in N: pressure times the cup's area."""
+    return config.vacuum_pressure * math.pi * config.cup_radius**2
+
+
+@dc.dataclass(frozen=True)
+class SuctionItem:
+    """A pickable item as the cup sees it: its body and its shape primitive."""
+
+    body: Body
+    shape: ObjectShape
+
+
+@dc.dataclass(frozen=True)
+class SuctionReading:
+    """What the cup does now (the cached result of one evaluation)."""
+
+    # The item under the cup ("" when there are no items).
+    item: str = ""
+    # Seal fraction 0..1 on that item, whether suction is on or not.
+    seal: float = 0.0
+    # Signed distance from the lip's centre to the item's surface, m.
+    gap: float = math.inf
+    # Magnitude of the pull, N (0 with suction off).
+    force: float = 0.0
+    # The surface point under the cup and the force on the item there, in world.
+    p_W: np.ndarray = dc.field(default_factory=lambda: np.zeros(3))
+    f_W: np.ndarray = dc.field(default_factory=lambda: np.zeros(3))
+    # The item's name if it counts as held, else "".
+    held: str = ""
+
+
+class SuctionGripper(LeafSystem):
+    """The suction cup's pull on the item under it, and the reaction on the tool.
+
+    .. pydrake_system::
+
+        name: suction_gripper
+        input_ports:
+        - suction_on
+        - body_poses
+        output_ports:
+        - spatial_forces
+        - seal
+        - force
+        - held_object
+
+    ``suction_on`` is a 1-vector: the vacuum is on when its value is > 0.5 (a vector,
+    so that a `ConstantVectorSource` or a sequencer can drive it and a logger record
+    it). ``body_poses`` is the plant's body-poses output. The system has no state: all
+    outputs are a function of these inputs, computed once per Context in a cache
+    entry (the model is described in this module's docstring).
+
+    ``spatial_forces`` is the list for the plant's applied-spatial-force input: empty
+    while there is no pull, else the force on the item and the opposite force on the
+    tool's body, both at the item's surface point under the cup. ``seal`` is the
+    1-vector seal fraction 0..1 on the item under the cup (geometric: reported with
+    suction off too, 0 when no surface is within reach of the rim). ``force`` is the
+    1-vector magnitude of the pull in N (0 with suction off). ``held_object`` is the
+    name (str) of the item under the cup when it is held, else "": held means
+    suction on, seal >= `held_seal_threshold`, gap <= `full_force_gap` (the item is
+    at the lip) and a pull larger than the item's weight (its default mass times
+    gravity), i.e. the cup could lift it.
+    """
+
+    def __init__(self, plant: MultibodyPlant, tool_frame: Frame,
+                 items: typing.Mapping[str, SuctionItem],
+                 config: typing.Optional[SuctionConfig] = None):
+        super().__init__()
+        self._config = config = config if config is not None else SuctionConfig()
+        check_suction_config(config, "SuctionConfig")
+        self._items = dict(items)
+        self._tool_body_index = tool_frame.body().index()
+        self._X_BT = tool_frame.GetFixedPoseInBodyFrame()
+        gravity = float(np.linalg.norm(plant.gravity_field().gravity_vector()))
+        self._weights = {name: item.body.default_mass() * gravity
+                         for name, item in self._items.items()}
+        self._f_max = max_suction_force(config)
+
+        # Rim points and their reach along the cup axis, in T: (rim, sample, xyz).
+        angles = 2 * np.pi * (np.arange(config.rim_points) + 0.5) / config.rim_points
+        rim = config.cup_radius * np.column_stack(
+            [np.cos(angles), np.sin(angles), np.zeros_like(angles)])
+        samples = max(2, math.ceil(config.seal_reach / SEAL_SAMPLE_STEP) + 1)
+        reach = np.linspace(0.0, config.seal_reach, samples)
+        self._seal_slack = config.seal_reach / (samples - 1) / 2
+        self._reach_T = (rim[:, None, :] + reach[None, :, None] * np.array([0.0, 0.0, 1.0]))
+
+        self.suction_on_input: InputPort = self.DeclareVectorInputPort("suction_on", 1)
+        self.body_poses_input: InputPort = self.DeclareAbstractInputPort(
+            "body_poses", Value([RigidTransform()] * plant.num_bodies()))
+        self._reading = self.DeclareCacheEntry(
+            "suction reading",
+            ValueProducer(allocate=lambda: AbstractValue.Make(SuctionReading()),
+                          calc=self._calc_reading),
+            {self.suction_on_input.ticket(), self.body_poses_input.ticket()})
+        depends = {self._reading.ticket()}
+        self.spatial_forces_output: OutputPort = self.DeclareAbstractOutputPort(
+            "spatial_forces", lambda: AbstractValue.Make([ExternallyAppliedSpatialForce()]),
+            self._calc_spatial_forces, prerequisites_of_calc=depends)
+        self.seal_output: OutputPort = self.DeclareVectorOutputPort(
+            "seal", 1, lambda c, out: out.SetAtIndex(0, self.reading(c).seal),
+            prerequisites_of_calc=depends)
+        self.force_output: OutputPort = self.DeclareVectorOutputPort(
+            "force", 1, lambda c, out: out.SetAtIndex(0, self.reading(c).force),
+            prerequisites_of_calc=depends)
+        self.held_object_output: OutputPort = self.DeclareAbstractOutputPort(
+            "held_object", lambda: AbstractValue.Make(""),
+            lambda c, out: out.set_value(self.reading(c).held), prerequisites_of_calc=depends)
+
+    @property
+    def config(self) -> SuctionConfig:
+        return self._config
+
+    def reading(self, context: Context) -> SuctionReading:
+        """The cached model result for `context`: item, seal, gap, force and more."""
+        return self._reading.Eval(context)
+
+    # ------------------------------------------------------------------ model
+
+    def _calc_reading(self, context: Context, value: AbstractValue) -> None:
+        value.set_value(self.evaluate(self.body_poses_input.Eval(context),
+                                      self.suction_on_input.Eval(context)[0] > 0.5))
+
+    def evaluate(self, body_poses: typing.Sequence[RigidTransform],
+                 suction_on: bool) -> SuctionReading:
+        """The model of the module docstring for the given body poses (indexed by body
+        index, as the plant outputs them)."""
+        c = self._config
+        if not self._items:
+            return SuctionReading()
+        X_WT = body_poses[int(self._tool_body_index)] @ self._X_BT
+        p_WT = X_WT.translation()
+        # 1. The item whose surface is nearest to the lip's centre.
+        gaps = {}
+        for name, item in self._items.items():
+            X_WO = body_poses[int(item.body.index())]
+            p_OT = X_WO.inverse().multiply(p_WT)
+            gaps[name] = float(signed_distance_to_shape(p_OT[None, :], item.shape)[0])
+        name = min(gaps, key=gaps.get)
+        item, gap = self._items[name], gaps[name]
+        X_WO = body_poses[int(item.body.index())]
+        X_OT = X_WO.inverse() @ X_WT
+
+        # 2. Seal: does the surface lie within reach along the axis of each rim point?
+        reach_O = X_OT.multiply(self._reach_T.reshape(-1, 3).T).T
+        distances = signed_distance_to_shape(reach_O, item.shape).reshape(
+            self._reach_T.shape[:2])
+        seal = float(np.mean(distances.min(axis=1) <= self._seal_slack))
+
+        # 3. Pull along the outward normal at the surface point nearest the lip's centre.
+        falloff = np.clip((c.zero_force_gap - gap) / (c.zero_force_gap - c.full_force_gap),
+                          0.0, 1.0)
+        force = self._f_max * seal * falloff if suction_on else 0.0
+        p_OT = X_OT.translation()
+        n_O = _outward_normal(p_OT, item.shape)
+        R_WO = X_WO.rotation()
+        p_W = X_WO.multiply(p_OT - gap * n_O)
+        f_W = force * R_WO.multiply(n_O)
+        held = (name if suction_on and seal >= c.held_seal_threshold
+                and gap <= c.full_force_gap and force > self._weights[name] else "")
+        return SuctionReading(item=name, seal=seal, gap=gap, force=float(force), p_W=p_W,
+                              f_W=f_W, held=held)
+
+    def _calc_spatial_forces(self, context: Context, output: AbstractValue) -> None:
+        reading = self.reading(context)
+        forces = []
+        if reading.force > 0.0:
+            body_poses = self.body_poses_input.Eval(context)
+            item_index = self._items[reading.item].body.index()
+            for index, f_W in ((item_index, reading.f_W),
+                               (self._tool_body_index, -reading.f_W)):
+                applied = ExternallyAppliedSpatialForce()
+                applied.body_index = index
+                applied.p_BoBq_B = body_poses[int(index)].inverse().multiply(reading.p_W)
+                applied.F_Bq_W = SpatialForce(np.zeros(3), f_W)
+                forces.append(applied)
+        output.set_value(forces)
+
+
+def _outward_normal(p_O: np.ndarray, shape: ObjectShape) -> np.ndarray:
+    """Unit gradient of the shape's signed distance at p_O (the outward normal of the
+    surface point nearest to p_O), by central differences; +z of O where it vanishes."""
+    offsets = NORMAL_STEP * np.vstack([np.eye(3), -np.eye(3)])
+    d = signed_distance_to_shape(p_O[None, :] + offsets, shape)
+    grad = (d[:3] - d[3:]) / (2 * NORMAL_STEP)
+    norm = np.linalg.norm(grad)
+    return grad / norm if norm > 1e-9 else np.array([0.0, 0.0, 1.0])
+
+
+def suction_items(scene: Scene, loaded: LoadedScenario) -> typing.Dict[str, SuctionItem]:
+    """Every pickable item of the scene with its catalog shape."""
+    return {name: SuctionItem(body=body,
+                              shape=loaded.catalog.types[scene.object_types[name]].shape)
+            for name, body in scene.objects.items()}
+
+
+def AddSuctionGripper(builder: DiagramBuilder, scene: Scene, loaded: LoadedScenario,
+                      config: typing.Optional[SuctionConfig] = None, *,
+                      body_poses: typing.Optional[OutputPort] = None,
+                      applied_spatial_force: typing.Optional[InputPort] = None
+                      ) -> SuctionGripper:
+    """Adds a `SuctionGripper` named "suction_gripper" for the scene's tool and items,
+    and connects its body poses in and its spatial forces out.
+
+    By default both are the plant's own ports (the plant is in `builder`). For a
+    built station diagram, pass its exported ports instead, e.g.
+    ``body_poses=station.diagram.GetOutputPort("body_poses"),
+    applied_spatial_force=station.diagram.GetInputPort("applied_spatial_force")``.
+    ``suction_on`` is left for the caller to connect.
+    """
+    plant = scene.plant
+    gripper = builder.AddNamedSystem(
+        "suction_gripper",
+        SuctionGripper(plant, scene.tool_frame, suction_items(scene, loaded), config))
+    builder.Connect(body_poses if body_poses is not None else plant.get_body_poses_output_port(),
+                    gripper.body_poses_input)
+    builder.Connect(gripper.spatial_forces_output,
+                    applied_spatial_force if applied_spatial_force is not None
+                    else plant.get_applied_spatial_force_input_port())
+    return gripper
