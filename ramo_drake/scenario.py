@@ -27,6 +27,7 @@ from ramo_drake.errors import RamoInputError
 from ramo_drake.objects import ObjectCatalog, load_object_catalog
 from ramo_drake.perception import PerceptionConfig, check_perception_config
 from ramo_drake.pose_estimation import PoseEstimationConfig, check_pose_estimation_config
+from ramo_drake.suction import SuctionConfig, check_suction_config
 from ramo_drake.yaml_io import load_typed_yaml
 
 MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
@@ -211,6 +212,8 @@ class Scenario:
     pose_estimation: PoseEstimationConfig = dc.field(default_factory=PoseEstimationConfig)
     # The reactive controller's tuning.
     controller: ControllerConfig = dc.field(default_factory=ControllerConfig)
+    # The suction cup's model: vacuum, seal test, force fall-off.
+    suction: SuctionConfig = dc.field(default_factory=SuctionConfig)
     task: TaskConfig = dc.field(default_factory=TaskConfig)
 
 
@@ -318,6 +321,7 @@ def check_scenario(scenario: Scenario, *, source: str, base_dir: Path) -> Loaded
         raise RamoInputError(f"{source}: meshcat_camera: expected eye and target as [x, y, z]")
     check_perception_config(scenario.perception, f"{source}: perception")
     check_pose_estimation_config(scenario.pose_estimation, f"{source}: pose_estimation")
+    check_suction_config(scenario.suction, f"{source}: suction")
     _check_controller(scenario.controller, package_map, base_dir, source)
     if scenario.task.command not in TASK_COMMANDS:
         raise RamoInputError(f"{source}: task.command: unknown command "

@@ -31,7 +31,8 @@ FLOOR = Rgba(0.55, 0.55, 0.52, 1.0)
 # Contact between items and the cell is hydroelastic (items compliant, the cell
 # rigid): flat faces resting on flat faces, like an envelope on the bin floor, get a
 # contact patch instead of one point that lets a thin item sink through at 2 ms
-# steps. The arm and tool have no hydroelastic properties and use point contact.
+# steps. The suction tool is rigid hydroelastic too (its model file says so); the
+# arm's links have no hydroelastic properties and use point contact.
 HYDROELASTIC_MODULUS = 1e7  # Pa
 HYDROELASTIC_RESOLUTION = 0.01  # m, mesh size of the compliant items
 # Point contact (arm and tool against anything): N/m per geometry; two in contact

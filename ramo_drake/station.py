@@ -11,6 +11,7 @@ input from outside, as with a real robot's driver.
     name: ramo_station
     input_ports:
     - robot_desired_state
+    - applied_spatial_force
     output_ports:
     - robot_state
     - X_WT
@@ -71,6 +72,8 @@ def build_station(scenario: typing.Union[Scenario, LoadedScenario],
     # The joints' PD controllers take the desired state from outside the station;
     # gravity is compensated inside it.
     builder.ExportInput(plant.get_desired_state_input_port(scene.robot), "robot_desired_state")
+    # External forces on bodies, e.g. the suction cup's pull and its reaction.
+    builder.ExportInput(plant.get_applied_spatial_force_input_port(), "applied_spatial_force")
     # The diagram owns the robot-only plant, which must outlive InverseDynamics.
     robot_plant = make_robot_plant(loaded)
     builder.AddNamedSystem("robot_plant_owner", SharedPointerSystem(robot_plant))

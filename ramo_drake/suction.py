@@ -42,14 +42,15 @@ from pydrake.math import RigidTransform
 from pydrake.multibody.math import SpatialForce
 from pydrake.multibody.plant import ExternallyAppliedSpatialForce, MultibodyPlant
 from pydrake.multibody.tree import Body, Frame
-from pydrake.systems.framework import (BasicVector, Context, DiagramBuilder, InputPort,
-                                       LeafSystem, OutputPort, ValueProducer)
+from pydrake.systems.framework import (Context, DiagramBuilder, InputPort, LeafSystem,
+                                       OutputPort, ValueProducer)
 
 from ramo_drake.distance import signed_distance_to_shape
 from ramo_drake.errors import RamoInputError
 from ramo_drake.objects import ObjectShape
-from ramo_drake.scenario import LoadedScenario
-from ramo_drake.scene import Scene
+if typing.TYPE_CHECKING:  # (scenario.py holds a SuctionConfig: no import at run time)
+    from ramo_drake.scenario import LoadedScenario
+    from ramo_drake.scene import Scene
 
 # The seal test samples each rim point's reach along the cup axis at this spacing (m);
 # a surface counts as reached to within half of it.
@@ -286,14 +287,14 @@ def _outward_normal(p_O: np.ndarray, shape: ObjectShape) -> np.ndarray:
     return grad / norm if norm > 1e-9 else np.array([0.0, 0.0, 1.0])
 
 
-def suction_items(scene: Scene, loaded: LoadedScenario) -> typing.Dict[str, SuctionItem]:
+def suction_items(scene: "Scene", loaded: "LoadedScenario") -> typing.Dict[str, SuctionItem]:
     """Every pickable item of the scene with its catalog shape."""
     return {name: SuctionItem(body=body,
                               shape=loaded.catalog.types[scene.object_types[name]].shape)
             for name, body in scene.objects.items()}
 
 
-def AddSuctionGripper(builder: DiagramBuilder, scene: Scene, loaded: LoadedScenario,
+def AddSuctionGripper(builder: DiagramBuilder, scene: "Scene", loaded: "LoadedScenario",
                       config: typing.Optional[SuctionConfig] = None, *,
                       body_poses: typing.Optional[OutputPort] = None,
                       applied_spatial_force: typing.Optional[InputPort] = None
