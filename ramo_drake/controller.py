@@ -43,7 +43,7 @@ from ramo_drake.primitives import GraspSurface, augmented_point, choose_surface,
 from ramo_drake.scenario import ControllerConfig, LoadedScenario
 from ramo_drake.task import CompiledTask, TaskSpec
 
-COMMANDS = ("hold", "approach", "depart")
+COMMANDS = ("hold", "approach", "depart", "home")
 # Crowding (m^2, see `distance.crowding`) of a few points a centimetre deep: the unit
 # of the grasp-clearance rows.
 CROWDING_SCALE = 0.03
@@ -132,8 +132,9 @@ class ReactiveController(LeafSystem):
         - status
 
     ``X_WO`` (RigidTransform) and ``target_type`` (str, a catalog type name) name the
-    item to pick; ``task_command`` (str) is "hold", "approach" or "depart", and a new
-    command starts that motion. ``robot_desired_state`` goes to the station's PD
+    item to pick; ``task_command`` (str) is "hold", "approach", "depart" or "home"
+    (back to the home configuration in joint space), and a new command starts that
+    motion. ``robot_desired_state`` goes to the station's PD
     joints. ``X_WT_target`` is the grasp pose (lip on the surface, cup along -n);
     ``trajectory_W`` (3, 50) samples the predicted trajectory f(s, chi) over s in
     [0, 1]; ``virtual_tools_W`` lists the virtual tools as (X_WT, spheres);
@@ -250,6 +251,8 @@ class ReactiveController(LeafSystem):
             new = self._step(context, memory)
         except _Fault as fault:
             new = _stopped(memory, str(fault))
+        except Exception as error:  # noqa: BLE001 -- the arm stops; the loop goes on
+            new = _stopped(memory, f"internal error: {type(error).__name__}: {error}")
         state.get_mutable_abstract_state(self._memory).set_value(new)
 
     def _step(self, context: Context, memory: _Memory) -> _Memory:
@@ -262,8 +265,13 @@ class ReactiveController(LeafSystem):
             memory = dc.replace(memory, command=command)
             if command == "hold":
                 return _holding(memory, "hold", "holding")
+            if command == "home":
+                return _holding(memory, "homing", "")
             memory = self._start(context, memory, command)
-        if memory.phase in ("stopped", "hold", "idle", "waiting", "at_grasp", "departed"):
+        if memory.phase == "homing":
+            return self._home_step(memory)
+        if memory.phase in ("stopped", "hold", "idle", "waiting", "at_grasp", "departed",
+                            "home"):
             return _holding(memory, memory.phase, memory.status.message)
         if memory.phase == "contact":
             return self._contact_step(context, memory)
@@ -302,7 +310,8 @@ class ReactiveController(LeafSystem):
                          f"{np.linalg.norm(p_end - self._kin.shoulder):.2f} m from the "
                          f"shoulder, the arm reaches {self._kin.reach:.2f} m")
         return dc.replace(memory, phase="approach", s=0.0, tick=0, events={},
-                          R_start=X_WT.rotation(),
+                          R_start=X_WT.rotation(), held_centers_T=np.zeros((0, 3)),
+                          held_radii=np.zeros(0),
                           chi=model.condition_on_endpoint(p_end, s=1.0),
                           features=np.array(features, dtype=float), alpha=0.0,
                           surface=surface, status=ControllerStatus(phase="approach"))
@@ -600,6 +609,18 @@ class ReactiveController(LeafSystem):
         return dc.replace(memory, phase=phase, q=memory.q + c.period * qdot,
                           qdot=np.zeros(self._nq) if done else qdot, tick=memory.tick + 1,
                           events=events, status=status)
+
+    def _home_step(self, memory: _Memory) -> _Memory:
+        """Back to the home configuration (where the approaches start), in joint space
+        at half the joint speed limits, from above the box or the bin."""
+        step = 0.5 * self._kin.v_upper * self._config.period
+        error = self._kin.home_q - memory.q
+        q = memory.q + np.clip(error, -step, step)
+        if np.max(np.abs(error)) <= np.radians(0.1):
+            return _holding(dc.replace(memory, q=self._kin.home_q.copy()), "home", "at home")
+        return dc.replace(memory, phase="homing", q=q, qdot=(q - memory.q) / self._config.period,
+                          tick=memory.tick + 1,
+                          status=dc.replace(memory.status, phase="homing", message=""))
 
     # ------------------------------------------------------------------ outputs
 

@@ -31,12 +31,12 @@ class ReactiveSystems(typing.NamedTuple):
 def AddReactivePipeline(builder: DiagramBuilder, station: Station, loaded: LoadedScenario,
                         meshcat: typing.Optional[Meshcat] = None,
                         command: typing.Optional[str] = None,
-                        command_port: bool = True) -> ReactiveSystems:
+                        sequenced: bool = False) -> ReactiveSystems:
     """Adds perception, pose estimation and the reactive controller for the scenario's
     task, wired to the station's outputs. A constant `command` (default: the
-    scenario's task.command) feeds the controller's task_command, unless
-    `command_port` is false: then the caller connects it (e.g. a sequencer). The
-    caller connects the controller's robot_desired_state."""
+    scenario's task.command) feeds the controller's task_command and the scenario's
+    task.target the estimator's target_object, unless `sequenced`: then the caller
+    connects both (a sequencer). The caller connects robot_desired_state."""
     scenario = loaded.scenario
     scene = station.scene
     diagram = station.diagram
@@ -57,14 +57,15 @@ def AddReactivePipeline(builder: DiagramBuilder, station: Station, loaded: Loade
         builder.Connect(diagram.GetOutputPort(f"{camera.name}_depth_image"), depth)
         builder.Connect(diagram.GetOutputPort(f"{camera.name}_label_image"), label)
     builder.Connect(diagram.GetOutputPort("body_poses"), estimator.GetInputPort("body_poses"))
-    _constant(builder, "target_object", target, estimator.GetInputPort("target_object"))
+    if not sequenced:
+        _constant(builder, "target_object", target, estimator.GetInputPort("target_object"))
 
     controller = builder.AddSystem(ReactiveController(loaded, scenario.controller))
     builder.Connect(diagram.GetOutputPort("robot_state"), controller.robot_state_input)
     builder.Connect(source.GetOutputPort("point_cloud_W"), controller.point_cloud_input)
     builder.Connect(estimator.GetOutputPort("X_WO"), controller.X_WO_input)
     builder.Connect(estimator.GetOutputPort("type_name"), controller.target_type_input)
-    if command_port:
+    if not sequenced:
         _constant(builder, "task_command", command or scenario.task.command,
                   controller.task_command_input)
 

@@ -169,14 +169,34 @@ class ControllerConfig:
     max_tracking_error: float = 0.1
 
 
-TASK_COMMANDS = ("hold", "approach")
+@dc.dataclass
+class SequencerConfig:
+    """Limits and waits of the pick-and-place sequence."""
+
+    # Stop after this many attempted picks, or this many simulated seconds.
+    max_picks: int = 10
+    time_limit: float = 120.0
+    # The seal must hold this long before the depart starts (s)...
+    seal_time: float = 0.2
+    # ...and is given up after this long (s).
+    seal_timeout: float = 1.0
+    # How long the cup stays off over the box before the next pick (s).
+    release_time: float = 0.8
+    # A failed seal is retried this many times before the item is skipped.
+    max_retries: int = 1
+    # Seconds between plan updates.
+    period: float = 0.01
+
+
+TASK_COMMANDS = ("hold", "approach", "pick_and_place")
 
 
 @dc.dataclass
 class TaskConfig:
     """What the arm is asked to do in a run."""
 
-    # "hold" (stay at home), "approach" (one reactive approach to the target).
+    # "hold" (stay at home), "approach" (one reactive approach to the target),
+    # "pick_and_place" (the whole application, until the bin is empty or a limit).
     command: str = "hold"
     # The item to approach, by name; "" lets the pose estimator's strategy choose.
     target: str = ""
@@ -214,6 +234,8 @@ class Scenario:
     controller: ControllerConfig = dc.field(default_factory=ControllerConfig)
     # The suction cup's model: vacuum, seal test, force fall-off.
     suction: SuctionConfig = dc.field(default_factory=SuctionConfig)
+    # Limits and waits of the pick-and-place sequence.
+    sequencer: SequencerConfig = dc.field(default_factory=SequencerConfig)
     task: TaskConfig = dc.field(default_factory=TaskConfig)
 
 

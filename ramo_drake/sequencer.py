@@ -1,0 +1,263 @@
+"""The application's sequencing (the paper's section V): choose a target, approach it
+reactively, touch it, seal the cup, depart to the box, release, and again, until
+the bin is empty, a pick limit or a time limit; with recovery from a failed seal,
+a lost item and an unreachable target.
+
+`PickSequencer` is a LeafSystem whose plan (phase, target, the picks so far) is
+abstract state, updated by a periodic event; it commands the reactive controller
+and the suction cup and reports every pick.
+"""
+
+import dataclasses as dc
+import typing
+
+import numpy as np
+from pydrake.common.value import AbstractValue, Value
+from pydrake.math import RigidTransform
+from pydrake.systems.framework import BasicVector, Context, LeafSystem, State
+
+from ramo_drake.controller import ControllerStatus
+from ramo_drake.scenario import SequencerConfig
+from ramo_drake.scene import Scene, container_interior
+
+
+@dc.dataclass(frozen=True)
+class PickRecord:
+    """What happened to one pick (times in s, distances in m)."""
+
+    object: str
+    type: str
+    success: bool
+    # "in the box", or why not ("seal failed", "lost during depart", a controller fault).
+    outcome: str
+    grasp_surface: str = ""
+    grasp_features: typing.Tuple[float, ...] = ()
+    approach_s: float = float("nan")
+    depart_s: float = float("nan")
+    # From the approach command to the first motion of the arm.
+    first_motion_s: float = float("nan")
+    min_clearance_m: float = float("inf")
+    retries: int = 0
+
+
+@dc.dataclass(frozen=True)
+class _Plan:
+    """The sequencer's state; a new instance at every change."""
+
+    # choose, locate, approach, seal, depart, release, homing, finished
+    phase: str = "choose"
+    target: str = ""
+    since: float = 0.0  # when the phase began
+    pick_start: float = 0.0
+    first_motion: float = float("nan")
+    grasp_time: float = float("nan")
+    depart_start: float = float("nan")
+    sealed_since: float = float("nan")
+    retries: int = 0
+    min_clearance: float = float("inf")
+    grasp: typing.Tuple[str, typing.Tuple[float, ...]] = ("", ())
+    records: typing.Tuple[PickRecord, ...] = ()
+    finished: typing.FrozenSet[str] = frozenset()
+
+    def __deepcopy__(self, memo):
+        return self  # immutable: Drake's copies of the state may share it
+
+
+class PickSequencer(LeafSystem):
+    """Sequences pick and place over the items in the bin.
+
+    .. pydrake_system::
+
+        name: pick_sequencer
+        input_ports:
+        - controller_status
+        - robot_state
+        - seal
+        - held_object
+        - estimated_object
+        - body_poses
+        output_ports:
+        - task_command
+        - suction_on
+        - target_object
+        - report
+        - done
+
+    ``task_command`` and ``target_object`` (str) go to the reactive controller and
+    the pose estimator, ``suction_on`` (1-vector) to the suction gripper;
+    ``report`` is the tuple of `PickRecord`s so far and ``done`` (1-vector) is 1 once
+    the bin is empty or a limit is reached.
+    """
+
+    def __init__(self, scene: Scene, loaded, config: SequencerConfig = SequencerConfig()):
+        super().__init__()
+        self.set_name("pick_sequencer")
+        self._config = config
+        self._scene = scene
+        self._types = dict(scene.object_types)
+        self._shapes = {name: loaded.catalog.types[t].shape for name, t in self._types.items()}
+        self._bodies = {name: int(body.index()) for name, body in scene.objects.items()}
+        self._bin = container_interior(loaded.scenario.workcell.bin)
+        self._box = container_interior(loaded.scenario.workcell.box)
+        nq = scene.plant.num_positions(scene.robot)
+        self._nq = nq
+        self.controller_status_input = self.DeclareAbstractInputPort(
+            "controller_status", Value(ControllerStatus()))
+        self.robot_state_input = self.DeclareVectorInputPort("robot_state", 2 * nq)
+        self.seal_input = self.DeclareVectorInputPort("seal", 1)
+        self.held_object_input = self.DeclareAbstractInputPort("held_object", Value(""))
+        self.estimated_object_input = self.DeclareAbstractInputPort("estimated_object",
+                                                                    Value(""))
+        self.body_poses_input = self.DeclareAbstractInputPort(
+            "body_poses", Value([RigidTransform()] * scene.plant.num_bodies()))
+        self._plan = self.DeclareAbstractState(Value(_Plan()))
+        self.DeclarePeriodicUnrestrictedUpdateEvent(config.period, 0.0, self._update)
+        plan = {self.abstract_state_ticket(self._plan)}
+        self.task_command_output = self.DeclareAbstractOutputPort(
+            "task_command", lambda: Value("hold"), self._calc_command, plan)
+        self.suction_on_output = self.DeclareVectorOutputPort(
+            "suction_on", 1, self._calc_suction, plan)
+        self.target_object_output = self.DeclareAbstractOutputPort(
+            "target_object", lambda: Value(""), self._calc_target, plan)
+        self.report_output = self.DeclareAbstractOutputPort(
+            "report", lambda: AbstractValue.Make(()), self._calc_report, plan)
+        self.done_output = self.DeclareVectorOutputPort("done", 1, self._calc_done, plan)
+
+    # ------------------------------------------------------------------ the plan
+
+    def _update(self, context: Context, state: State) -> None:
+        plan: _Plan = context.get_abstract_state(self._plan).get_value()
+        new = self._next(context, plan)
+        if new is not plan:
+            state.get_mutable_abstract_state(self._plan).set_value(new)
+
+    def _next(self, context: Context, plan: _Plan) -> _Plan:
+        c = self._config
+        t = context.get_time()
+        status: ControllerStatus = self.controller_status_input.Eval(context)
+        held = self.held_object_input.Eval(context)
+        if plan.phase == "finished":
+            return plan
+        if plan.phase == "choose":
+            if len(plan.records) >= c.max_picks or t >= c.time_limit:
+                return dc.replace(plan, phase="finished", since=t)
+            target = self._choose(context, plan)
+            if not target:
+                return dc.replace(plan, phase="finished", since=t)
+            return dc.replace(plan, phase="locate", target=target, since=t, pick_start=t,
+                              first_motion=float("nan"), min_clearance=float("inf"))
+        if plan.phase == "locate":  # until the pose estimator reports the new target
+            if self.estimated_object_input.Eval(context) == plan.target:
+                return dc.replace(plan, phase="approach", since=t)
+            return plan
+        if plan.phase == "approach":
+            plan = self._watch_motion(context, plan, status, t)
+            if status.phase == "stopped":
+                return self._record(plan, t, False, status.message or "controller stopped")
+            if status.phase == "at_grasp":
+                return dc.replace(plan, phase="seal", since=t, sealed_since=float("nan"),
+                                  grasp_time=t,
+                                  grasp=(status.grasp_surface, status.grasp_features))
+            return plan
+        if plan.phase == "seal":
+            if held == plan.target:
+                since = plan.sealed_since if np.isfinite(plan.sealed_since) else t
+                if t - since >= c.seal_time:
+                    return dc.replace(plan, phase="depart", since=t, depart_start=t)
+                return dc.replace(plan, sealed_since=since) if since != plan.sealed_since \
+                    else plan
+            if t - plan.since >= c.seal_timeout:
+                if plan.retries < c.max_retries:  # back home, then approach it again
+                    return dc.replace(plan, phase="homing", since=t, retries=plan.retries + 1,
+                                      grasp_time=float("nan"))
+                return self._record(plan, t, False, "seal failed")
+            return plan
+        if plan.phase == "depart":
+            if held != plan.target:
+                return self._record(plan, t, False, "lost during depart")
+            if status.phase == "stopped":
+                return self._record(plan, t, False, status.message or "controller stopped")
+            if status.phase == "departed":
+                return dc.replace(plan, phase="release", since=t)
+            return plan
+        if plan.phase == "release":
+            if t - plan.since >= c.release_time:
+                inside = self._in_box(context, plan.target)
+                return self._record(plan, t, inside,
+                                    "in the box" if inside else "released outside the box")
+            return plan
+        if plan.phase == "homing":  # back to where the approaches start
+            if status.phase == "home":  # a retry keeps its target
+                return dc.replace(plan, phase="locate" if plan.target else "choose", since=t)
+            return plan
+        raise AssertionError(plan.phase)
+
+    def _watch_motion(self, context, plan: _Plan, status: ControllerStatus, t: float) -> _Plan:
+        """Notes the first motion of the arm and the smallest clearance."""
+        first = plan.first_motion
+        if not np.isfinite(first):
+            qdot = self.robot_state_input.Eval(context)[self._nq:]
+            if np.linalg.norm(qdot) > 1e-3:
+                first = t
+        clearance = min(plan.min_clearance, status.min_clearance)
+        if first == plan.first_motion and clearance == plan.min_clearance:
+            return plan
+        return dc.replace(plan, first_motion=first, min_clearance=clearance)
+
+    def _record(self, plan: _Plan, t: float, success: bool, outcome: str) -> _Plan:
+        """Closes the pick with its record; the arm goes home for the next one."""
+        end_of_approach = plan.grasp_time if np.isfinite(plan.grasp_time) else t
+        depart_s = t - plan.depart_start if np.isfinite(plan.depart_start) else float("nan")
+        record = PickRecord(
+            object=plan.target, type=self._types.get(plan.target, ""), success=success,
+            outcome=outcome, grasp_surface=plan.grasp[0], grasp_features=plan.grasp[1],
+            approach_s=end_of_approach - plan.pick_start, depart_s=depart_s,
+            first_motion_s=plan.first_motion - plan.pick_start,
+            min_clearance_m=plan.min_clearance, retries=plan.retries)
+        return dc.replace(plan, phase="homing", since=t, target="", retries=0,
+                          depart_start=float("nan"), grasp_time=float("nan"),
+                          records=plan.records + (record,),
+                          finished=plan.finished | {plan.target}, grasp=("", ()))
+
+    def _choose(self, context: Context, plan: _Plan) -> str:
+        """The highest item still in the bin, not yet attempted."""
+        X_WB = self.body_poses_input.Eval(context)
+        X_WI, half = self._bin
+        best, best_z = "", -np.inf
+        for name, index in self._bodies.items():
+            if name in plan.finished:
+                continue
+            p_I = X_WI.inverse().multiply(X_WB[index].translation())
+            if np.all(np.abs(p_I[:2]) <= half[:2]) and -0.01 <= p_I[2] <= 2 * half[2]:
+                if p_I[2] > best_z:
+                    best, best_z = name, p_I[2]
+        return best
+
+    def _in_box(self, context: Context, name: str) -> bool:
+        X_WX, half = self._box
+        p = X_WX.inverse().multiply(self.body_poses_input.Eval(context)[
+            self._bodies[name]].translation())
+        return bool(np.all(np.abs(p[:2]) <= half[:2]) and -0.01 <= p[2] <= 2 * half[2])
+
+    # ------------------------------------------------------------------ outputs
+
+    def _plan_of(self, context: Context) -> _Plan:
+        return context.get_abstract_state(self._plan).get_value()
+
+    def _calc_command(self, context: Context, value: AbstractValue) -> None:
+        phase = self._plan_of(context).phase
+        value.set_value({"approach": "approach", "seal": "approach", "depart": "depart",
+                         "homing": "home"}.get(phase, "hold"))
+
+    def _calc_suction(self, context: Context, output: BasicVector) -> None:
+        output.SetFromVector([1.0 if self._plan_of(context).phase in ("seal", "depart")
+                              else 0.0])
+
+    def _calc_target(self, context: Context, value: AbstractValue) -> None:
+        value.set_value(self._plan_of(context).target)
+
+    def _calc_report(self, context: Context, value: AbstractValue) -> None:
+        value.set_value(self._plan_of(context).records)
+
+    def _calc_done(self, context: Context, output: BasicVector) -> None:
+        output.SetFromVector([1.0 if self._plan_of(context).phase == "finished" else 0.0])
