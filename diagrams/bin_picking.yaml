@@ -1,5 +1,6 @@
 # The default scenario: a KUKA iiwa 14 with a suction cup between a red bin (at -y)
-# and a cardboard box (at +y), five random items dropped into the bin.
+# and a cardboard box (at +y), five random items dropped into the bin, then picked
+# one by one with reactive approach motions and dropped into the box.
 # Every field is documented in ramo_drake/scenario.py; omitted fields keep defaults.
 robot:
   model: package://ramo_drake/iiwa14_primitive.sdf
@@ -26,7 +27,7 @@ clutter:
   types: [can, parcel, envelope, can, ball]
   seed: 0
   settle_time: 2.0
-simulation_duration: 2.0
+simulation_duration: 2.0  # (for task.command: hold)
 plant_config:
   time_step: 0.002
   contact_model: hydroelastic_with_fallback
@@ -60,3 +61,16 @@ visualization:
 meshcat_camera:
   eye: [1.5, -1.3, 1.2]
   target: [0.0, -0.15, 0.25]
+perception:
+  # The scene's geometry sampled (fast); "cameras" for the two depth cameras.
+  source: geometry
+  refresh_period: 0.1
+pose_estimation:
+  # The plant's poses; "fit" fits the primitives to the cameras' points.
+  mode: ground_truth
+  period: 0.02
+task:
+  command: pick_and_place
+sequencer:
+  start_after: 2.0  # the clutter's settle time
+  time_limit: 90.0

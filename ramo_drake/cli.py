@@ -48,6 +48,8 @@ def _make_parser() -> argparse.ArgumentParser:
                           help="write the run as a self-contained Meshcat replay")
     simulate.add_argument("--no-live", action="store_true",
                           help="no live viewer: run as fast as possible")
+    simulate.add_argument("--report", type=Path, metavar="FILE.json",
+                          help="write the run report (pick-and-place scenarios)")
     _add_record_argument(simulate, required=False)
     simulate.set_defaults(run=_simulate)
 
@@ -148,22 +150,24 @@ def _load(args) -> LoadedScenario:
 def _simulate(args) -> None:
     from pydrake.geometry import StartMeshcat
 
-    from ramo_drake.simulation import hold_home, simulate, write_replay
+    from ramo_drake.simulation import simulate, write_replay
 
     loaded = _load(args)
     duration = loaded.scenario.simulation_duration if args.duration is None else args.duration
     _require_positive_duration(duration)
     _refuse_existing(args.record_demo)
+    if args.record_demo and loaded.scenario.task.command == "pick_and_place":
+        raise RamoInputError("--record-demo: not available for pick_and_place scenarios")
     meshcat = StartMeshcat() if (args.replay or not args.no_live) else None
     if meshcat is not None and not args.no_live:
         print(f"Meshcat: {meshcat.web_url()}", flush=True)
-    commander = hold_home
-    if loaded.scenario.task.command == "approach":
-        from ramo_drake.reactive import reactive_commander
-
-        commander = reactive_commander(loaded)
+    if loaded.scenario.task.command == "pick_and_place":
+        return _pick_and_place(args, loaded, meshcat)
+    if args.report:
+        raise RamoInputError("--report: the scenario's task is not pick_and_place; "
+                             "set task.command: pick_and_place")
     run = simulate(loaded, duration, meshcat=meshcat, realtime=not args.no_live,
-                   commander=commander,
+                   commander=_commander(loaded),
                    record_tool_period=RECORD_PERIOD if args.record_demo else None)
     print(f"Simulated {duration:g} s of {loaded.source}.")
     if loaded.scenario.task.command == "approach":
@@ -181,6 +185,47 @@ def _simulate(args) -> None:
         print(f"Replay: {args.replay}")
     if args.record_demo:
         _save_demo(run, args.record_demo, f"recorded from simulation of {loaded.source}")
+
+
+def _commander(loaded: LoadedScenario):
+    """What commands the arm, as the scenario's task says."""
+    command = loaded.scenario.task.command
+    if command == "approach":
+        from ramo_drake.reactive import reactive_commander
+
+        return reactive_commander(loaded)
+    if command == "pick_and_place":
+        from ramo_drake.application import pick_and_place_commander
+
+        return pick_and_place_commander(loaded)
+    from ramo_drake.simulation import hold_home
+
+    return hold_home
+
+
+def _pick_and_place(args, loaded, meshcat) -> None:
+    import dataclasses as dc
+
+    from ramo_drake.report import run_pick_and_place, write_report
+    from ramo_drake.simulation import write_replay
+
+    if args.duration is not None:
+        loaded = dc.replace(loaded, scenario=dc.replace(loaded.scenario, sequencer=dc.replace(
+            loaded.scenario.sequencer, time_limit=args.duration)))
+    report, _ = run_pick_and_place(loaded, meshcat=meshcat, realtime=not args.no_live)
+    summary = report["summary"]
+    print(f"Picked {summary['picked']} of {summary['attempted']} attempted in "
+          f"{summary['simulated_s']:.1f} s simulated ({summary['realtime_rate']:.2f} x real "
+          f"time); robot contacts: {summary['robot_contacts']}; controller tick "
+          f"{summary['tick_ms']['median']:.2f} ms median.")
+    for pick in report["picks"]:
+        print(f"  {pick['object']:12s} {pick['outcome']}")
+    if args.report:
+        write_report(report, args.report)
+        print(f"Report: {args.report}")
+    if args.replay:
+        write_replay(meshcat, args.replay)
+        print(f"Replay: {args.replay}")
 
 
 def _teleop(args) -> None:
@@ -291,7 +336,8 @@ def _diagram(args) -> None:
     dot = shutil.which("dot")
     if dot is None:
         raise RamoInputError("Graphviz 'dot' is not installed; the README's set-up installs it")
-    diagram = build_simulation(_load(args)).diagram
+    loaded = _load(args)
+    diagram = build_simulation(loaded, commander=_commander(loaded)).diagram
     svg = subprocess.run([dot, "-Tsvg"], input=diagram.GetGraphvizString(max_depth=args.depth),
                          capture_output=True, text=True, check=True).stdout
     write_text_atomically(args.output, svg)

@@ -24,6 +24,7 @@ exception leaves a tick and no NaN leaves the controller.
 """
 
 import dataclasses as dc
+import time
 import typing
 
 import numpy as np
@@ -70,6 +71,8 @@ class ControllerStatus:
     grasp_surface: str = ""
     grasp_features: typing.Tuple[float, ...] = ()
     solve_time_s: float = 0.0
+    # Wall-clock time of the last tick (s), a diagnostic only.
+    tick_time_s: float = 0.0
     # Events of the current motion and when they happened (s): "end_reached" (the
     # tool at the end of the trajectory, aligned), "contact" (the rim on the item).
     events: typing.Tuple[typing.Tuple[str, float], ...] = ()
@@ -246,6 +249,7 @@ class ReactiveController(LeafSystem):
             _Memory(phase="idle", q=q, qdot=np.zeros(self._nq)))
 
     def _tick(self, context: Context, state: State) -> None:
+        start = time.perf_counter()
         memory: _Memory = context.get_abstract_state(self._memory).get_value()
         try:
             new = self._step(context, memory)
@@ -253,6 +257,8 @@ class ReactiveController(LeafSystem):
             new = _stopped(memory, str(fault))
         except Exception as error:  # noqa: BLE001 -- the arm stops; the loop goes on
             new = _stopped(memory, f"internal error: {type(error).__name__}: {error}")
+        new = dc.replace(new, status=dc.replace(new.status,
+                                                tick_time_s=time.perf_counter() - start))
         state.get_mutable_abstract_state(self._memory).set_value(new)
 
     def _step(self, context: Context, memory: _Memory) -> _Memory:

@@ -173,6 +173,8 @@ class ControllerConfig:
 class SequencerConfig:
     """Limits and waits of the pick-and-place sequence."""
 
+    # The first pick waits this long (s), e.g. for dropped clutter to come to rest.
+    start_after: float = 0.0
     # Stop after this many attempted picks, or this many simulated seconds.
     max_picks: int = 10
     time_limit: float = 120.0

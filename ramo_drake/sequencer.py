@@ -139,6 +139,8 @@ class PickSequencer(LeafSystem):
         if plan.phase == "finished":
             return plan
         if plan.phase == "choose":
+            if t < c.start_after:
+                return plan
             if len(plan.records) >= c.max_picks or t >= c.time_limit:
                 return dc.replace(plan, phase="finished", since=t)
             target = self._choose(context, plan)

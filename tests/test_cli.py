@@ -17,9 +17,11 @@ def _replay_payload(path) -> bytes:
     return b"".join(base64.b64decode(blob) for blob in blobs)
 
 
-def test_simulate_writes_a_replay_of_the_scene(tmp_path, capsys):
+def test_simulate_writes_a_replay_of_the_scene(tmp_path, capsys, scenario_file):
     replay = tmp_path / "replay.html"
-    assert main(["simulate", "--no-live", "--duration", "0.3", "--replay", str(replay)]) == 0
+    hold = scenario_file("command: pick_and_place", "command: hold")
+    assert main(["simulate", "--scenario", str(hold), "--no-live", "--duration", "0.3",
+                 "--replay", str(replay)]) == 0
     payload = _replay_payload(replay)
     for name in [b"iiwa_link_7", b"suction_tool", b"bin_wall_+x", b"box_floor", b"floor"]:
         assert name in payload, name
@@ -37,7 +39,8 @@ def test_diagram_renders_svg(tmp_path):
     text = svg.read_text()
     assert text.lstrip().startswith("<?xml") and "<svg" in text
     for name in ["ramo_simulation", "ramo_station", "plant", "scene_graph",
-                 "gravity_compensation", "robot_command", "robot_desired_state"]:
+                 "gravity_compensation", "robot_desired_state", "reactive_controller",
+                 "pick_sequencer", "suction_gripper", "point_cloud_source"]:
         assert name in text, name
 
 

@@ -312,7 +312,7 @@ def test_depart_starts_at_the_pick_up_point_and_moves_away_from_the_wall_first()
     builder = DiagramBuilder()
     station = build_station(loaded)
     builder.AddSystem(station.diagram)
-    systems = AddReactivePipeline(builder, station, loaded, command_port=False)
+    systems = AddReactivePipeline(builder, station, loaded, sequenced=True)
     controller = systems.controller
     builder.Connect(controller.desired_state_output,
                     station.diagram.GetInputPort("robot_desired_state"))

@@ -36,9 +36,11 @@ def test_every_corner_target_is_reachable_with_the_cup_down(default_scenario):
         assert Solve(ik.prog()).is_success(), f"corner {corner} at {p_WT}"
 
 
-def test_simulate_records_the_tool_trajectory(tmp_path, capsys):
+def test_simulate_records_the_tool_trajectory(tmp_path, capsys, scenario_file):
     demo_path = tmp_path / "hold.csv"
-    args = ["simulate", "--no-live", "--duration", "0.5", "--record-demo", str(demo_path)]
+    hold = scenario_file("command: pick_and_place", "command: hold")
+    args = ["simulate", "--scenario", str(hold), "--no-live", "--duration", "0.5",
+            "--record-demo", str(demo_path)]
     assert main(args) == 0
     demo = load_demonstration(demo_path)
     assert demo.t[0] == 0.0 and demo.t[-1] == pytest.approx(0.5)

@@ -1,0 +1,54 @@
+"""Systems-level regression test of the whole application on the default scenario:
+five random items dropped into the bin, picked with reactive approach motions and
+suction, dropped into the box."""
+
+import json
+
+import pytest
+
+from ramo_drake.report import run_pick_and_place, write_report
+from ramo_drake.scenario import DEFAULT_SCENARIO, load_scenario
+
+
+@pytest.fixture(scope="module")
+def default_run():
+    return run_pick_and_place(load_scenario(DEFAULT_SCENARIO))
+
+
+def test_default_scenario_puts_at_least_four_of_five_items_in_the_box(default_run):
+    report, run = default_run
+    summary = report["summary"]
+    assert summary["attempted"] == 5
+    assert summary["picked"] >= 4, report["picks"]
+    in_box = [p["object"] for p in report["picks"] if p["success"]]
+    from ramo_drake.scene import container_interior
+
+    X_WX, half = container_interior(load_scenario(DEFAULT_SCENARIO).scenario.workcell.box)
+    for name in in_box:  # "success" means the item really lies in the box
+        p = X_WX.inverse().multiply(run.object_poses()[name].translation())
+        assert abs(p[0]) <= half[0] and abs(p[1]) <= half[1] and p[2] <= 2 * half[2], name
+
+
+def test_no_robot_contact_with_the_bin_walls(default_run):
+    report, _ = default_run
+    robot = ("iiwa::", "suction_tool::")  # geometry names of the arm and the tool
+    walls = [c for p in report["picks"] for c in p["contacts"]
+             if c.startswith(robot) and "bin_wall" in c]
+    assert walls == []
+
+
+def test_report_has_every_field_and_is_written_whole(default_run, tmp_path):
+    report, _ = default_run
+    path = tmp_path / "report.json"
+    path.write_text("earlier report")
+    write_report(report, path)
+    loaded = json.loads(path.read_text())
+    assert set(loaded) == {"picks", "summary"}
+    for pick in loaded["picks"]:
+        assert {"object", "type", "grasp_features", "success", "approach_s", "depart_s",
+                "first_motion_s", "min_clearance_m", "robot_contacts", "retries"} <= set(pick)
+        if pick["success"]:
+            assert 0 < pick["first_motion_s"] < 0.1  # the arm moves at once
+    assert {"attempted", "picked", "robot_contacts", "realtime_rate", "tick_ms"} <= set(
+        loaded["summary"])
+    assert [p.name for p in tmp_path.iterdir()] == ["report.json"]  # no temporary left
