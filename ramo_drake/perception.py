@@ -415,14 +415,17 @@ class _CloudPostProcess:
 
 class _RefreshedCloudSource(LeafSystem):
     """A source whose cloud is measured by a periodic unrestricted update and kept in
-    abstract state; the outputs read the state. Subclasses implement `_measure`.
+    abstract state; the outputs read the state. `measure(context, rng)` returns the
+    new cloud (3 x N points in world); each subclass passes its own.
 
     State: abstract [the cloud]; discrete [refresh time, number of refresh ticks].
     """
 
-    def __init__(self, config: PerceptionConfig):
+    def __init__(self, config: PerceptionConfig,
+                 measure: typing.Callable[[Context, np.random.Generator], np.ndarray]):
         super().__init__()
         self._config = config
+        self._measure = measure
         self._cloud_index = self.DeclareAbstractState(Value(make_point_cloud(np.zeros((3, 0)))))
         # [time of the last good refresh, refresh ticks so far]; -inf: never refreshed.
         self._timing_index = self.DeclareDiscreteState([-np.inf, 0.0])
@@ -454,9 +457,6 @@ class _RefreshedCloudSource(LeafSystem):
     def _calc_cloud_age(self, context: Context, output: BasicVector) -> None:
         refresh_time = context.get_discrete_state(self._timing_index).value()[0]
         output.SetFromVector([context.get_time() - refresh_time])
-
-    def _measure(self, context: Context, rng: np.random.Generator) -> np.ndarray:
-        raise NotImplementedError
 
 
 class CameraRays:
@@ -544,7 +544,7 @@ class CameraPointCloudSource(_RefreshedCloudSource):
 
     def __init__(self, cameras: typing.Sequence[CameraConfig], scene, loaded,
                  config: PerceptionConfig = PerceptionConfig()):
-        super().__init__(config)
+        super().__init__(config, self._measure_now)
         check_perception_config(config)
         if not cameras:
             raise RamoInputError(f"{loaded.source}: cameras: the camera point-cloud source "
@@ -569,7 +569,7 @@ class CameraPointCloudSource(_RefreshedCloudSource):
         self._post = _CloudPostProcess(dc.replace(config, crop_to_work_volume=False), None,
                                        bin_wall_solids(scene), _fixed_body_poses(plant))
 
-    def _measure(self, context: Context, rng: np.random.Generator) -> np.ndarray:
+    def _measure_now(self, context: Context, rng: np.random.Generator) -> np.ndarray:
         clouds = []
         for rays, port in zip(self._rays, self.depth_image_inputs):
             z = rays.depth_values(port.Eval(context))
@@ -600,7 +600,7 @@ class GeometryPointCloudSource(_RefreshedCloudSource):
     """
 
     def __init__(self, scene, loaded, config: PerceptionConfig = PerceptionConfig()):
-        super().__init__(config)
+        super().__init__(config, self._measure_now)
         check_perception_config(config)
         plant = scene.plant
         bin_body = plant.GetBodyByName("bin")
@@ -630,7 +630,7 @@ class GeometryPointCloudSource(_RefreshedCloudSource):
         self._post = _CloudPostProcess(config, work_volume(loaded, config),
                                        bin_wall_solids(scene), fixed_poses)
 
-    def _measure(self, context: Context, rng: np.random.Generator) -> np.ndarray:
+    def _measure_now(self, context: Context, rng: np.random.Generator) -> np.ndarray:
         X_WB = self.body_poses_input.Eval(context)
         parts = []
         for body, p_B in self._samples.items():
