@@ -4,7 +4,7 @@ import dataclasses as dc
 
 import numpy as np
 import pytest
-from pydrake.math import RigidTransform, RotationMatrix
+from pydrake.math import RotationMatrix
 
 from ramo_drake.errors import RamoInputError
 from ramo_drake.objects import BoxShape, CylinderShape, SphereShape

@@ -1,6 +1,5 @@
 """The eTaSL-like task specification and its QP: solutions, robustness, build-once."""
 
-import math
 import time
 
 import numpy as np
