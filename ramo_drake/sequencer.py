@@ -97,6 +97,7 @@ class PickSequencer(LeafSystem):
         self._types = dict(scene.object_types)
         self._shapes = {name: loaded.catalog.types[t].shape for name, t in self._types.items()}
         self._bodies = {name: int(body.index()) for name, body in scene.objects.items()}
+        self._first = loaded.scenario.task.target  # picked first when named
         self._bin = container_interior(loaded.scenario.workcell.bin)
         self._box = container_interior(loaded.scenario.workcell.box)
         nq = scene.plant.num_positions(scene.robot)
@@ -222,7 +223,8 @@ class PickSequencer(LeafSystem):
                           finished=plan.finished | {plan.target}, grasp=("", ()))
 
     def _choose(self, context: Context, plan: _Plan) -> str:
-        """The highest item still in the bin, not yet attempted."""
+        """The scenario's task.target first, if named; then the highest item still in
+        the bin, not yet attempted."""
         X_WB = self.body_poses_input.Eval(context)
         X_WI, half = self._bin
         best, best_z = "", -np.inf
@@ -231,6 +233,8 @@ class PickSequencer(LeafSystem):
                 continue
             p_I = X_WI.inverse().multiply(X_WB[index].translation())
             if np.all(np.abs(p_I[:2]) <= half[:2]) and -0.01 <= p_I[2] <= 2 * half[2]:
+                if name == self._first:
+                    return name
                 if p_I[2] > best_z:
                     best, best_z = name, p_I[2]
         return best
