@@ -18,6 +18,7 @@ from pydrake.systems.framework import LeafSystem
 from ramo_drake.controller import ControllerStatus
 from ramo_drake.perception import save_cloud_file
 from ramo_drake.reactive import reactive_commander
+from ramo_drake.report import unwanted_contacts
 from ramo_drake.scenario import DEFAULT_SCENARIO, ObjectInstance, load_scenario
 from ramo_drake.simulation import SimulationRun, build_simulation, settle
 
@@ -38,7 +39,7 @@ class Trace:
     run: SimulationRun
     statuses: typing.List[ControllerStatus]
     tool_positions: typing.List[np.ndarray]
-    contacts: typing.List[typing.Tuple[str, str]]  # robot body, other body
+    contacts: typing.List[typing.Tuple[str, str]]  # robot geometry, other geometry
 
     @property
     def final(self) -> ControllerStatus:
@@ -74,9 +75,7 @@ def _approach(loaded, duration=6.0, during=None) -> Trace:
     context = controller.GetMyContextFromRoot(run.simulator.get_context())
     scene = run.station.scene
     plant = scene.plant
-    robot_bodies = {int(i) for instance in (scene.robot, scene.tool)
-                    for i in plant.GetBodyIndices(instance)}
-    target = scene.objects[loaded.scenario.task.target].index()
+    target = loaded.scenario.task.target
     trace = Trace(run, [], [], [])
     period = loaded.scenario.controller.period
     for tick in range(1, int(round(duration / period)) + 1):
@@ -87,26 +86,10 @@ def _approach(loaded, duration=6.0, during=None) -> Trace:
         trace.statuses.append(controller.status_output.Eval(context))
         trace.tool_positions.append(run.tool_pose().translation())
         results = plant.get_contact_results_output_port().Eval(run.plant_context)
-        for i in range(results.num_point_pair_contacts()):
-            info = results.point_pair_contact_info(i)
-            _note_contact(trace, plant, robot_bodies, target, info.bodyA_index(),
-                          info.bodyB_index())
-        for i in range(results.num_hydroelastic_contacts()):
-            info = results.hydroelastic_contact_info(i)
-            surface = info.contact_surface()
-            inspector = scene.scene_graph.model_inspector()
-            bodies = [plant.GetBodyFromFrameId(inspector.GetFrameId(g)).index()
-                      for g in (surface.id_M(), surface.id_N())]
-            _note_contact(trace, plant, robot_bodies, target, *bodies)
+        trace.contacts += sorted(unwanted_contacts(scene, results, target, held=""))
         if trace.final.phase in ("at_grasp", "stopped"):
             break
     return trace
-
-
-def _note_contact(trace, plant, robot_bodies, target, a, b) -> None:
-    for robot, other in ((a, b), (b, a)):
-        if int(robot) in robot_bodies and int(other) not in robot_bodies and other != target:
-            trace.contacts.append((plant.get_body(robot).name(), plant.get_body(other).name()))
 
 
 def _lip_on_cylinder(trace: Trace, X_WO: RigidTransform, diameter: float = 0.066,
