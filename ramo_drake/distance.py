@@ -234,7 +234,8 @@ def signed_distance_to_shape(points_O: np.ndarray, shape: ObjectShape) -> np.nda
     return outside + inside
 
 
-def _pose(X_WO) -> tuple[np.ndarray, np.ndarray]:
+def pose_arrays(X_WO) -> tuple[np.ndarray, np.ndarray]:
+    """(R_WO, p_WO) from a pydrake RigidTransform or a 4x4 homogeneous matrix."""
     if hasattr(X_WO, "rotation") and hasattr(X_WO, "translation"):
         return np.asarray(X_WO.rotation().matrix()), np.asarray(X_WO.translation())
     X = np.asarray(X_WO, dtype=float)
@@ -249,7 +250,7 @@ def points_near_shape(points_W: np.ndarray, X_WO, shape: ObjectShape,
     distance <= margin, so points inside count too): the object's own points, which
     must not repel the tool that is meant to touch it."""
     points = _as_points(points_W, "points_near_shape points_W")
-    R_WO, p_WO = _pose(X_WO)
+    R_WO, p_WO = pose_arrays(X_WO)
     points_O = (points - p_WO) @ R_WO  # rows: R_WO^T (p - p_WO)
     return signed_distance_to_shape(points_O, shape) <= margin
 

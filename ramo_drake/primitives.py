@@ -42,6 +42,7 @@ from typing import Sequence
 
 import numpy as np
 
+from ramo_drake.distance import pose_arrays
 from ramo_drake.errors import RamoInputError
 from ramo_drake.objects import (
     BoxShape,
@@ -406,16 +407,6 @@ def grasp_surfaces(
     return surfaces
 
 
-def _as_pose(X_WO) -> tuple[np.ndarray, np.ndarray]:
-    """(R_WO, p_WO) from a pydrake RigidTransform or a 4x4 homogeneous matrix."""
-    if hasattr(X_WO, "rotation") and hasattr(X_WO, "translation"):
-        return np.asarray(X_WO.rotation().matrix()), np.asarray(X_WO.translation())
-    X = np.asarray(X_WO, dtype=float)
-    if X.shape != (4, 4):
-        raise ValueError(f"X_WO: expected a RigidTransform or a 4x4 matrix, got {X.shape}")
-    return X[:3, :3], X[:3, 3]
-
-
 def warm_start_features(surface: GraspSurface, p_OQ, f_ref=None) -> np.ndarray:
     """The preferred features where the surface has a preference, and the closest
     features to p_OQ where it has none (theta): a warm start that respects the
@@ -436,7 +427,7 @@ def choose_surface(surfaces: Sequence[GraspSurface], X_WO, p_W_from) -> tuple[Gr
     """
     if not surfaces:
         raise RamoInputError("choose_surface: no grasp surfaces to choose from")
-    R_WO, p_WO = _as_pose(X_WO)
+    R_WO, p_WO = pose_arrays(X_WO)
     p_W_from = np.asarray(p_W_from, dtype=float).reshape(3)
     p_O_from = R_WO.T @ (p_W_from - p_WO)
     best, best_f, best_score = None, None, -np.inf
