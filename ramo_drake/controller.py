@@ -34,12 +34,12 @@ from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.perception import PointCloud
 from pydrake.systems.framework import BasicVector, Context, LeafSystem, State
 
-from ramo_drake.distance import (HELD_ITEM_SPHERES, CloudDistance, Sphere, crowding,
-                                 item_spheres, points_near_shape,
-                                 signed_distance_to_shape, suction_tool_spheres)
+from ramo_drake.distance import (CloudDistance, Sphere, crowding, points_near_shape,
+                                 shape_clearance, shape_seeds, signed_distance_to_shape,
+                                 suction_tool_spheres)
 from ramo_drake.kinematics import RobotKinematics
 from ramo_drake.motion_model import MotionModel
-from ramo_drake.objects import ObjectType
+from ramo_drake.objects import ObjectShape, ObjectType
 from ramo_drake.primitives import GraspSurface, augmented_point, choose_surface, grasp_surfaces
 from ramo_drake.scenario import ControllerConfig, LoadedScenario
 from ramo_drake.task import CompiledTask, TaskSpec
@@ -93,9 +93,11 @@ class _Memory:
     surface: typing.Optional[GraspSurface] = None
     R_start: RotationMatrix = dc.field(default_factory=RotationMatrix)
     p_pick: np.ndarray = dc.field(default_factory=lambda: np.zeros(3))
-    # Spheres of the held item in the tool frame (centres (m, 3), radii) while departing.
-    held_centers_T: np.ndarray = dc.field(default_factory=lambda: np.zeros((0, 3)))
-    held_radii: np.ndarray = dc.field(default_factory=lambda: np.zeros(0))
+    # While departing: the held item's primitive, its pose on the cup and where to
+    # look for the points nearest to it (`distance.shape_seeds`).
+    held_shape: typing.Optional[ObjectShape] = None
+    X_TO: RigidTransform = dc.field(default_factory=RigidTransform)
+    held_seeds_O: np.ndarray = dc.field(default_factory=lambda: np.zeros((0, 3)))
     # The task monitors' events of this motion: name -> time fired.
     events: typing.Dict[str, float] = dc.field(default_factory=dict)
     tick: int = 0
@@ -167,9 +169,7 @@ class ReactiveController(LeafSystem):
         radius = config.cup_diameter / 2
         self._rim_T = np.vstack([radius * np.cos(angles), radius * np.sin(angles),
                                  np.zeros_like(angles)])
-        # Room among the virtual tools for the held item's spheres: departs only.
-        self._held_spheres = {"approach": 0, "depart": HELD_ITEM_SPHERES}
-        self._tasks = {name: self._compile(model, self._held_spheres[name])
+        self._tasks = {name: self._compile(model, held_item=name == "depart")
                        for name, model in self._models.items()}
 
         nq = self._nq
@@ -209,7 +209,7 @@ class ReactiveController(LeafSystem):
 
     # ------------------------------------------------------------------ the program
 
-    def _compile(self, model: MotionModel, held_spheres: int) -> CompiledTask:
+    def _compile(self, model: MotionModel, held_item: bool) -> CompiledTask:
         c = self._config
         k = model.n_components
         spec = TaskSpec({"qdot": self._nq, "sdot": 1, "chidot": k, "fdot": 2, "alphadot": 1})
@@ -225,9 +225,11 @@ class ReactiveController(LeafSystem):
         spec.add_hard_inequality("path_end", 1, c.limit_gain)
         # Virtual tools are predictions: a soft damper, which also pushes the predicted
         # path out of clutter that appears on it. The arm's own clearance is hard.
-        spec.add_soft_inequality("tool_clearance",
-                                 len(c.lookahead) * (len(self._tool_spheres) + held_spheres),
+        spec.add_soft_inequality("tool_clearance", len(c.lookahead) * len(self._tool_spheres),
                                  c.virtual_tool_weight, c.damper_gain)
+        if held_item:  # the item on the cup, at each virtual tool's pose
+            spec.add_soft_inequality("held_clearance", len(c.lookahead),
+                                     c.held_item_weight, c.damper_gain)
         spec.add_hard_inequality("robot_clearance", self._kin.num_spheres, c.damper_gain)
         # The tool at the grasp pose itself (lip on the surface) must be clear of the
         # clutter: its crowding is pulled to zero, sliding the grasp point out from
@@ -290,17 +292,16 @@ class ReactiveController(LeafSystem):
         model = self._models[command]
         if command == "depart":
             p = X_WT.translation()
-            held_centers, held_radii = np.zeros((0, 3)), np.zeros(0)
+            held_shape, X_TO = None, RigidTransform()
             if self.target_type_input.Eval(context):  # the item on the cup departs too
                 object_type, X_WO = self._target(context)
-                X_TO = X_WT.inverse() @ X_WO
-                spheres = item_spheres(object_type.shape)
-                held_centers = X_TO.multiply(np.array([sp.center for sp in spheres]).T).T
-                held_radii = np.array([sp.radius for sp in spheres])
+                held_shape, X_TO = object_type.shape, X_WT.inverse() @ X_WO
             return dc.replace(memory, phase="depart", s=0.0, tick=0, events={},
                               R_start=X_WT.rotation(),
                               chi=model.condition_on_endpoint(p, s=0.0), p_pick=p.copy(),
-                              surface=None, held_centers_T=held_centers, held_radii=held_radii,
+                              surface=None, held_shape=held_shape, X_TO=X_TO,
+                              held_seeds_O=np.zeros((0, 3)) if held_shape is None
+                              else shape_seeds(held_shape),
                               status=ControllerStatus(phase="depart"))
         object_type, X_WO = self._target(context)
         # The learned approaches enter the bin vertically: the grasp starts on the
@@ -316,8 +317,7 @@ class ReactiveController(LeafSystem):
                          f"{np.linalg.norm(p_end - self._kin.shoulder):.2f} m from the "
                          f"shoulder, the arm reaches {self._kin.reach:.2f} m")
         return dc.replace(memory, phase="approach", s=0.0, tick=0, events={},
-                          R_start=X_WT.rotation(), held_centers_T=np.zeros((0, 3)),
-                          held_radii=np.zeros(0),
+                          R_start=X_WT.rotation(), held_shape=None,
                           chi=model.condition_on_endpoint(p_end, s=1.0),
                           features=np.array(features, dtype=float), alpha=0.0,
                           surface=surface, status=ControllerStatus(phase="approach"))
@@ -345,10 +345,13 @@ class ReactiveController(LeafSystem):
         cloud = self.point_cloud_input.Eval(context)
         n = cloud.size()
         X_WO = X_WO_transform.GetAsMatrix4()
-        # A fingerprint of the cloud (its size and a few points) and of the target.
+        # What touches the held item (what it lay on, what lies on it) goes with it.
+        margin = (self._config.held_item_margin if memory.phase == "depart"
+                  else self._config.target_margin)
+        # A fingerprint of the cloud (its size and a few points), the target, the margin.
         key = (n, tuple(cloud.xyz(i).tobytes() for i in range(0, n, max(1, n // 16))),
                type_name, np.round(X_WO[:3, 3], 3).tobytes(),
-               np.round(X_WO[:3, :3], 2).tobytes())
+               np.round(X_WO[:3, :3], 2).tobytes(), margin)
         if key == memory.field_key:
             return memory
         if n == 0:
@@ -359,7 +362,7 @@ class ReactiveController(LeafSystem):
             raise _Fault(f"the point cloud has {int((~finite).sum())} non-finite points")
         if type_name in self._catalog.types and np.all(np.isfinite(X_WO)):
             points = points[~points_near_shape(points, X_WO, self._catalog.types[
-                type_name].shape, self._config.target_margin)]
+                type_name].shape, margin)]
         return dc.replace(memory, field=CloudDistance(points), field_key=key)
 
     # ------------------------------------------------------------------ geometry
@@ -550,12 +553,7 @@ class ReactiveController(LeafSystem):
         c = self._config
         s_ahead, poses = self._virtual_tools(memory, model, a)
         _, df_ahead, W_ahead = model.evaluate_all(s_ahead, memory.chi)
-        # The tool's spheres, the held item's, and far-away unused rows up to the
-        # compiled size.
-        unused = self._held_spheres[memory.phase] - len(memory.held_radii)
-        offsets = np.concatenate([self._tool_centers_T, memory.held_centers_T,
-                                  np.zeros((unused, 3))])
-        radii = np.concatenate([self._tool_radii, memory.held_radii, np.full(unused, -np.inf)])
+        offsets, radii = self._tool_centers_T, self._tool_radii
         centers = np.concatenate([X.translation() + offsets @ X.rotation().matrix().T
                                   for X in poses])
         centers_arm, radii_arm, J_arm = self._kin.sphere_kinematics()
@@ -575,6 +573,19 @@ class ReactiveController(LeafSystem):
             J[i * n:(i + 1) * n, sl["sdot"]] = (g @ df_ahead[i])[:, None]
             J[i * n:(i + 1) * n, sl["chidot"]] = g @ W_ahead[i]
         task.set_row("tool_clearance", J, d - c.tool_clearance)  # +inf: no point near
+        if memory.held_shape is not None:
+            X_WO = [X @ memory.X_TO for X in poses]
+            d_held, grad_held = shape_clearance(
+                field, np.array([X.rotation().matrix() for X in X_WO]),
+                np.array([X.translation() for X in X_WO]), memory.held_shape,
+                memory.held_seeds_O)
+            J = np.zeros((len(poses), task.nv))
+            J[:, sl["sdot"]] = np.einsum("pi,pi->p", grad_held, df_ahead)[:, None]
+            J[:, sl["chidot"]] = np.einsum("pi,pij->pj", grad_held, W_ahead)
+            task.set_row("held_clearance", J, d_held - c.tool_clearance)
+        elif memory.phase == "depart":  # nothing on the cup: the rows stay inactive
+            task.set_row("held_clearance", np.zeros((len(poses), task.nv)),
+                         np.full(len(poses), np.inf))
         J = np.zeros((len(d_arm), task.nv))
         J[:, sl["qdot"]] = np.einsum("ni,nij->nj", grad_arm, J_arm)
         task.set_row("robot_clearance", J, d_arm - c.robot_clearance)

@@ -75,23 +75,53 @@ def suction_tool_spheres() -> list[Sphere]:
             + cover_cylinder(PLATE_RADIUS, *PLATE_Z, 1))
 
 
-HELD_ITEM_SPHERES = 4
-
-
-def item_spheres(shape: ObjectShape, count: int = HELD_ITEM_SPHERES) -> list[Sphere]:
-    """`count` spheres, in the object frame, that together cover the primitive: along
-    its longest edge, each wide enough for its slice of the bounding box."""
+def shape_seeds(shape: ObjectShape, spacing: float = 0.04) -> np.ndarray:
+    """(m, 3) points filling the primitive's bounding box on a grid no coarser than
+    `spacing`, in the object frame: where to look for the cloud points nearest to it."""
     size = extents(shape)
-    long = int(np.argmax(size))
-    cross = float(np.linalg.norm(np.delete(size, long))) / 2
-    gap = size[long] / count
-    radius = float(np.hypot(cross, gap / 2))
-    spheres = []
-    for i in range(count):
-        center = np.zeros(3)
-        center[long] = -size[long] / 2 + gap * (i + 0.5)
-        spheres.append(Sphere(center, radius))
-    return spheres
+    counts = np.maximum(1, np.ceil(size / spacing).astype(int))
+    axes = [(np.arange(n) + 0.5) / n * L - L / 2 for n, L in zip(counts, size)]
+    return np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+
+
+def shape_clearance(field: "CloudDistance", R_WO: np.ndarray, p_WO: np.ndarray,
+                    shape: ObjectShape, seeds_O: np.ndarray, k: int = 16):
+    """Exact clearance of a primitive, at each of P poses, to the cloud.
+
+    Spheres cannot model a flat item (an envelope's would reach into the floor it lies
+    on), so a held item keeps its clearance with its own signed distance: the `k` cloud
+    points nearest to each seed (`shape_seeds`) are the candidates, the smallest signed
+    distance among them is the clearance.
+
+    Args:
+        R_WO: (P, 3, 3) orientations; p_WO: (P, 3) positions of the primitive.
+    Returns:
+        d: (P,) clearances (+inf for an empty cloud).
+        grad: (P, 3) d(d)/d(p_WO) in world (0 where there is no point).
+    """
+    R_WO = np.asarray(R_WO, dtype=float).reshape(-1, 3, 3)
+    p_WO = np.asarray(p_WO, dtype=float).reshape(-1, 3)
+    poses = len(p_WO)
+    if field.num_points == 0 or poses == 0:
+        return np.full(poses, np.inf), np.zeros((poses, 3))
+    seeds_W = p_WO[:, None, :] + np.einsum("pij,mj->pmi", R_WO, seeds_O)
+    k = min(k, field.num_points)
+    indices, _ = field._nns.knn_search(
+        o3c.Tensor(np.ascontiguousarray(seeds_W.reshape(-1, 3))), k)
+    near_W = field.points[indices.numpy().reshape(poses, -1)]  # (P, m k, 3)
+    near_O = np.einsum("pji,pnj->pni", R_WO, near_W - p_WO[:, None, :])
+    sdf = signed_distance_to_shape(near_O.reshape(-1, 3), shape).reshape(poses, -1)
+    worst = np.argmin(sdf, axis=1)
+    d = sdf[np.arange(poses), worst]
+    # The gradient of the signed distance at the worst point, by central differences
+    # (exact for the primitives' piecewise-linear and spherical distance fields).
+    p_star = near_O[np.arange(poses), worst]  # (P, 3)
+    h = 1e-6
+    probes = (p_star[:, None, :] + h * np.vstack([np.eye(3), -np.eye(3)])[None]).reshape(-1, 3)
+    values = signed_distance_to_shape(probes, shape).reshape(poses, 6)
+    grad_O = (values[:, :3] - values[:, 3:]) / (2 * h)
+    # Moving the item by dp moves the point by -dp in its frame.
+    return d, -np.einsum("pij,pj->pi", R_WO, grad_O)
 
 
 def sphere_arrays(spheres: list[Sphere]) -> tuple[np.ndarray, np.ndarray]:

@@ -55,9 +55,15 @@ def unwanted_contacts(scene: Scene, results, target: str, held: str) -> typing.S
 
 
 def run_pick_and_place(loaded: LoadedScenario, *, meshcat: typing.Optional[Meshcat] = None,
-                       realtime: bool = False) -> typing.Tuple[dict, SimulationRun]:
+                       realtime: bool = False,
+                       observer: typing.Optional[typing.Callable[[SimulationRun, float],
+                                                                 None]] = None,
+                       ) -> typing.Tuple[dict, SimulationRun]:
     """Runs the application until the sequencer is done (or its time limit) and
-    returns the report (see `write_report`) and the run."""
+    returns the report (see `write_report`) and the run.
+
+    `observer(run, t)`, if given, is called after every control tick at time t: to
+    watch the run, or to change it (a fault injected into a Context)."""
     from ramo_drake.application import pick_and_place_commander
 
     run = build_simulation(loaded, meshcat=meshcat,
@@ -87,6 +93,8 @@ def run_pick_and_place(loaded: LoadedScenario, *, meshcat: typing.Optional[Meshc
     while True:
         tick += 1
         run.simulator.AdvanceTo(tick * period)
+        if observer is not None:
+            observer(run, tick * period)
         status = controller.status_output.Eval(contexts[controller])
         ticks.append(status.tick_time_s)
         target = sequencer.target_object_output.Eval(contexts[sequencer])

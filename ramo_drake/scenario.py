@@ -141,6 +141,9 @@ class ControllerConfig:
     # Cloud points within this distance of the target's primitive are the target (the
     # sensor's noise; clutter lying on the target must stay visible).
     target_margin: float = 0.004
+    # While departing, points within this distance of the held item are taken to touch
+    # it (what it lay on, what lies on it): they go with it, they are not obstacles.
+    held_item_margin: float = 0.01
     # Latent variables stay within this many standard deviations.
     chi_limit: float = 2.5
     # Ticks at the start of a motion in which only chi and the features move (arm frozen).
@@ -162,6 +165,10 @@ class ControllerConfig:
     preferred_weight: float = 5.0
     prior_weight: float = 0.01
     virtual_tool_weight: float = 100.0
+    # The held item's clearance (departs) weighs less than the path speed: where the
+    # motion model can bend the path it keeps clear, but a held item that must lift what
+    # lies on it (an envelope over one end) does, instead of stalling the depart.
+    held_item_weight: float = 0.5
     speed_weight: float = 1.0
     # Joint limits are kept this far away (deg).
     joint_limit_margin_deg: float = 2.0

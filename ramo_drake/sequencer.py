@@ -250,6 +250,11 @@ class PickSequencer(LeafSystem):
     def _plan_of(self, context: Context) -> _Plan:
         return context.get_abstract_state(self._plan).get_value()
 
+    def phase(self, context: Context) -> str:
+        """The plan's phase in `context`: choose, locate, approach, seal, depart,
+        release, homing or finished."""
+        return self._plan_of(context).phase
+
     def _calc_command(self, context: Context, value: AbstractValue) -> None:
         phase = self._plan_of(context).phase
         value.set_value({"approach": "approach", "seal": "approach", "depart": "depart",

@@ -42,8 +42,9 @@ from pydrake.math import RigidTransform
 from pydrake.multibody.math import SpatialForce
 from pydrake.multibody.plant import ExternallyAppliedSpatialForce, MultibodyPlant
 from pydrake.multibody.tree import Body, Frame
-from pydrake.systems.framework import (Context, DiagramBuilder, InputPort, LeafSystem,
-                                       OutputPort, ValueProducer)
+from pydrake.systems.framework import (BasicVector, Context, DiagramBuilder, InputPort,
+                                       LeafSystem, NumericParameterIndex, OutputPort,
+                                       ValueProducer)
 
 from ramo_drake.distance import signed_distance_to_shape
 from ramo_drake.errors import RamoInputError
@@ -147,8 +148,10 @@ class SuctionGripper(LeafSystem):
     ``suction_on`` is a 1-vector: the vacuum is on when its value is > 0.5 (a vector,
     so that a `ConstantVectorSource` or a sequencer can drive it and a logger record
     it). ``body_poses`` is the plant's body-poses output. The system has no state: all
-    outputs are a function of these inputs, computed once per Context in a cache
-    entry (the model is described in this module's docstring).
+    outputs are a function of these inputs and of the vacuum pressure, a numeric
+    parameter of the Context (`set_vacuum_pressure` injects a failing pump or a
+    leak), computed once per Context in a cache entry (the model is described in
+    this module's docstring).
 
     ``spatial_forces`` is the list for the plant's applied-spatial-force input: empty
     while there is no pull, else the force on the item and the opposite force on the
@@ -185,6 +188,10 @@ class SuctionGripper(LeafSystem):
         self._seal_slack = config.seal_reach / (samples - 1) / 2
         self._reach_T = (rim[:, None, :] + reach[None, :, None] * np.array([0.0, 0.0, 1.0]))
 
+        # The vacuum the pump achieves is a parameter in the Context: a run may lower it
+        # (a leak, a failing pump) with `set_vacuum_pressure`.
+        self._pressure_index = self.DeclareNumericParameter(
+            BasicVector([config.vacuum_pressure]))
         self.suction_on_input: InputPort = self.DeclareVectorInputPort("suction_on", 1)
         self.body_poses_input: InputPort = self.DeclareAbstractInputPort(
             "body_poses", Value([RigidTransform()] * plant.num_bodies()))
@@ -192,7 +199,8 @@ class SuctionGripper(LeafSystem):
             "suction reading",
             ValueProducer(allocate=lambda: AbstractValue.Make(SuctionReading()),
                           calc=self._calc_reading),
-            {self.suction_on_input.ticket(), self.body_poses_input.ticket()})
+            {self.suction_on_input.ticket(), self.body_poses_input.ticket(),
+             self.numeric_parameter_ticket(NumericParameterIndex(self._pressure_index))})
         depends = {self._reading.ticket()}
         self.spatial_forces_output: OutputPort = self.DeclareAbstractOutputPort(
             "spatial_forces", lambda: AbstractValue.Make([ExternallyAppliedSpatialForce()]),
@@ -211,6 +219,17 @@ class SuctionGripper(LeafSystem):
     def config(self) -> SuctionConfig:
         return self._config
 
+    def vacuum_pressure(self, context: Context) -> float:
+        """The vacuum (Pa below ambient) the cup has in `context`."""
+        return float(context.get_numeric_parameter(self._pressure_index)[0])
+
+    def set_vacuum_pressure(self, context: Context, pressure: float) -> None:
+        """Sets the vacuum (Pa, >= 0) in `context`: 0 is a pump that fails, a value
+        below the item's weight over the cup's area is a leak that drops it."""
+        if not (math.isfinite(pressure) and pressure >= 0):
+            raise RamoInputError(f"vacuum_pressure: expected a number >= 0 Pa, got {pressure}")
+        context.get_mutable_numeric_parameter(self._pressure_index).SetAtIndex(0, pressure)
+
     def reading(self, context: Context) -> SuctionReading:
         """The cached model result for `context`: item, seal, gap, force and more."""
         return self._reading.Eval(context)
@@ -219,12 +238,13 @@ class SuctionGripper(LeafSystem):
 
     def _calc_reading(self, context: Context, value: AbstractValue) -> None:
         value.set_value(self.evaluate(self.body_poses_input.Eval(context),
-                                      self.suction_on_input.Eval(context)[0] > 0.5))
+                                      self.suction_on_input.Eval(context)[0] > 0.5,
+                                      self.vacuum_pressure(context)))
 
-    def evaluate(self, body_poses: typing.Sequence[RigidTransform],
-                 suction_on: bool) -> SuctionReading:
+    def evaluate(self, body_poses: typing.Sequence[RigidTransform], suction_on: bool,
+                 vacuum_pressure: typing.Optional[float] = None) -> SuctionReading:
         """The model of the module docstring for the given body poses (indexed by body
-        index, as the plant outputs them)."""
+        index, as the plant outputs them) and vacuum (Pa; default: the config's)."""
         c = self._config
         if not self._items:
             return SuctionReading()
@@ -250,7 +270,9 @@ class SuctionGripper(LeafSystem):
         # 3. Pull along the outward normal at the surface point nearest the lip's centre.
         falloff = np.clip((c.zero_force_gap - gap) / (c.zero_force_gap - c.full_force_gap),
                           0.0, 1.0)
-        force = self._f_max * seal * falloff if suction_on else 0.0
+        f_max = self._f_max if vacuum_pressure is None else (
+            vacuum_pressure * math.pi * c.cup_radius**2)
+        force = f_max * seal * falloff if suction_on else 0.0
         p_OT = X_OT.translation()
         n_O = _outward_normal(p_OT, item.shape)
         R_WO = X_WO.rotation()

@@ -14,6 +14,8 @@ from ramo_drake.distance import (
     exclude_points,
     points_in_approach_zone,
     points_near_shape,
+    shape_clearance,
+    shape_seeds,
     signed_distance_to_shape,
     sphere_arrays,
     suction_tool_spheres,
@@ -199,3 +201,38 @@ def test_sphere_dataclass_copies_and_freezes():
     s = Sphere(c, 0.1)
     c[0] = 9.0
     assert s.center[0] == 1.0 and s.radius == 0.1
+
+
+@pytest.mark.parametrize("shape", [EnvelopeShape(0.22, 0.11, 0.01), CylinderShape(0.066, 0.12),
+                                   BoxShape((0.12, 0.08, 0.05))])
+def test_shape_clearance_is_the_exact_distance_of_the_primitive(shape):
+    # A flat floor, a wall and a scatter of points around the item, at three poses:
+    # the clearance is the smallest exact signed distance over the whole cloud, and its
+    # gradient that of moving the item.
+    rng = np.random.default_rng(3)
+    floor = np.column_stack([rng.uniform(-0.2, 0.2, (4000, 2)), np.zeros(4000)])
+    wall = np.column_stack([rng.uniform(-0.2, 0.2, 1500), np.full(1500, -0.12),
+                            rng.uniform(0, 0.2, 1500)])
+    scatter = rng.uniform([-0.2, -0.2, 0.0], [0.2, 0.2, 0.2], (500, 3))
+    cloud = CloudDistance(np.vstack([floor, wall, scatter]))
+    poses = [RigidTransform(RollPitchYaw(0.1, -0.2, 0.7), [0.01, -0.03, 0.09]),
+             RigidTransform([0.0, 0.0, 0.08]),
+             RigidTransform(RollPitchYaw(0.0, 0.0, 1.2), [0.05, -0.05, 0.02])]
+    R = np.array([X.rotation().matrix() for X in poses])
+    p = np.array([X.translation() for X in poses])
+    seeds = shape_seeds(shape)
+    assert np.all(signed_distance_to_shape(seeds, shape) <= 0)  # inside the primitive
+    d, grad = shape_clearance(cloud, R, p, shape, seeds)
+    for i, X in enumerate(poses):
+        exact = signed_distance_to_shape(X.inverse().multiply(cloud.points.T).T, shape)
+        if exact.min() < 0:  # in the floor: the candidates may miss the deepest point
+            assert d[i] < 0
+            continue
+        assert d[i] == pytest.approx(exact.min(), abs=1e-9)
+        step = 1e-6
+        fd = [(shape_clearance(cloud, R[i], p[i] + step * e, shape, seeds)[0][0]
+               - shape_clearance(cloud, R[i], p[i] - step * e, shape, seeds)[0][0]) / (2 * step)
+              for e in np.eye(3)]
+        np.testing.assert_allclose(grad[i], fd, atol=1e-4)
+    empty_d, empty_grad = shape_clearance(CloudDistance(np.zeros((0, 3))), R, p, shape, seeds)
+    assert np.all(np.isinf(empty_d)) and np.all(empty_grad == 0)

@@ -131,6 +131,21 @@ def test_full_seal_on_the_flat_face_of_an_envelope(default_scenario):
     assert force == pytest.approx(F_MAX, rel=0.01)
 
 
+def test_a_lower_vacuum_in_the_context_pulls_less_and_drops_the_item(default_scenario):
+    dut, context, fix = _dut(default_scenario, [("parcel", "parcel", X_PARCEL)])
+    fix(_lip_on_parcel([0, 0, 0.001]))
+    assert dut.vacuum_pressure(context) == SuctionConfig().vacuum_pressure
+    dut.set_vacuum_pressure(context, 45e3)  # a leak: half the vacuum, half the pull
+    _, seal, force, held = _outputs(dut, context)
+    assert seal == 1.0 and force == pytest.approx(F_MAX / 2, rel=0.01) and held == "parcel"
+    dut.set_vacuum_pressure(context, 1e3)  # less than the parcel's weight over the cup
+    _, _, force, held = _outputs(dut, context)
+    assert 0 < force < 0.25 * 9.81 and held == ""
+    with pytest.raises(RamoInputError, match="vacuum_pressure"):
+        dut.set_vacuum_pressure(context, -1.0)
+    assert dut.vacuum_pressure(context) == 1e3  # the refused value changed nothing
+
+
 def test_suction_off_pulls_nothing_but_still_reports_the_seal(default_scenario):
     dut, context, fix = _dut(default_scenario, [("parcel", "parcel", X_PARCEL)])
     fix(_lip_on_parcel([0, 0, 0.0005]), suction_on=False)

@@ -1,0 +1,129 @@
+"""Systems-level regression tests of the application on the paper's cases and on faults:
+a can partly hidden under clutter (the paper's simulation), an envelope close to a
+bin wall (its experiment, Fig. 7), a seal that fails once and an item that slips off
+the cup while departing. Each runs the whole Diagram of a scenario in `diagrams/`.
+"""
+
+import dataclasses as dc
+
+import numpy as np
+import pytest
+
+from ramo_drake.report import run_pick_and_place
+from ramo_drake.scenario import DEFAULT_SCENARIO, load_scenario
+
+HIDDEN_CYLINDER = DEFAULT_SCENARIO.parent / "hidden_cylinder.yaml"
+ENVELOPE_NEAR_WALL = DEFAULT_SCENARIO.parent / "envelope_near_wall.yaml"
+WALL_Y = -0.67  # the bin's -y wall (inner face), next to the envelope
+
+
+class Watcher:
+    """An observer for `run_pick_and_place`: the tool's path in each sequencer phase,
+    and an optional fault `inject(watcher, phase, t)` that may change the vacuum."""
+
+    def __init__(self, inject=None):
+        self.inject = inject
+        self.paths = {}
+        self.phases = []
+
+    def __call__(self, run, t):
+        sequencer = run.diagram.GetSubsystemByName("pick_sequencer")
+        root = run.simulator.get_mutable_context()
+        phase = sequencer.phase(sequencer.GetMyContextFromRoot(root))
+        if not self.phases or self.phases[-1][0] != phase:
+            self.phases.append((phase, t))
+        self.paths.setdefault(phase, []).append(run.tool_pose().translation())
+        if self.inject is not None:
+            gripper = run.diagram.GetSubsystemByName("suction_gripper")
+            self.inject(self, gripper, gripper.GetMyMutableContextFromRoot(root), phase, t)
+
+
+def _with_picks(path, max_picks):
+    loaded = load_scenario(path)
+    sequencer = dc.replace(loaded.scenario.sequencer, max_picks=max_picks)
+    return dc.replace(loaded, scenario=dc.replace(loaded.scenario, sequencer=sequencer))
+
+
+def _in_box(run, loaded, name):
+    from ramo_drake.scene import container_interior
+
+    X_WX, half = container_interior(loaded.scenario.workcell.box)
+    p = X_WX.inverse().multiply(run.object_poses()[name].translation())
+    return bool(np.all(np.abs(p[:2]) <= half[:2]) and 0 <= p[2] <= 2 * half[2])
+
+
+def test_can_partly_hidden_under_clutter_is_picked():
+    loaded = load_scenario(HIDDEN_CYLINDER)
+    report, run = run_pick_and_place(loaded)
+    (pick,) = report["picks"]
+    assert pick["object"] == "target_can" and pick["success"], pick
+    assert _in_box(run, loaded, "target_can")
+    # The grasp point slid away from mid-height, out from under the envelope.
+    assert abs(pick["grasp_features"]["h"]) > 0.01, pick["grasp_features"]
+    robot = ("iiwa::", "suction_tool::")
+    assert [c for c in pick["contacts"] if c.startswith(robot)] == []
+
+
+@pytest.fixture(scope="module")
+def envelope_run():
+    watcher = Watcher()
+    loaded = load_scenario(ENVELOPE_NEAR_WALL)
+    report, run = run_pick_and_place(loaded, observer=watcher)
+    return loaded, report, run, watcher
+
+
+def test_envelope_near_a_wall_is_picked_without_touching_the_wall(envelope_run):
+    loaded, report, run, _ = envelope_run
+    (pick,) = report["picks"]
+    assert pick["object"] == "envelope" and pick["success"], pick
+    assert _in_box(run, loaded, "envelope")
+    assert [c for c in pick["contacts"] if "wall" in c] == []
+
+
+def test_depart_first_moves_away_from_the_wall(envelope_run):
+    _, _, _, watcher = envelope_run
+    path = np.array(watcher.paths["depart"])
+    start = path[0]
+    # While the envelope is still low in the bin (the first 5 cm of rise), the tool
+    # has already moved a centimetre or more away from the wall...
+    low = path[path[:, 2] < start[2] + 0.05]
+    assert low[-1, 1] - start[1] > 0.01, (start, low[-1])
+    # ...and never towards it.
+    assert np.min(low[:, 1]) > start[1] - 1e-3
+
+
+def test_a_released_item_lands_in_the_box(envelope_run):
+    loaded, report, run, watcher = envelope_run
+    phases = [phase for phase, _ in watcher.phases]
+    assert "release" in phases
+    assert report["picks"][0]["outcome"] == "in the box"
+    assert _in_box(run, loaded, "envelope")
+
+
+def test_a_seal_that_fails_once_is_retried():
+    def pump_fails_first_seal(watcher, gripper, context, phase, t):
+        seals = [p for p, _ in watcher.phases].count("seal")
+        gripper.set_vacuum_pressure(context, 0.0 if seals == 1 else 90e3)
+
+    report, run = run_pick_and_place(load_scenario(ENVELOPE_NEAR_WALL),
+                                     observer=Watcher(pump_fails_first_seal))
+    (pick,) = report["picks"]
+    assert pick["retries"] == 1 and pick["success"], pick
+
+
+def test_an_item_slipping_off_during_the_depart_is_lost_and_the_next_is_picked():
+    loaded = _with_picks(ENVELOPE_NEAR_WALL, 2)
+    departs = []
+
+    def leak_during_first_depart(watcher, gripper, context, phase, t):
+        if phase == "depart" and not departs:
+            departs.append(t)
+        leaking = departs and phase == "depart" and t > departs[0] + 1.0 and len(
+            [p for p, _ in watcher.phases if p == "depart"]) == 1
+        gripper.set_vacuum_pressure(context, 0.0 if leaking else 90e3)
+
+    report, _ = run_pick_and_place(loaded, observer=Watcher(leak_during_first_depart))
+    first, second = report["picks"]
+    assert first["object"] == "envelope" and first["outcome"] == "lost during depart", first
+    assert not first["success"]
+    assert second["object"] != "envelope" and second["success"], second
