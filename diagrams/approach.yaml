@@ -1,5 +1,5 @@
-# One reactive approach (the paper's Fig. 5 case): a can lying in the bin with a
-# parcel and an envelope resting on it above its mid-height. The controller sees the
+# One reactive approach to a can lying alone in the bin (the systems tests of the
+# controller add clutter, obstacles and faults around it). The controller sees the
 # bin as the scene's geometry sampled (the paper's "point cloud generated from a CAD
 # model"); set perception.source to "cameras" for the two depth cameras instead.
 robot:

@@ -93,6 +93,8 @@ class _Memory:
     surface: typing.Optional[GraspSurface] = None
     R_start: RotationMatrix = dc.field(default_factory=RotationMatrix)
     p_pick: np.ndarray = dc.field(default_factory=lambda: np.zeros(3))
+    # Where the depart is to end (NaN: where the depart model's mean ends).
+    p_drop: np.ndarray = dc.field(default_factory=lambda: np.full(3, np.nan))
     # While departing: the held item's primitive, its pose on the cup and where to
     # look for the points nearest to it (`distance.shape_seeds`).
     held_shape: typing.Optional[ObjectShape] = None
@@ -128,6 +130,7 @@ class ReactiveController(LeafSystem):
         - X_WO
         - target_type
         - task_command
+        - drop_W (optional)
         output_ports:
         - robot_desired_state
         - X_WT_target
@@ -139,7 +142,9 @@ class ReactiveController(LeafSystem):
     ``X_WO`` (RigidTransform) and ``target_type`` (str, a catalog type name) name the
     item to pick; ``task_command`` (str) is "hold", "approach", "depart" or "home"
     (back to the home configuration in joint space), and a new command starts that
-    motion. ``robot_desired_state`` goes to the station's PD
+    motion. ``drop_W`` (3-vector, optional) is where a depart is to end, within the
+    spread of the depart demonstrations' drop points (the sequencer spreads items
+    over the box); unconnected, a depart ends where its model's mean does. ``robot_desired_state`` goes to the station's PD
     joints. ``X_WT_target`` is the grasp pose (lip on the surface, cup along -n);
     ``trajectory_W`` (3, 50) samples the predicted trajectory f(s, chi) over s in
     [0, 1]; ``virtual_tools_W`` lists the virtual tools as (X_WT, spheres);
@@ -179,6 +184,7 @@ class ReactiveController(LeafSystem):
         self.X_WO_input = self.DeclareAbstractInputPort("X_WO", Value(RigidTransform()))
         self.target_type_input = self.DeclareAbstractInputPort("target_type", Value(""))
         self.task_command_input = self.DeclareAbstractInputPort("task_command", Value("hold"))
+        self.drop_input = self.DeclareVectorInputPort("drop_W", 3)
 
         self._memory = self.DeclareAbstractState(
             Value(_Memory(phase="idle", q=self._kin.home_q.copy(), qdot=np.zeros(nq))))
@@ -227,7 +233,8 @@ class ReactiveController(LeafSystem):
         # path out of clutter that appears on it. The arm's own clearance is hard.
         spec.add_soft_inequality("tool_clearance", len(c.lookahead) * len(self._tool_spheres),
                                  c.virtual_tool_weight, c.damper_gain)
-        if held_item:  # the item on the cup, at each virtual tool's pose
+        if held_item:  # a depart: its end at the drop point, the item on the cup clear
+            spec.add_soft_equality("drop", 3, c.drop_weight, c.endpoint_gain)
             spec.add_soft_inequality("held_clearance", len(c.lookahead),
                                      c.held_item_weight, c.damper_gain)
         spec.add_hard_inequality("robot_clearance", self._kin.num_spheres, c.damper_gain)
@@ -296,9 +303,15 @@ class ReactiveController(LeafSystem):
             if self.target_type_input.Eval(context):  # the item on the cup departs too
                 object_type, X_WO = self._target(context)
                 held_shape, X_TO = object_type.shape, X_WT.inverse() @ X_WO
+            p_drop = np.full(3, np.nan)
+            chi = model.condition_on_endpoint(p, s=0.0)
+            if self.drop_input.HasValue(context):
+                p_drop = np.array(self.drop_input.Eval(context), dtype=float)
+                if not np.all(np.isfinite(p_drop)):
+                    raise _Fault(f"the drop point {p_drop} is not finite")
+                chi = model.condition_on_points(np.array([0.0, 1.0]), np.vstack([p, p_drop]))
             return dc.replace(memory, phase="depart", s=0.0, tick=0, events={},
-                              R_start=X_WT.rotation(),
-                              chi=model.condition_on_endpoint(p, s=0.0), p_pick=p.copy(),
+                              R_start=X_WT.rotation(), chi=chi, p_pick=p.copy(), p_drop=p_drop,
                               surface=None, held_shape=held_shape, X_TO=X_TO,
                               held_seeds_O=np.zeros((0, 3)) if held_shape is None
                               else shape_seeds(held_shape),
@@ -452,6 +465,11 @@ class ReactiveController(LeafSystem):
         else:
             J[:, sl["chidot"]] = model.basis(0.0)
             e_end = model.evaluate(0.0, memory.chi) - memory.p_pick
+            J_drop, e_drop = rows(3), np.zeros(3)
+            if np.all(np.isfinite(memory.p_drop)):
+                J_drop[:, sl["chidot"]] = model.basis(1.0)
+                e_drop = model.evaluate(1.0, memory.chi) - memory.p_drop
+            task.set_row("drop", J_drop, e_drop)
         task.set_row("endpoint", J, e_end)
 
         # 3. Grasp limits and the preferred point (approach only; features fixed else).

@@ -322,7 +322,8 @@ class DemoGeometry:
     box_floor_center: Vec3 = (0.0, 0.55, 0.01)  # centre of the box's interior floor
     box_interior_size: Vec3 = (0.34, 0.30, 0.22)
     approach_start: Vec3 = (0.0, -0.30, 0.65)  # where every approach starts: the home tool position
-    drop_point: Vec3 = (0.0, 0.55, 0.50)  # where every depart ends, above the box
+    drop_point: Vec3 = (0.0, 0.55, 0.50)  # where the departs end, above the box...
+    drop_spread: float = 0.07  # ...anywhere within this much of it in x and y
     depart_via: Vec3 = (0.40, 0.0, 0.55)  # departs arc through here, in front of the robot
     wall_inset: float = 0.06  # corner targets' distance from the walls
     bottom_clearance: float = 0.06  # bottom targets' height above the bin floor
@@ -464,11 +465,13 @@ def synthetic_approach_demos(
 def synthetic_depart_demos(
     seed: int = 1, per_corner: int = 2, geometry: DemoGeometry = DemoGeometry()
 ) -> list[Demonstration]:
-    """Depart demos from near each of the bin's 8 corners to the common drop point.
+    """Depart demos from near each of the bin's 8 corners to drop points above the box.
 
     Each first moves away from the nearest walls towards the bin centre (rising a
     little), then rises above the rim, then arcs in front of the robot (through
-    `depart_via`, not over its base) to the drop point above the box: Fig. 4 (right).
+    `depart_via`, not over its base) to a drop point above the box: Fig. 4 (right).
+    The drop points spread over the box (`drop_spread`), as a person fills a box, so
+    the model can end a depart where the box has room.
     """
     rng = np.random.default_rng(seed)
     centre_xy = np.asarray(geometry.bin_floor_center[:2])
@@ -481,7 +484,8 @@ def synthetic_depart_demos(
             away[2] += rng.uniform(0.03, 0.06)
             up = np.array([away[0], away[1], geometry.bin_rim_z + rng.uniform(0.13, 0.18)])
             via = _scattered(geometry.depart_via, _SCATTER.waypoint, rng)
-            drop = _scattered(geometry.drop_point, _SCATTER.common_end, rng)
+            drop = np.asarray(geometry.drop_point) + np.append(
+                rng.uniform(-geometry.drop_spread, geometry.drop_spread, 2), 0.0)
             jitter = rng.uniform(-0.015, 0.015, size=4)
             moves = [
                 _SubMovement(away - start, 0.0, 0.3 + jitter[0]),

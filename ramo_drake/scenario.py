@@ -162,6 +162,7 @@ class ControllerConfig:
     tracking_weight: float = 100.0
     orientation_weight: float = 10.0
     endpoint_weight: float = 1000.0
+    drop_weight: float = 10.0
     preferred_weight: float = 5.0
     prior_weight: float = 0.01
     virtual_tool_weight: float = 100.0
@@ -193,6 +194,12 @@ class SequencerConfig:
     release_time: float = 0.8
     # A failed seal is retried this many times before the item is skipped.
     max_retries: int = 1
+    # Items are dropped this high above the box's rim (m; the depart demonstrations'
+    # drop height), at these (x, y) offsets from the box's centre in turn (m), so they
+    # spread over the box instead of piling up (within the demonstrations' spread).
+    drop_height: float = 0.27
+    drop_offsets: typing.List[typing.List[float]] = dc.field(default_factory=lambda: [
+        [-0.06, -0.05], [0.06, 0.05], [-0.06, 0.05], [0.06, -0.05]])
     # Seconds between plan updates.
     period: float = 0.01
 
@@ -354,6 +361,15 @@ def check_scenario(scenario: Scenario, *, source: str, base_dir: Path) -> Loaded
     check_pose_estimation_config(scenario.pose_estimation, f"{source}: pose_estimation")
     check_suction_config(scenario.suction, f"{source}: suction")
     _check_controller(scenario.controller, package_map, base_dir, source)
+    offsets = scenario.sequencer.drop_offsets
+    if not offsets or any(len(xy) != 2 for xy in offsets):
+        raise RamoInputError(f"{source}: sequencer.drop_offsets: expected one or more "
+                             f"[x, y] offsets in m, got {offsets}")
+    box_half = np.asarray(scenario.workcell.box.inner_size[:2]) / 2
+    for i, xy in enumerate(offsets):
+        if np.any(np.abs(xy) >= box_half):
+            raise RamoInputError(f"{source}: sequencer.drop_offsets[{i}]: {list(xy)} is "
+                                 f"outside the box (inner half size {box_half.tolist()})")
     if scenario.task.command not in TASK_COMMANDS:
         raise RamoInputError(f"{source}: task.command: unknown command "
                              f"'{scenario.task.command}'; expected one of {list(TASK_COMMANDS)}")

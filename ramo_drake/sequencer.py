@@ -79,12 +79,15 @@ class PickSequencer(LeafSystem):
         output_ports:
         - task_command
         - suction_on
+        - drop_W
         - target_object
         - report
         - done
 
     ``task_command`` and ``target_object`` (str) go to the reactive controller and
-    the pose estimator, ``suction_on`` (1-vector) to the suction gripper;
+    the pose estimator, ``suction_on`` (1-vector) to the suction gripper, ``drop_W``
+    (3-vector) to the controller: where this pick's depart ends, the scenario's
+    `drop_offsets` in turn;
     ``report`` is the tuple of `PickRecord`s so far and ``done`` (1-vector) is 1 once
     the bin is empty or a limit is reached.
     """
@@ -118,6 +121,10 @@ class PickSequencer(LeafSystem):
             "task_command", lambda: Value("hold"), self._calc_command, plan)
         self.suction_on_output = self.DeclareVectorOutputPort(
             "suction_on", 1, self._calc_suction, plan)
+        X_WX, box_half = self._box
+        self._drops = [X_WX.multiply([x, y, 2 * box_half[2] + config.drop_height])
+                       for x, y in config.drop_offsets]
+        self.drop_output = self.DeclareVectorOutputPort("drop_W", 3, self._calc_drop, plan)
         self.target_object_output = self.DeclareAbstractOutputPort(
             "target_object", lambda: Value(""), self._calc_target, plan)
         self.report_output = self.DeclareAbstractOutputPort(
@@ -263,6 +270,9 @@ class PickSequencer(LeafSystem):
     def _calc_suction(self, context: Context, output: BasicVector) -> None:
         output.SetFromVector([1.0 if self._plan_of(context).phase in ("seal", "depart")
                               else 0.0])
+
+    def _calc_drop(self, context: Context, output: BasicVector) -> None:
+        output.SetFromVector(self._drops[len(self._plan_of(context).records) % len(self._drops)])
 
     def _calc_target(self, context: Context, value: AbstractValue) -> None:
         value.set_value(self._plan_of(context).target)

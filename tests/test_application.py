@@ -29,6 +29,15 @@ def test_default_scenario_puts_at_least_four_of_five_items_in_the_box(default_ru
         assert abs(p[0]) <= half[0] and abs(p[1]) <= half[1] and p[2] <= 2 * half[2], name
 
 
+def test_every_released_item_lands_in_the_box(default_run):
+    # Drops are spread over the box (sequencer.drop_offsets): none piles up over the rim.
+    report, _ = default_run
+    released = [p for p in report["picks"] if p["outcome"] in ("in the box",
+                                                                 "released outside the box")]
+    assert len(released) >= 4
+    assert all(p["outcome"] == "in the box" for p in released), report["picks"]
+
+
 def test_no_robot_contact_with_the_bin_walls(default_run):
     report, _ = default_run
     robot = ("iiwa::", "suction_tool::")  # geometry names of the arm and the tool

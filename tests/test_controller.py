@@ -283,9 +283,10 @@ class _DepartWhenGrasped(LeafSystem):
         value.set_value("depart" if context.get_discrete_state(self._grasped)[0] else "approach")
 
 
-def test_depart_starts_at_the_pick_up_point_and_moves_away_from_the_wall_first():
+def test_depart_starts_at_the_pick_up_point_moves_away_from_the_wall_first_and_ends_at_the_drop():
     from pydrake.systems.analysis import Simulator
     from pydrake.systems.framework import DiagramBuilder
+    from pydrake.systems.primitives import ConstantVectorSource
 
     from ramo_drake.reactive import AddReactivePipeline
     from ramo_drake.station import build_station
@@ -299,6 +300,10 @@ def test_depart_starts_at_the_pick_up_point_and_moves_away_from_the_wall_first()
     controller = systems.controller
     builder.Connect(controller.desired_state_output,
                     station.diagram.GetInputPort("robot_desired_state"))
+    # A drop point in one corner of the box, within the depart demonstrations' spread.
+    drop = np.array([0.06, 0.60, 0.50])
+    builder.Connect(builder.AddSystem(ConstantVectorSource(drop)).get_output_port(),
+                    controller.drop_input)
     driver = builder.AddSystem(_DepartWhenGrasped())
     builder.Connect(controller.status_output, driver.status_input)
     builder.Connect(driver.GetOutputPort("task_command"), controller.task_command_input)
@@ -319,7 +324,6 @@ def test_depart_starts_at_the_pick_up_point_and_moves_away_from_the_wall_first()
             break
     assert status.phase == "departed", status
     path = np.array(path)
-    drop = np.array([0.0, 0.55, 0.50])  # the depart demonstrations' common end
-    assert np.linalg.norm(path[-1] - drop) < 0.03
+    assert np.linalg.norm(path[-1] - drop) < 0.01, path[-1]
     # It first moves away from the near (-y) wall, towards the bin's centre.
     assert path[min(60, len(path) - 1), 1] > path[0, 1] + 0.01

@@ -194,7 +194,9 @@ def test_synthetic_departs_leave_the_wall_then_arc_in_front_of_the_robot():
         p = demo.p_WT
         assert f"corner={n // 2}" in demo.source
         assert np.linalg.norm(p[0] - g.corner_targets()[n // 2]) < 0.035
-        assert np.linalg.norm(p[-1] - g.drop_point) < 0.01
+        # Dropped above the box, spread over it as a person fills a box.
+        assert np.all(np.abs(p[-1, :2] - g.drop_point[:2]) <= g.drop_spread + 1e-5)
+        assert p[-1, 2] == pytest.approx(g.drop_point[2], abs=1e-5)
         # Away from the walls towards the centre before clearing the rim ...
         in_bin = np.flatnonzero(p[:, 2] < g.bin_rim_z + 0.05)
         to_centre = np.linalg.norm(p[in_bin, :2] - centre, axis=1)
@@ -203,6 +205,8 @@ def test_synthetic_departs_leave_the_wall_then_arc_in_front_of_the_robot():
         # ... then in front of the robot (+x), never over its base at the origin.
         assert p[:, 0].max() > 0.3
         assert np.linalg.norm(p[:, :2], axis=1).min() > 0.25
+    drops = np.array([demo.p_WT[-1] for demo in demos])
+    assert np.all(np.ptp(drops[:, :2], axis=0) > g.drop_spread)  # over the whole spread
 
 
 def test_synthetic_sets_are_seeded_and_written_without_clobbering(tmp_path):
