@@ -178,6 +178,14 @@ class ControllerConfig:
 
 
 @dc.dataclass
+class DropOffset:
+    """Where an item is dropped, from the centre of the box in its x and y (m)."""
+
+    x: float = 0.0
+    y: float = 0.0
+
+
+@dc.dataclass
 class SequencerConfig:
     """Limits and waits of the pick-and-place sequence."""
 
@@ -198,8 +206,9 @@ class SequencerConfig:
     # drop height), at these (x, y) offsets from the box's centre in turn (m), so they
     # spread over the box instead of piling up (within the demonstrations' spread).
     drop_height: float = 0.27
-    drop_offsets: typing.List[typing.List[float]] = dc.field(default_factory=lambda: [
-        [-0.06, -0.05], [0.06, 0.05], [-0.06, 0.05], [0.06, -0.05]])
+    drop_offsets: typing.List[DropOffset] = dc.field(default_factory=lambda: [
+        DropOffset(-0.06, -0.05), DropOffset(0.06, 0.05), DropOffset(-0.06, 0.05),
+        DropOffset(0.06, -0.05)])
     # Seconds between plan updates.
     period: float = 0.01
 
@@ -362,14 +371,15 @@ def check_scenario(scenario: Scenario, *, source: str, base_dir: Path) -> Loaded
     check_suction_config(scenario.suction, f"{source}: suction")
     _check_controller(scenario.controller, package_map, base_dir, source)
     offsets = scenario.sequencer.drop_offsets
-    if not offsets or any(len(xy) != 2 for xy in offsets):
+    if not offsets:
         raise RamoInputError(f"{source}: sequencer.drop_offsets: expected one or more "
-                             f"[x, y] offsets in m, got {offsets}")
+                             f"offsets {{x: ..., y: ...}} in m")
     box_half = np.asarray(scenario.workcell.box.inner_size[:2]) / 2
-    for i, xy in enumerate(offsets):
-        if np.any(np.abs(xy) >= box_half):
-            raise RamoInputError(f"{source}: sequencer.drop_offsets[{i}]: {list(xy)} is "
-                                 f"outside the box (inner half size {box_half.tolist()})")
+    for i, offset in enumerate(offsets):
+        if np.any(np.abs([offset.x, offset.y]) >= box_half):
+            raise RamoInputError(f"{source}: sequencer.drop_offsets[{i}]: ({offset.x}, "
+                                 f"{offset.y}) is outside the box (inner half size "
+                                 f"{box_half.tolist()})")
     if scenario.task.command not in TASK_COMMANDS:
         raise RamoInputError(f"{source}: task.command: unknown command "
                              f"'{scenario.task.command}'; expected one of {list(TASK_COMMANDS)}")

@@ -122,8 +122,8 @@ class PickSequencer(LeafSystem):
         self.suction_on_output = self.DeclareVectorOutputPort(
             "suction_on", 1, self._calc_suction, plan)
         X_WX, box_half = self._box
-        self._drops = [X_WX.multiply([x, y, 2 * box_half[2] + config.drop_height])
-                       for x, y in config.drop_offsets]
+        self._drops = [X_WX.multiply([o.x, o.y, 2 * box_half[2] + config.drop_height])
+                       for o in config.drop_offsets]
         self.drop_output = self.DeclareVectorOutputPort("drop_W", 3, self._calc_drop, plan)
         self.target_object_output = self.DeclareAbstractOutputPort(
             "target_object", lambda: Value(""), self._calc_target, plan)

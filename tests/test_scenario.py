@@ -53,6 +53,10 @@ def _refused(capsys, path, *extra):
     ("home_q_deg: [-90.0, -8.463, 0.0, -73.221, 0.0, 115.241, 0.0]",
      "home_q_deg: [-90.0, 9.39, 0.0, -62.93, 0.0, 127.63, 0.0]",
      "robot.home_q_deg[5]: 127.63 deg is outside the joint limits"),
+    ("  time_limit: 90.0", "  time_limit: 90.0\n  drop_offsets: [{x: 0.0}, {x: 0.2, y: 0}]",
+     "sequencer.drop_offsets[1]: (0.2, 0.0) is outside the box"),
+    ("  time_limit: 90.0", "  time_limit: 90.0\n  drop_offsets: []",
+     "sequencer.drop_offsets: expected one or more offsets"),
 ])
 def test_bad_scenario_is_refused_naming_the_field(capsys, scenario_file, old, new, expected):
     err = _refused(capsys, scenario_file(old, new))
