@@ -150,7 +150,7 @@ def _load(args) -> LoadedScenario:
 def _simulate(args) -> None:
     from pydrake.geometry import StartMeshcat
 
-    from ramo_drake.simulation import simulate, write_replay
+    from ramo_drake.simulation import commander_for, simulate, write_replay
 
     loaded = _load(args)
     duration = loaded.scenario.simulation_duration if args.duration is None else args.duration
@@ -167,7 +167,7 @@ def _simulate(args) -> None:
         raise RamoInputError("--report: the scenario's task is not pick_and_place; "
                              "set task.command: pick_and_place")
     run = simulate(loaded, duration, meshcat=meshcat, realtime=not args.no_live,
-                   commander=_commander(loaded),
+                   commander=commander_for(loaded),
                    record_tool_period=RECORD_PERIOD if args.record_demo else None)
     print(f"Simulated {duration:g} s of {loaded.source}.")
     if loaded.scenario.task.command == "approach":
@@ -185,22 +185,6 @@ def _simulate(args) -> None:
         print(f"Replay: {args.replay}")
     if args.record_demo:
         _save_demo(run, args.record_demo, f"recorded from simulation of {loaded.source}")
-
-
-def _commander(loaded: LoadedScenario):
-    """What commands the arm, as the scenario's task says."""
-    command = loaded.scenario.task.command
-    if command == "approach":
-        from ramo_drake.reactive import reactive_commander
-
-        return reactive_commander(loaded)
-    if command == "pick_and_place":
-        from ramo_drake.application import pick_and_place_commander
-
-        return pick_and_place_commander(loaded)
-    from ramo_drake.simulation import hold_home
-
-    return hold_home
 
 
 def _pick_and_place(args, loaded, meshcat) -> None:
@@ -331,13 +315,13 @@ def _settle(args) -> None:
 
 def _diagram(args) -> None:
     from ramo_drake.files import write_text_atomically
-    from ramo_drake.simulation import build_simulation
+    from ramo_drake.simulation import MakeRamoStation
 
     dot = shutil.which("dot")
     if dot is None:
         raise RamoInputError("Graphviz 'dot' is not installed; the README's set-up installs it")
     loaded = _load(args)
-    diagram = build_simulation(loaded, commander=_commander(loaded)).diagram
+    diagram = MakeRamoStation(loaded)
     svg = subprocess.run([dot, "-Tsvg"], input=diagram.GetGraphvizString(max_depth=args.depth),
                          capture_output=True, text=True, check=True).stdout
     write_text_atomically(args.output, svg)

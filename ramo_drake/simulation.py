@@ -4,7 +4,9 @@ and the run can be recorded (Meshcat replay, tool trajectory as a demonstration)
 The top-level Diagram ("ramo_simulation") is the station plus a *commander*: a
 function that adds the systems commanding the arm and returns the output port that
 feeds the station's `robot_desired_state`. The default commander holds the home
-configuration; teleoperation and the reactive controller are other commanders.
+configuration; teleoperation, the reactive controller and the whole pick-and-place
+application are other commanders. `MakeRamoStation` is the Diagram a scenario's task
+asks for: the hardware station with the task's commander.
 """
 
 import dataclasses as dc
@@ -21,8 +23,8 @@ from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput, Ve
 
 from ramo_drake.demonstrations import Demonstration
 from ramo_drake.files import write_text_atomically
-from ramo_drake.scenario import LoadedScenario, ObjectInstance
-from ramo_drake.station import Station, build_station
+from ramo_drake.scenario import LoadedScenario, ObjectInstance, Scenario
+from ramo_drake.station import Station, build_station, checked_scenario
 
 # Adds systems to the builder that command the arm; returns the desired-state port.
 Commander = typing.Callable[[DiagramBuilder, Station, typing.Optional[Meshcat]], OutputPort]
@@ -33,6 +35,31 @@ def hold_home(builder: DiagramBuilder, station: Station, meshcat=None) -> Output
     scene = station.scene
     home = np.concatenate([scene.home_q, np.zeros(len(scene.home_q))])
     return builder.AddNamedSystem("robot_command", ConstantVectorSource(home)).get_output_port()
+
+
+def commander_for(loaded: LoadedScenario) -> Commander:
+    """The commander the scenario's `task.command` asks for: hold, one reactive
+    approach, or the pick-and-place application."""
+    command = loaded.scenario.task.command
+    if command == "approach":
+        from ramo_drake.reactive import reactive_commander
+
+        return reactive_commander(loaded)
+    if command == "pick_and_place":
+        from ramo_drake.application import pick_and_place_commander
+
+        return pick_and_place_commander(loaded)
+    return hold_home
+
+
+def MakeRamoStation(scenario: typing.Union[Scenario, LoadedScenario],
+                    meshcat: typing.Optional[Meshcat] = None) -> Diagram:
+    """The whole cell of `scenario` as one Diagram (named "ramo_simulation"): the
+    hardware station (`build_station`) and what its `task.command` needs around it;
+    for pick_and_place that is perception, pose estimation, the reactive controller,
+    the suction gripper and the sequencer. With a `meshcat`, it draws there."""
+    return build_simulation(checked_scenario(scenario), meshcat=meshcat,
+                            commander=commander_for(checked_scenario(scenario))).diagram
 
 
 @dc.dataclass

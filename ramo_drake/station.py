@@ -1,4 +1,5 @@
-"""`MakeRamoStation`: the simulated cell as one Diagram, built from a scenario.
+"""The hardware station: the simulated cell's hardware as one Diagram, built from a
+scenario (`ramo_drake.simulation.MakeRamoStation` adds what commands the arm).
 
 The station is the hardware side: plant and scene graph, the arm's PD-controlled
 joints with gravity compensation (Drake's `InverseDynamics` on a robot-only plant),
@@ -48,13 +49,6 @@ class Station(typing.NamedTuple):
     scene: Scene
 
 
-def MakeRamoStation(scenario: typing.Union[Scenario, LoadedScenario],
-                    meshcat: typing.Optional[Meshcat] = None) -> Diagram:
-    """Builds the station Diagram (named "ramo_station") for `scenario`; see
-    `build_station`."""
-    return build_station(scenario, meshcat).diagram
-
-
 def build_station(scenario: typing.Union[Scenario, LoadedScenario],
                   meshcat: typing.Optional[Meshcat] = None) -> Station:
     """Builds the station Diagram for `scenario`, with handles into its plant.
@@ -64,7 +58,7 @@ def build_station(scenario: typing.Union[Scenario, LoadedScenario],
     `meshcat`, the plant is drawn there as the scenario's `visualization` says.
     The scenario is not modified. Every system and exported port is named.
     """
-    loaded = _checked(scenario)
+    loaded = checked_scenario(scenario)
     builder = DiagramBuilder()
     scene = AddBinPickingScene(loaded, builder)
     plant = scene.plant
@@ -124,7 +118,9 @@ def make_robot_plant(loaded: LoadedScenario) -> MultibodyPlant:
     return plant
 
 
-def _checked(scenario: typing.Union[Scenario, LoadedScenario]) -> LoadedScenario:
+def checked_scenario(scenario: typing.Union[Scenario, LoadedScenario]) -> LoadedScenario:
+    """A `LoadedScenario` as it is; a bare `Scenario` checked, with paths relative to
+    the working directory."""
     if isinstance(scenario, LoadedScenario):
         return scenario
     return check_scenario(scenario, source="scenario", base_dir=Path.cwd())

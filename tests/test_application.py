@@ -61,3 +61,12 @@ def test_report_has_every_field_and_is_written_whole(default_run, tmp_path):
     assert {"attempted", "picked", "robot_contacts", "realtime_rate", "tick_ms"} <= set(
         loaded["summary"])
     assert [p.name for p in tmp_path.iterdir()] == ["report.json"]  # no temporary left
+
+
+def test_make_ramo_station_wires_the_whole_application_into_one_diagram():
+    from ramo_drake.simulation import MakeRamoStation
+
+    diagram = MakeRamoStation(load_scenario(DEFAULT_SCENARIO))
+    names = {system.get_name() for system in diagram.GetSystems()}
+    assert {"ramo_station", "point_cloud_source", "object_pose_estimator",
+            "reactive_controller", "suction_gripper", "pick_sequencer"} <= names, names
