@@ -24,6 +24,7 @@ exception leaves a tick and no NaN leaves the controller.
 """
 
 import dataclasses as dc
+import math
 import time
 import typing
 
@@ -169,8 +170,11 @@ class ReactiveController(LeafSystem):
                                  np.zeros_like(angles)])
         # Room among the virtual tools for the held item's spheres: departs only.
         self._held_spheres = {"approach": 0, "depart": HELD_ITEM_SPHERES}
-        self._tasks = {name: self._compile(model, self._held_spheres[name])
+        self._tasks = {name: self._compile(model, name)
                        for name, model in self._models.items()}
+        self._slices = {name: {group: task.slice(group) for group in VARIABLES}
+                        for name, task in self._tasks.items()}
+        self._lookahead = np.asarray(config.lookahead, dtype=float)
 
         nq = self._nq
         self.robot_state_input = self.DeclareVectorInputPort("robot_state", 2 * nq)
@@ -209,37 +213,63 @@ class ReactiveController(LeafSystem):
 
     # ------------------------------------------------------------------ the program
 
-    def _compile(self, model: MotionModel, held_spheres: int) -> CompiledTask:
+    def _compile(self, model: MotionModel, motion: str) -> CompiledTask:
+        """The program of a motion. Each row group names the variables its Jacobian
+        depends on (the QP's sparsity); the rows whose Jacobian is constant (limits,
+        prior, path speed) get it here once, and per tick only their values."""
         c = self._config
         k = model.n_components
-        spec = TaskSpec({"qdot": self._nq, "sdot": 1, "chidot": k, "fdot": 2, "alphadot": 1})
-        spec.add_soft_equality("position", 3, c.tracking_weight, c.tracking_gain)
-        spec.add_soft_equality("orientation", 3, c.orientation_weight, c.tracking_gain)
-        spec.add_soft_equality("endpoint", 3, c.endpoint_weight, c.endpoint_gain)
-        spec.add_soft_equality("preferred", 2, c.preferred_weight, 1.0)
-        spec.add_soft_equality("prior", k, c.prior_weight, 1.0)
-        spec.add_soft_equality("speed", 1, c.speed_weight, 1.0)
-        spec.add_hard_inequality("feature_limits", 4, c.limit_gain)
-        spec.add_hard_inequality("chi_limits", 2 * k, c.limit_gain)
-        spec.add_hard_inequality("joint_limits", 2 * self._nq, c.limit_gain)
-        spec.add_hard_inequality("path_end", 1, c.limit_gain)
+        nq = self._nq
+        spec = TaskSpec({"qdot": nq, "sdot": 1, "chidot": k, "fdot": 2, "alphadot": 1})
+        spec.add_soft_equality("position", 3, c.tracking_weight, c.tracking_gain,
+                               columns=("qdot", "sdot", "chidot"))
+        spec.add_soft_equality("orientation", 3, c.orientation_weight, c.tracking_gain,
+                               columns=("qdot", "sdot", "fdot", "alphadot"))
+        spec.add_soft_equality("endpoint", 3, c.endpoint_weight, c.endpoint_gain,
+                               columns=("chidot", "fdot"))
+        spec.add_soft_equality("preferred", 2, c.preferred_weight, 1.0, columns=("fdot",))
+        spec.add_soft_equality("prior", k, c.prior_weight, 1.0, columns=("chidot",))
+        spec.add_soft_equality("speed", 1, c.speed_weight, 1.0, columns=("sdot",))
+        spec.add_hard_inequality("feature_limits", 4, c.limit_gain, columns=("fdot",))
+        spec.add_hard_inequality("chi_limits", 2 * k, c.limit_gain, columns=("chidot",))
+        spec.add_hard_inequality("joint_limits", 2 * nq, c.limit_gain, columns=("qdot",))
+        spec.add_hard_inequality("path_end", 1, c.limit_gain, columns=("sdot",))
         # Virtual tools are predictions: a soft damper, which also pushes the predicted
         # path out of clutter that appears on it. The arm's own clearance is hard.
-        spec.add_soft_inequality("tool_clearance",
-                                 len(c.lookahead) * (len(self._tool_spheres) + held_spheres),
-                                 c.virtual_tool_weight, c.damper_gain)
-        spec.add_hard_inequality("robot_clearance", self._kin.num_spheres, c.damper_gain)
+        spec.add_soft_inequality(
+            "tool_clearance",
+            len(c.lookahead) * (len(self._tool_spheres) + self._held_spheres[motion]),
+            c.virtual_tool_weight, c.damper_gain, columns=("sdot", "chidot"))
+        spec.add_hard_inequality("robot_clearance", self._kin.num_spheres, c.damper_gain,
+                                 columns=("qdot",))
         # The tool at the grasp pose itself (lip on the surface) must be clear of the
         # clutter: its crowding is pulled to zero, sliding the grasp point out from
         # under clutter.
         spec.add_soft_equality("grasp_clearance", len(self._tool_spheres),
-                               c.grasp_clearance_weight, c.damper_gain)
+                               c.grasp_clearance_weight, c.damper_gain, columns=("fdot",))
         spec.add_monitor("end_reached", 1.0, "below")
+        # The features move only while approaching.
+        feature_speed = 2.0 if motion == "approach" else 0.0
         spec.set_variable_limits("qdot", -self._kin.v_upper, self._kin.v_upper)
         spec.set_variable_limits("sdot", [0.0], [3 * c.nominal_sdot])
-        spec.set_variable_limits("fdot", [-2.0, -2.0], [2.0, 2.0])
-        spec.set_variable_limits("alphadot", [-2.0], [2.0])
-        return spec.compile()
+        spec.set_variable_limits("fdot", [-feature_speed] * 2, [feature_speed] * 2)
+        spec.set_variable_limits("alphadot", [-feature_speed], [feature_speed])
+        task = spec.compile()
+
+        def constant_rows(name: str, group: str, blocks) -> None:
+            J = np.zeros((sum(len(b) for b in blocks), task.nv))
+            J[:, task.slice(group)] = np.vstack(blocks)
+            task.set_row(name, J, np.zeros(len(J)))
+
+        eye_q, eye_k = np.eye(nq), np.eye(k)
+        if motion == "approach":
+            constant_rows("feature_limits", "fdot", [np.eye(2), -np.eye(2)])
+        constant_rows("prior", "chidot", [eye_k])
+        constant_rows("chi_limits", "chidot", [eye_k, -eye_k])
+        constant_rows("joint_limits", "qdot", [eye_q, -eye_q])
+        constant_rows("speed", "sdot", [[[1.0]]])
+        constant_rows("path_end", "sdot", [[[-1.0]]])
+        return task
 
     # ------------------------------------------------------------------ events
 
@@ -346,7 +376,7 @@ class ReactiveController(LeafSystem):
         n = cloud.size()
         X_WO = X_WO_transform.GetAsMatrix4()
         # A fingerprint of the cloud (its size and a few points) and of the target.
-        key = (n, tuple(cloud.xyz(i).tobytes() for i in range(0, n, max(1, n // 16))),
+        key = (n, cloud.xyzs()[:, ::max(1, n // 16)].tobytes(),
                type_name, np.round(X_WO[:3, 3], 3).tobytes(),
                np.round(X_WO[:3, :3], 2).tobytes())
         if key == memory.field_key:
@@ -365,8 +395,8 @@ class ReactiveController(LeafSystem):
     # ------------------------------------------------------------------ geometry
 
     def _end_orientation(self, memory: _Memory, X_WO: typing.Optional[RigidTransform]):
-        """R_end at s = 1, its z axis and dz/dfeatures (3, 2); X_WO is the target's
-        pose (unused when departing)."""
+        """R_end (3, 3) at s = 1, its z axis and dz/dfeatures (3, 2); X_WO is the
+        target's pose (unused when departing)."""
         if memory.phase == "depart":
             z = np.array([0.0, 0.0, -1.0])  # cup down over the box
             return _tool_rotation(z, 0.0, memory.R_start), z, np.zeros((3, 2))
@@ -376,16 +406,20 @@ class ReactiveController(LeafSystem):
         dz_df = -R_WO @ surface.normal_jacobian(memory.features)
         return _tool_rotation(z, memory.alpha, memory.R_start), z, dz_df
 
-    def _orientation_path(self, R_end: RotationMatrix, memory: _Memory):
+    def _orientation_path(self, R_end: np.ndarray, memory: _Memory) -> np.ndarray:
         """a = log(R_end R_start^T): R(s) = exp(s a) R_start."""
-        return _log(R_end.multiply(memory.R_start.inverse()))
+        return _log(R_end @ memory.R_start.matrix().T)
+
+    def _path_rotations(self, memory: _Memory, a: np.ndarray, s_values: np.ndarray):
+        """R(s) = exp(s a) R_start at each of `s_values`: (n, 3, 3)."""
+        return _exp(np.multiply.outer(s_values, a)) @ memory.R_start.matrix()
 
     def _virtual_tools(self, memory: _Memory, model: MotionModel, a: np.ndarray):
         """Look-ahead values s_i and the virtual tool poses X_WT(s_i)."""
-        s_ahead = np.minimum(1.0, memory.s + np.asarray(self._config.lookahead))
+        s_ahead = np.minimum(1.0, memory.s + self._lookahead)
         f_ahead = model.evaluate(s_ahead, memory.chi)
-        poses = [RigidTransform(_exp(si * a).multiply(memory.R_start), f)
-                 for si, f in zip(s_ahead, f_ahead)]
+        R_ahead = self._path_rotations(memory, a, s_ahead)
+        poses = [RigidTransform(RotationMatrix(R), f) for R, f in zip(R_ahead, f_ahead)]
         return s_ahead, poses
 
     # ------------------------------------------------------------------ per tick
@@ -395,88 +429,82 @@ class ReactiveController(LeafSystem):
         approach = memory.phase == "approach"
         model = self._models[memory.phase]
         task = self._tasks[memory.phase]
+        sl = self._slices[memory.phase]
         type_name = self.target_type_input.Eval(context)
         X_WO = self.X_WO_input.Eval(context)
         memory = self._with_field(context, memory, type_name, X_WO)
         field = memory.field
         if approach:
             self._check_target(type_name, X_WO)
-        k = model.n_components
-        sl = {name: task.slice(name) for name in VARIABLES}
 
         def rows(n):
             return np.zeros((n, task.nv))
 
         self._kin.set_positions(memory.q)
         X_WT = self._kin.tool_pose()
+        p_WT, R_WT = X_WT.translation(), X_WT.rotation().matrix()
         J_WT = self._kin.tool_jacobian()
         s = memory.s
-        f_s, df_s, W_s = model.evaluate_all(s, memory.chi)
-        if np.linalg.norm(X_WT.translation() - f_s) > c.max_tracking_error:
+        # One pass of the motion model: at s, at the end that row 2 holds (s = 1 when
+        # approaching, 0 when departing) and at the virtual tools' look-ahead values.
+        s_ahead = np.minimum(1.0, s + self._lookahead)
+        f, df, W = model.evaluate_all(np.concatenate([[s, 1.0 if approach else 0.0], s_ahead]),
+                                      memory.chi)
+        f_s = f[0]
+        if np.linalg.norm(p_WT - f_s) > c.max_tracking_error:
             raise _Fault(f"the arm cannot follow the trajectory (tool "
-                         f"{np.linalg.norm(X_WT.translation() - f_s):.3f} m from f(s, chi))")
+                         f"{np.linalg.norm(p_WT - f_s):.3f} m from f(s, chi))")
 
         # 1. Position tracking, e = p_WT - f(s, chi).
         J = rows(3)
         J[:, sl["qdot"]] = J_WT[3:]
-        J[:, sl["sdot"]] = -df_s[:, None]
-        J[:, sl["chidot"]] = -W_s
-        task.set_row("position", J, X_WT.translation() - f_s)
+        J[:, sl["sdot"]] = -df[0][:, None]
+        J[:, sl["chidot"]] = -W[0]
+        task.set_row("position", J, p_WT - f_s)
 
         # 1b. Orientation tracking of R(s) = exp(s a) R_start; R_end turns with the
-        # surface normal (features) and with alpha about the cup axis.
+        # surface normal (features) and with alpha about the cup axis. R(s) at the
+        # look-ahead values orients the virtual tools.
         R_end, z_end, dz_df = self._end_orientation(memory, X_WO)
         a = self._orientation_path(R_end, memory)
-        R_des = _exp(s * a).multiply(memory.R_start)
+        R_path = self._path_rotations(memory, a, np.concatenate([[s], s_ahead]))
         J = rows(3)
         J[:, sl["qdot"]] = J_WT[:3]
         J[:, sl["sdot"]] = -a[:, None]
-        J[:, sl["fdot"]] = -s * np.cross(z_end[:, None], dz_df, axis=0)
+        J[:, sl["fdot"]] = -s * (_skew(z_end) @ dz_df)  # z_end x dz/df
         J[:, sl["alphadot"]] = -s * z_end[:, None]
-        task.set_row("orientation", J, _log(X_WT.rotation().multiply(R_des.inverse())))
+        task.set_row("orientation", J, _log(R_WT @ R_path[0].T))
 
         # 2. The end on the augmented surface (approach), or the start pinned (depart).
         J = rows(3)
+        J[:, sl["chidot"]] = W[1]
         if approach:
             surface = memory.surface
             R_WO = X_WO.rotation().matrix()
             m = c.approach_margin
-            J[:, sl["chidot"]] = model.basis(1.0)
             J[:, sl["fdot"]] = -R_WO @ (surface.point_jacobian(memory.features)
                                          + m * surface.normal_jacobian(memory.features))
-            e_end = model.evaluate(1.0, memory.chi) - X_WO.multiply(
-                augmented_point(surface, memory.features, m))
+            e_end = f[1] - X_WO.multiply(augmented_point(surface, memory.features, m))
         else:
-            J[:, sl["chidot"]] = model.basis(0.0)
-            e_end = model.evaluate(0.0, memory.chi) - memory.p_pick
+            e_end = f[1] - memory.p_pick
         task.set_row("endpoint", J, e_end)
 
         # 3. Grasp limits and the preferred point (approach only; features fixed else).
-        J, J4 = rows(2), rows(4)
+        J = rows(2)
         e_pref, e_limits = np.zeros(2), np.ones(4)
         if approach:
             weight = np.asarray(surface.preferred_weight, dtype=float)
             J[:, sl["fdot"]] = np.diag(weight)
             e_pref = weight * (memory.features - surface.preferred)
-            J4[:2, sl["fdot"]] = np.eye(2)
-            J4[2:, sl["fdot"]] = -np.eye(2)
             e_limits = np.concatenate([
                 np.where(np.isfinite(surface.lower), memory.features - surface.lower, 1.0),
                 np.where(np.isfinite(surface.upper), surface.upper - memory.features, 1.0)])
         task.set_row("preferred", J, e_pref)
-        task.set_row("feature_limits", J4, e_limits)
-        feature_speed = 2.0 if approach else 0.0
-        task.set_variable_limits("fdot", [-feature_speed] * 2, [feature_speed] * 2)
-        task.set_variable_limits("alphadot", [-feature_speed], [feature_speed])
+        task.set_values("feature_limits", e_limits)
 
         # 4. Latent prior.
-        J = rows(k)
-        J[:, sl["chidot"]] = np.eye(k)
-        task.set_row("prior", J, memory.chi)
-        J = rows(2 * k)
-        J[:k, sl["chidot"]] = np.eye(k)
-        J[k:, sl["chidot"]] = -np.eye(k)
-        task.set_row("chi_limits", J, np.concatenate([c.chi_limit + memory.chi,
+        task.set_values("prior", memory.chi)
+        task.set_values("chi_limits", np.concatenate([c.chi_limit + memory.chi,
                                                       c.chi_limit - memory.chi]))
 
         # 5. Clearance of the virtual tools ahead, of the arm, and of the tool at the
@@ -484,9 +512,9 @@ class ReactiveController(LeafSystem):
         grasp_centers = np.zeros((0, 3))
         if approach:
             p_grasp = X_WO.multiply(surface.point(memory.features))
-            grasp_centers = p_grasp + self._tool_centers_T @ R_end.matrix().T
-        min_clearance, d_grasp = self._clearance_rows(field, memory, model, task, sl, a,
-                                                      grasp_centers)
+            grasp_centers = p_grasp + self._tool_centers_T @ R_end.T
+        min_clearance, d_grasp = self._clearance_rows(
+            field, memory, task, sl, (f[2:], df[2:], W[2:], R_path[1:]), grasp_centers)
         J = rows(len(self._tool_spheres))
         e_grasp = np.zeros(len(self._tool_spheres))
         if approach and np.min(d_grasp, initial=np.inf) < c.grasp_clearance:
@@ -495,88 +523,75 @@ class ReactiveController(LeafSystem):
         task.set_row("grasp_clearance", J / CROWDING_SCALE, e_grasp / CROWDING_SCALE)
 
         # 6. Joint limits (the arm frozen while the features initialise), path speed.
-        J = rows(2 * self._nq)
-        J[:self._nq, sl["qdot"]] = np.eye(self._nq)
-        J[self._nq:, sl["qdot"]] = -np.eye(self._nq)
         margin = np.radians(c.joint_limit_margin_deg)
-        task.set_row("joint_limits", J, np.concatenate([
+        task.set_values("joint_limits", np.concatenate([
             memory.q - self._kin.q_lower - margin, self._kin.q_upper - margin - memory.q]))
         moving = 0.0 if memory.tick < c.init_ticks else 1.0
         task.set_variable_limits("qdot", -moving * self._kin.v_upper, moving * self._kin.v_upper)
-        J = rows(1)
-        J[0, sl["sdot"]] = 1.0
-        task.set_row("speed", J, [-c.nominal_sdot * moving])
-        J = rows(1)
-        J[0, sl["sdot"]] = -1.0
-        task.set_row("path_end", J, [1.0 - s])
+        task.set_values("speed", [-c.nominal_sdot * moving])
+        task.set_values("path_end", [1.0 - s])
 
         solution = task.solve()
         if not solution.success:
             return _stopped(memory, f"QP failed: {solution.status}", solver_ok=False)
         v, dt = solution.v, c.period
-        new = dc.replace(
-            memory, q=memory.q + dt * v[sl["qdot"]], qdot=v[sl["qdot"]].copy(),
-            s=_path_variable(s + dt * float(v[sl["sdot"]][0])), chi=memory.chi + dt * v[sl["chidot"]],
-            features=memory.features + dt * v[sl["fdot"]],
-            alpha=memory.alpha + dt * float(v[sl["alphadot"]][0]), tick=memory.tick + 1)
+        new_s = _path_variable(s + dt * float(v[sl["sdot"]][0]))
+        features = memory.features + dt * v[sl["fdot"]]
         # Monitor "end_reached": at the end of the path with the tool on it (and, for an
         # approach, aligned with the surface normal). Its events live in the memory.
         phase = memory.phase
         task.reset_monitors(memory.events)
         end_error = np.inf
         if s >= 1.0 - END_OF_PATH:
-            angle = np.degrees(np.linalg.norm(_log(X_WT.rotation().multiply(R_end.inverse()))))
-            end_error = max(np.linalg.norm(X_WT.translation() - f_s) / c.converged_distance,
+            angle = np.degrees(np.linalg.norm(_log(R_WT @ R_end.T)))
+            end_error = max(np.linalg.norm(p_WT - f_s) / c.converged_distance,
                             angle / c.converged_angle_deg if approach else 0.0)
         if task.update_monitor("end_reached", end_error, context.get_time()):
             phase = "contact" if approach else "departed"
+        events = task.monitors()
         status = ControllerStatus(
-            phase=phase, s=new.s, endpoint_distance=float(np.linalg.norm(e_end)),
+            phase=phase, s=new_s, endpoint_distance=float(np.linalg.norm(e_end)),
             min_clearance=min_clearance, grasp_surface=surface.name if approach else "",
             target_type=type_name if approach else "",
-            grasp_features=tuple(float(x) for x in new.features) if approach else (),
-            solve_time_s=solution.solve_time_s)
-        events = task.monitors()
-        return dc.replace(new, phase=phase, events=events,
-                          status=dc.replace(status, events=tuple(sorted(events.items()))))
+            grasp_features=tuple(float(x) for x in features) if approach else (),
+            solve_time_s=solution.solve_time_s, events=tuple(sorted(events.items())))
+        return dc.replace(
+            memory, phase=phase, q=memory.q + dt * v[sl["qdot"]], qdot=v[sl["qdot"]].copy(),
+            s=new_s, chi=memory.chi + dt * v[sl["chidot"]], features=features,
+            alpha=memory.alpha + dt * float(v[sl["alphadot"]][0]), tick=memory.tick + 1,
+            events=events, status=status)
 
-    def _clearance_rows(self, field: CloudDistance, memory: _Memory, model: MotionModel,
-                        task: CompiledTask, sl, a: np.ndarray,
-                        grasp_centers: np.ndarray) -> typing.Tuple[float, np.ndarray]:
+    def _clearance_rows(self, field: CloudDistance, memory: _Memory, task: CompiledTask, sl,
+                        ahead, grasp_centers: np.ndarray) -> typing.Tuple[float, np.ndarray]:
         """Dampers d_i - d_safe >= 0 for the virtual tools and the arm's spheres.
 
-        Returns the smallest of their clearances, and the clearances of the tool's
+        `ahead` holds f, df/ds, W = df/dchi and R at the look-ahead values of s.
+        Returns the smallest of the clearances, and the clearances of the tool's
         spheres at `grasp_centers` (one k-d tree query answers all)."""
         c = self._config
-        s_ahead, poses = self._virtual_tools(memory, model, a)
-        _, df_ahead, W_ahead = model.evaluate_all(s_ahead, memory.chi)
+        f_ahead, df_ahead, W_ahead, R_ahead = ahead
         # The tool's spheres, the held item's, and far-away unused rows up to the
         # compiled size.
         unused = self._held_spheres[memory.phase] - len(memory.held_radii)
         offsets = np.concatenate([self._tool_centers_T, memory.held_centers_T,
                                   np.zeros((unused, 3))])
         radii = np.concatenate([self._tool_radii, memory.held_radii, np.full(unused, -np.inf)])
-        centers = np.concatenate([X.translation() + offsets @ X.rotation().matrix().T
-                                  for X in poses])
+        # (tools, spheres, 3): f(s_i) + R(s_i) offset.
+        centers = f_ahead[:, None, :] + (R_ahead @ offsets.T).transpose(0, 2, 1)
         centers_arm, radii_arm, J_arm = self._kin.sphere_kinematics()
-        n_tools = len(centers)
-        n_arm = len(centers_arm)
+        n_tools, n_arm = centers.shape[0] * centers.shape[1], len(centers_arm)
         d_all, grad_all, _ = field.query(
-            np.concatenate([centers, centers_arm, grasp_centers]),
-            np.concatenate([np.tile(radii, len(poses)), radii_arm,
+            np.concatenate([centers.reshape(-1, 3), centers_arm, grasp_centers]),
+            np.concatenate([np.tile(radii, len(R_ahead)), radii_arm,
                             self._tool_radii[:len(grasp_centers)]]))
-        d, grad = d_all[:n_tools], grad_all[:n_tools]
-        d_arm, grad_arm = d_all[n_tools:n_tools + n_arm], grad_all[n_tools:n_tools + n_arm]
-        d_grasp = d_all[n_tools + n_arm:]
-        n = len(radii)
+        d, d_arm, d_grasp = np.split(d_all, [n_tools, n_tools + n_arm])
+        grad = grad_all[:n_tools].reshape(centers.shape)
         J = np.zeros((n_tools, task.nv))
-        for i in range(len(poses)):
-            g = grad[i * n:(i + 1) * n]
-            J[i * n:(i + 1) * n, sl["sdot"]] = (g @ df_ahead[i])[:, None]
-            J[i * n:(i + 1) * n, sl["chidot"]] = g @ W_ahead[i]
+        J[:, sl["sdot"]] = (grad @ df_ahead[:, :, None]).reshape(n_tools, 1)
+        J[:, sl["chidot"]] = (grad @ W_ahead).reshape(n_tools, -1)
         task.set_row("tool_clearance", J, d - c.tool_clearance)  # +inf: no point near
-        J = np.zeros((len(d_arm), task.nv))
-        J[:, sl["qdot"]] = np.einsum("ni,nij->nj", grad_arm, J_arm)
+        J = np.zeros((n_arm, task.nv))
+        J[:, sl["qdot"]] = np.einsum("ni,nij->nj", grad_all[n_tools:n_tools + n_arm], J_arm)
         task.set_row("robot_clearance", J, d_arm - c.robot_clearance)
         return float(min(d.min(initial=np.inf), d_arm.min(initial=np.inf))), d_grasp
 
@@ -602,7 +617,7 @@ class ReactiveController(LeafSystem):
         # Slow down over the last centimetre, so the cup does not shove the item.
         along = min(c.contact_speed, max(gap, 0.0) / 0.2)
         v_des = -c.tracking_gain * lateral - along * n_W
-        w_des = -c.tracking_gain * _log(X_WT.rotation().multiply(R_end.inverse()))
+        w_des = -c.tracking_gain * _log(X_WT.rotation().matrix() @ R_end.T)
         qdot = np.linalg.lstsq(self._kin.tool_jacobian(), np.concatenate([w_des, v_des]),
                                rcond=1e-6)[0]
         qdot = np.clip(qdot, -self._kin.v_upper, self._kin.v_upper)
@@ -651,8 +666,8 @@ class ReactiveController(LeafSystem):
                 _, X_WO = self._target(context)
                 surface = memory.surface
                 n_W = X_WO.rotation().matrix() @ surface.normal(memory.features)
-                X = RigidTransform(_tool_rotation(-n_W, memory.alpha, memory.R_start),
-                                   X_WO.multiply(surface.point(memory.features)))
+                R = _tool_rotation(-n_W, memory.alpha, memory.R_start)
+                X = RigidTransform(RotationMatrix(R), X_WO.multiply(surface.point(memory.features)))
             except _Fault:
                 pass
         value.set_value(X)
@@ -693,28 +708,45 @@ def _stopped(memory: _Memory, message: str, solver_ok: bool = True) -> _Memory:
                       tick=memory.tick + 1)
 
 
-def _log(R: RotationMatrix) -> np.ndarray:
-    """The axis-angle vector of a rotation."""
-    angle_axis = R.ToAngleAxis()
+def _log(R: np.ndarray) -> np.ndarray:
+    """The axis-angle vector of a rotation matrix."""
+    angle_axis = RotationMatrix(R).ToAngleAxis()
     return angle_axis.angle() * angle_axis.axis()
 
 
-def _exp(w: np.ndarray) -> RotationMatrix:
-    """The rotation of an axis-angle vector."""
-    angle = float(np.linalg.norm(w))
-    if angle < 1e-12:
-        return RotationMatrix()
-    return RotationMatrix(AngleAxis(angle, w / angle))
+def _skew(w: np.ndarray) -> np.ndarray:
+    """The matrix [w]x of the cross product w x (.)."""
+    return (w @ _SKEW).reshape(3, 3)
 
 
-def _tool_rotation(z: np.ndarray, alpha: float, R_start: RotationMatrix) -> RotationMatrix:
-    """The tool orientation with its z axis along `z`: R_start turned by the smallest
-    rotation that takes its z axis to `z`, then spun by `alpha` about `z`."""
+# [w]x = w @ _SKEW reshaped to (3, 3): K_ij = -sum_k eps_ijk w_k (Levi-Civita eps).
+_SKEW = np.array([[0, 0, 0, 0, 0, -1, 0, 1, 0],
+                  [0, 0, 1, 0, 0, 0, -1, 0, 0],
+                  [0, -1, 0, 1, 0, 0, 0, 0, 0]], dtype=float)
+
+
+def _exp(w: np.ndarray) -> np.ndarray:
+    """Rotation matrices (..., 3, 3) of axis-angle vectors (..., 3), all at once.
+
+    Rodrigues' formula R = I + sin(t)/t [w]x + (1 - cos t)/t^2 [w]x^2 with t = |w|,
+    from h = t/2 and sinc(h) = sin(h)/h (1 at h = 0): sin(t)/t = sinc(h) cos(h) and
+    (1 - cos t)/t^2 = sinc(h)^2 / 2, exact at t = 0 without a branch."""
+    w = np.asarray(w, dtype=float)
+    h = 0.5 * np.sqrt(np.sum(w * w, axis=-1))[..., None, None]
+    sinc = np.divide(np.sin(h), h, out=np.ones_like(h), where=h > 0)
+    K = (w @ _SKEW).reshape(w.shape[:-1] + (3, 3))
+    return np.eye(3) + (sinc * np.cos(h)) * K + (0.5 * sinc * sinc) * (K @ K)
+
+
+def _tool_rotation(z: np.ndarray, alpha: float, R_start: RotationMatrix) -> np.ndarray:
+    """The tool orientation (3, 3) with its z axis along the unit vector `z`: R_start
+    turned by the smallest rotation that takes its z axis to `z`, then spun by `alpha`
+    about `z`. (Drake's AngleAxis: for two rotations, faster than `_exp`.)"""
     z_start = R_start.col(2)
-    axis = np.cross(z_start, z)
-    sin, cos = float(np.linalg.norm(axis)), float(z_start @ z)
+    axis = _skew(z_start) @ z
+    sin, cos = math.sqrt(axis @ axis), float(z_start @ z)
     if sin < 1e-9:
         align = RotationMatrix() if cos > 0 else RotationMatrix(AngleAxis(np.pi, R_start.col(0)))
     else:
-        align = RotationMatrix(AngleAxis(np.arctan2(sin, cos), axis / sin))
-    return RotationMatrix(AngleAxis(alpha, z)).multiply(align).multiply(R_start)
+        align = RotationMatrix(AngleAxis(math.atan2(sin, cos), axis / sin))
+    return RotationMatrix(AngleAxis(alpha, z)).multiply(align).multiply(R_start).matrix()

@@ -142,7 +142,7 @@ class CloudDistance:
         """Index (n,) of the nearest cloud point to each of the finite centres (n, 3);
         the cloud must not be empty."""
         indices, _ = self._nns.knn_search(
-            o3c.Tensor(np.ascontiguousarray(centers_W, dtype=np.float64)), 1)
+            o3c.Tensor.from_numpy(np.ascontiguousarray(centers_W, dtype=np.float64)), 1)
         return indices.numpy()[:, 0]
 
     def query(self, centers_W, radii) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -161,8 +161,10 @@ class CloudDistance:
             nearest: (n, 3) the nearest cloud points (NaN where there is none).
         """
         centers = np.asarray(centers_W, dtype=float).reshape(-1, 3)
-        radii = np.broadcast_to(np.asarray(radii, dtype=float), (len(centers),))
         n = len(centers)
+        radii = np.asarray(radii, dtype=float)
+        if radii.ndim == 0:
+            radii = np.full(n, float(radii))
         if self._nns is None or n == 0:
             return np.full(n, np.inf), np.zeros((n, 3)), np.full((n, 3), np.nan)
         if not np.isfinite(centers).all():  # a NaN centre has no nearest point

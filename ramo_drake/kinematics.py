@@ -6,6 +6,13 @@ geometry) and one Context for it, so the kinematics cache is shared by all queri
 after one `set_positions`. The link spheres are derived once from the plant's own
 collision shapes (cylinders become rows of spheres, spheres stay spheres), so they
 follow whatever robot model the scenario names.
+
+The spheres' Jacobians come from the tool's spatial Jacobian, shifted to each centre
+c: a joint moves the whole subtree below it rigidly, so its column of c's
+translational Jacobian is ``v_T + w_T x (c - p_T)`` for the joints that move c (and 0
+for the others), as long as every joint that moves a link also moves the tool (an
+arm with the tool at its end). One Drake Jacobian and one vectorised expression then
+give the Jacobians of all spheres, instead of one Drake call per link.
 """
 
 import dataclasses as dc
@@ -48,8 +55,17 @@ class RobotKinematics:
         self.q_upper = plant.GetPositionUpperLimits()
         self.v_upper = plant.GetVelocityUpperLimits()
         self._context = plant.CreateDefaultContext()
+        self._J_WT: typing.Optional[np.ndarray] = None  # of the current positions
         self.links = _link_spheres(plant, scene_graph, [robot, tool])
         self.num_spheres = sum(len(link.radii) for link in self.links)
+        # Per sphere: its link (index into `links`), centre in the link frame, radius,
+        # and which of the q's move it.
+        self._sphere_link = np.concatenate(
+            [np.full(len(link.radii), i) for i, link in enumerate(self.links)])
+        self._centers_B = np.concatenate([link.centers_B.T for link in self.links])
+        self._radii = np.concatenate([link.radii for link in self.links])
+        self._moved_by = _moved_by(plant, [link.frame.body() for link in self.links],
+                                   tool_frame.body())[self._sphere_link]
         # The shoulder (second joint's origin) and how far the tool frame can be from
         # it: the distance with the arm stretched (all joints at 0).
         stretched = plant.CreateDefaultContext()
@@ -63,29 +79,61 @@ class RobotKinematics:
 
     def set_positions(self, q: np.ndarray) -> None:
         self.plant.SetPositions(self._context, q)
+        self._J_WT = None
 
     def tool_pose(self) -> RigidTransform:
         return self.tool_frame.CalcPoseInWorld(self._context)
 
     def tool_jacobian(self) -> np.ndarray:
-        """(6, nq) spatial velocity Jacobian of T in W: rows [w; v]."""
-        return self.plant.CalcJacobianSpatialVelocity(
-            self._context, JacobianWrtVariable.kQDot, self.tool_frame, np.zeros(3),
-            self.plant.world_frame(), self.plant.world_frame())
+        """(6, nq) spatial velocity Jacobian of T in W: rows [w; v]. Computed once per
+        `set_positions` (read-only)."""
+        if self._J_WT is None:
+            self._J_WT = self.plant.CalcJacobianSpatialVelocity(
+                self._context, JacobianWrtVariable.kQDot, self.tool_frame, np.zeros(3),
+                self.plant.world_frame(), self.plant.world_frame())
+            self._J_WT.setflags(write=False)
+        return self._J_WT
 
     def sphere_kinematics(self) -> typing.Tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Centres (n, 3) in W, radii (n,) and translational Jacobians (n, 3, nq)."""
-        world = self.plant.world_frame()
-        centers, jacobians = [], []
-        for link in self.links:
-            X_WB = link.frame.CalcPoseInWorld(self._context)
-            centers.append((X_WB.multiply(link.centers_B)).T)
-            J = self.plant.CalcJacobianTranslationalVelocity(
-                self._context, JacobianWrtVariable.kQDot, link.frame, link.centers_B, world,
-                world)
-            jacobians.append(J.reshape(-1, 3, J.shape[1]))
-        return (np.concatenate(centers), np.concatenate([l.radii for l in self.links]),
-                np.concatenate(jacobians))
+        X_WB = np.array([link.frame.CalcPoseInWorld(self._context).GetAsMatrix34()
+                         for link in self.links])[self._sphere_link]
+        centers = np.einsum("nij,nj->ni", X_WB[:, :, :3], self._centers_B) + X_WB[:, :, 3]
+        J_WT = self.tool_jacobian()
+        w, v = J_WT[:3], J_WT[3:]
+        r = centers - self.tool_pose().translation()  # (n, 3): c - p_T
+        # v_T + w x r, per joint column: (n, 3, nq).
+        J = np.empty((len(centers), 3, J_WT.shape[1]))
+        J[:, 0] = v[0] + w[1] * r[:, 2:3] - w[2] * r[:, 1:2]
+        J[:, 1] = v[1] + w[2] * r[:, 0:1] - w[0] * r[:, 2:3]
+        J[:, 2] = v[2] + w[0] * r[:, 1:2] - w[1] * r[:, 0:1]
+        J *= self._moved_by[:, None, :]
+        return centers, self._radii.copy(), J
+
+
+def _moved_by(plant: MultibodyPlant, bodies, tool_body) -> np.ndarray:
+    """(len(bodies), nq) 1.0 where q_j moves the body (the joint is between it and the
+    world), else 0.0. Refuses a body moved by a joint that does not move the tool:
+    its Jacobian would not be a shift of the tool's."""
+    moved = np.zeros((len(bodies), plant.num_positions()))
+    tool_moved = np.zeros(plant.num_positions(), dtype=bool)
+    for index in plant.GetJointIndices():
+        joint = plant.get_joint(index)
+        if joint.num_positions() == 0:
+            continue
+        affected = set(plant.GetBodiesKinematicallyAffectedBy([index]))
+        q = slice(joint.position_start(), joint.position_start() + joint.num_positions())
+        tool_moved[q] = tool_body.index() in affected
+        for i, body in enumerate(bodies):
+            if body.index() in affected:
+                moved[i, q] = 1.0
+    stray = moved.astype(bool) & ~tool_moved
+    if stray.any():
+        name = bodies[int(np.nonzero(stray.any(axis=1))[0][0])].name()
+        raise RamoInputError(
+            f"robot model: link {name!r} is moved by a joint that does not move the tool; "
+            f"the clearance checks expect an arm with the tool at its end")
+    return moved
 
 
 def _link_spheres(plant, scene_graph, instances) -> typing.List[LinkSpheres]:

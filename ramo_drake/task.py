@@ -12,8 +12,8 @@ DESIGN §4.2). Each row has a per-tick Jacobian J (d e / d v) and value e, and a
   row ("infinitely far on the safe side", e.g. no cloud point at all) makes the row
   inactive.
 
-`TaskSpec` declares the groups and rows; `TaskSpec.compile` builds the
-`MathematicalProgram` once, with decision variables ``x = [v; sigma_eq; sigma_in]``:
+`TaskSpec` declares the groups and rows; `TaskSpec.compile` builds the program
+once, with decision variables ``x = [v; sigma_eq; sigma_in]``:
 
 - one `LinearEqualityConstraint` for all soft equality rows: ``J v - sigma_eq = -K e``;
 - one `LinearConstraint` for all inequality rows:
@@ -22,11 +22,19 @@ DESIGN §4.2). Each row has a per-tick Jacobian J (d e / d v) and value e, and a
 - one `QuadraticCost` with a diagonal Hessian:
   ``sum_groups eps_g ||v_g||^2 + sum_rows w_i sigma_i^2``.
 
-Per tick, `CompiledTask` only writes numbers into these handles (`UpdateCoefficients`,
-`set_bounds`) and calls OSQP with the previous solution as the initial
-guess. Non-finite inputs never raise on this path: they are recorded and `solve`
-returns the stop solution ``v = 0`` with a status that names the culprit; so does any
-solver failure. A returned `v` is never NaN.
+The program is held twice over the same numbers: as an OSQP workspace (the osqp
+module), set up once with a fixed sparsity pattern (each row group declares the
+variable groups its Jacobian touches), and as a `MathematicalProgram` with the
+constraints and the cost above. Per tick, `CompiledTask` writes the new numbers into
+the workspace (`OSQP.update`: the values of A and P, l and u) and solves, warm-started
+from the previous primal and dual solution; this skips what a Drake `Solve` redoes on
+every call (parsing the program, a new workspace, its setup), which was most of the
+solve time of the controller's QP. The `MathematicalProgram` gets the same numbers
+(`UpdateCoefficients`, `set_bounds`) only when it is used: by the interior-point
+fallback, or when read through `CompiledTask.prog`. Non-finite inputs never raise on
+this path: they are recorded and `solve` returns the stop solution ``v = 0`` with a
+status that names the culprit; so does any solver failure. A returned `v` is never
+NaN.
 
 Monitors are thresholds on scalar signals (e.g. "s above 0.999") that fire once; they
 are mutable state of the `CompiledTask`, like the warm start.
@@ -37,17 +45,21 @@ from __future__ import annotations
 import dataclasses as dc
 import math
 import time
-from typing import Literal, Mapping
+from typing import Literal, Mapping, Sequence
 
 import numpy as np
-from pydrake.solvers import ClarabelSolver, MathematicalProgram, OsqpSolver, SolverOptions
+import osqp
+import scipy.sparse
+from pydrake.solvers import ClarabelSolver, MathematicalProgram
 
 from ramo_drake.errors import RamoInputError
 
 DEFAULT_REGULARIZATION = 1e-4
-# OSQP 1.x option names (Drake refuses unknown names). Polishing is off: it costs a
-# second factorisation per solve, and 1e-5 ADMM accuracy is plenty for velocities
-# integrated over one tick.
+# OSQP 1.x settings (the osqp module refuses unknown names). Polishing is off: it costs
+# a second factorisation per solve, and 1e-5 ADMM accuracy is plenty for velocities
+# integrated over one tick. Data scaling and the termination check interval stay at
+# OSQP's defaults: on the nearly flat directions of the regularised QP (eps = 1e-4)
+# either changes which point within tolerance OSQP stops at.
 DEFAULT_OSQP_OPTIONS: dict[str, float | int] = {
     "eps_abs": 1e-5,
     "eps_rel": 1e-5,
@@ -56,6 +68,9 @@ DEFAULT_OSQP_OPTIONS: dict[str, float | int] = {
     "warm_starting": 1,
     "verbose": 0,
 }
+
+# OSQP statuses that count as solved (as Drake's OsqpSolver counts them).
+_OSQP_SOLVED = (osqp.SolverStatus.OSQP_SOLVED, osqp.SolverStatus.OSQP_SOLVED_INACCURATE)
 
 RowKind = Literal["soft_equality", "soft_inequality", "hard_inequality"]
 
@@ -67,6 +82,7 @@ class _RowGroup:
     n_rows: int
     weight: np.ndarray  # (n_rows,), unused for hard rows
     gain: np.ndarray  # (n_rows,)
+    columns: np.ndarray  # (nv,) bool: the entries of v its Jacobian may touch
 
 
 @dc.dataclass(frozen=True)
@@ -118,10 +134,8 @@ def _nonnegative(value, n: int, what: str) -> np.ndarray:
     return array
 
 
-def _limits_including_zero(lower, upper, n: int, what: str) -> tuple[np.ndarray, np.ndarray]:
-    lo = _per_row(lower, n, f"{what} lower")
-    hi = _per_row(upper, n, f"{what} upper")
-    return np.minimum(lo, 0.0), np.maximum(hi, 0.0)
+def _nonnegative_finite(values: np.ndarray) -> bool:
+    return bool(np.isfinite(values).all() and (values >= 0).all())
 
 
 class TaskSpec:
@@ -165,7 +179,8 @@ class TaskSpec:
             raise KeyError(f"unknown variable group {name!r}; groups: {list(self._slices)}")
         return self._slices[name]
 
-    def _add_rows(self, name: str, kind: RowKind, n_rows: int, weight, gain) -> None:
+    def _add_rows(self, name: str, kind: RowKind, n_rows: int, weight, gain,
+                  columns: Sequence[str] | None) -> None:
         if name in self._rows:
             raise RamoInputError(f"TaskSpec: row group {name!r} is declared twice")
         if int(n_rows) != n_rows or n_rows < 1:
@@ -173,21 +188,31 @@ class TaskSpec:
                 f"TaskSpec: row group {name!r}: expected a positive number of rows, got "
                 f"{n_rows}")
         n = int(n_rows)
+        mask = np.zeros(self._nv, dtype=bool)
+        for group in self._slices if columns is None else columns:
+            mask[self.slice(group)] = True
         self._rows[name] = _RowGroup(
             name, kind, n, _nonnegative(weight, n, f"row group {name!r} weight"),
-            _nonnegative(gain, n, f"row group {name!r} gain"))
+            _nonnegative(gain, n, f"row group {name!r} gain"), mask)
 
-    def add_soft_equality(self, name: str, n_rows: int, weight, gain) -> None:
+    # `columns` names the variable groups a row group's Jacobian may touch (default:
+    # all). Only those entries are in the QP's sparsity pattern: fewer nonzeros make
+    # OSQP's factorisation and iterations cheaper. A J nonzero elsewhere makes the next
+    # `solve` a stop that names the group.
+    def add_soft_equality(self, name: str, n_rows: int, weight, gain,
+                          columns: Sequence[str] | None = None) -> None:
         """Rows penalised by ``weight * ||J v + gain * e||^2`` (slack sigma = J v + K e)."""
-        self._add_rows(name, "soft_equality", n_rows, weight, gain)
+        self._add_rows(name, "soft_equality", n_rows, weight, gain, columns)
 
-    def add_soft_inequality(self, name: str, n_rows: int, weight, gain) -> None:
+    def add_soft_inequality(self, name: str, n_rows: int, weight, gain,
+                            columns: Sequence[str] | None = None) -> None:
         """Rows ``J v + sigma >= -gain * e``, sigma >= 0, penalised by weight * sigma^2."""
-        self._add_rows(name, "soft_inequality", n_rows, weight, gain)
+        self._add_rows(name, "soft_inequality", n_rows, weight, gain, columns)
 
-    def add_hard_inequality(self, name: str, n_rows: int, gain) -> None:
+    def add_hard_inequality(self, name: str, n_rows: int, gain,
+                            columns: Sequence[str] | None = None) -> None:
         """Velocity-damper rows ``J v >= min(-gain * e, 0)``; e >= 0 is the safe side."""
-        self._add_rows(name, "hard_inequality", n_rows, 0.0, gain)
+        self._add_rows(name, "hard_inequality", n_rows, 0.0, gain, columns)
 
     def set_variable_limits(self, name: str, lower, upper) -> None:
         """Hard bounds on a group (scalars or arrays); widened to contain 0 so that the
@@ -237,7 +262,8 @@ class CompiledTask:
         nv: size of v.
         num_slacks: number of slack variables (one per soft row).
         num_rows: total number of constraint rows (soft equality + inequality).
-        prog: the MathematicalProgram (do not add to it).
+        prog: the MathematicalProgram (do not add to it; OSQP solves the same QP from
+            its own workspace).
     """
 
     def __init__(self, spec: TaskSpec, osqp_options: Mapping[str, float | int]) -> None:
@@ -272,46 +298,91 @@ class CompiledTask:
                 slack += g.n_rows
             row += g.n_rows
 
-        # Per-tick numbers (rows not set yet: J = 0, e = 0, i.e. trivially satisfied).
-        self._J = {name: np.zeros((g.n_rows, self.nv)) for name, g in self._groups.items()}
-        self._e = {name: np.zeros(g.n_rows) for name, g in self._groups.items()}
-        self._gain = {name: g.gain.copy() for name, g in self._groups.items()}
-        self._weight = {name: g.weight.copy() for name, g in self._groups.items()}
-        self._lower = spec._lower.copy()
-        self._upper = spec._upper.copy()
-        self._regularization = spec._regularization.copy()
-        self._bad: dict[str, str] = {}  # what is non-finite -> message
-
-        self._A_eq = np.zeros((self._n_eq, self._nx))
-        self._A_eq[:, self.nv:self.nv + self._n_eq] = -np.eye(self._n_eq)
-        self._b_eq = np.zeros(self._n_eq)
-        self._A_in = np.zeros((self._n_in, self._nx))
+        # Per-tick numbers (rows not set yet: J = 0, e = 0, i.e. trivially satisfied),
+        # stored where the QP's coefficients are. OSQP's ``l <= A x <= u`` stacks the
+        # equality rows, the inequality rows and the variable bounds; the blocks of A,
+        # l, u and each group's J, e, K are views into single arrays, so `set_row` is
+        # one copy and `_push_rows` one vectorised pass over all rows.
+        nv, n_eq, n_in, nx = self.nv, self._n_eq, self._n_in, self._nx
+        self._A = np.zeros((n_eq + n_in + nx, nx))
+        self._l = np.zeros(n_eq + n_in + nx)
+        self._u = np.zeros(n_eq + n_in + nx)
+        self._A_eq, self._A_in = self._A[:n_eq], self._A[n_eq:n_eq + n_in]
+        self._b_eq = self._u[:n_eq]  # l = u there, copied in `_push_rows`
+        self._lb_in, self._ub_in = self._l[n_eq:n_eq + n_in], self._u[n_eq:n_eq + n_in]
+        self._ub_in[:] = np.inf
+        self._A_eq[:, nv:nv + n_eq] = -np.eye(n_eq)
         for name, sl in self._slack_slice.items():
             if self._groups[name].kind == "soft_inequality":
                 rows = self._row_slice[name]
-                self._A_in[rows, self.nv + sl.start:self.nv + sl.stop] = np.eye(sl.stop - sl.start)
-        self._lb_in = np.zeros(self._n_in)
-        self._ub_in = np.full(self._n_in, np.inf)
+                self._A_in[rows, nv + sl.start:nv + sl.stop] = np.eye(sl.stop - sl.start)
+        self._A[n_eq + n_in:] = np.eye(nx)
+        self._e_eq, self._e_in = np.zeros(n_eq), np.zeros(n_in)
+        self._gain_eq, self._gain_in = np.zeros(n_eq), np.zeros(n_in)
+        self._hard_in = np.zeros(n_in, dtype=bool)
+        self._slack_weight = np.zeros(self.num_slacks)
+        self._J, self._e, self._gain, self._weight = {}, {}, {}, {}
+        for name, g in self._groups.items():
+            rows = self._row_slice[name]
+            eq = g.kind == "soft_equality"
+            self._J[name] = (self._A_eq if eq else self._A_in)[rows, :nv]
+            self._e[name] = (self._e_eq if eq else self._e_in)[rows]
+            self._gain[name] = (self._gain_eq if eq else self._gain_in)[rows]
+            self._gain[name][:] = g.gain
+            if g.kind == "hard_inequality":
+                self._hard_in[rows] = True
+            else:
+                self._weight[name] = self._slack_weight[self._slack_slice[name]]
+                self._weight[name][:] = g.weight
+        self._lower = spec._lower.copy()
+        self._upper = spec._upper.copy()
+        self._regularization = spec._regularization.copy()
+        self._bad: dict[str, str] = {}  # what setters found non-finite -> message
+        self._set_box_bounds()
 
+        # The fixed sparsity pattern of A: each row's J where its group's columns are;
+        # slacks and bounds are identities. Column-major (CSC) order, as OSQP stores it.
+        pattern = self._A != 0
+        for name, g in self._groups.items():
+            first = self._row_slice[name].start + (0 if g.kind == "soft_equality" else n_eq)
+            pattern[first:first + g.n_rows, :nv] = g.columns
+        # Flat indices into A: where the rows' J must stay 0 (outside their groups'
+        # columns), and OSQP's values in CSC order (`_Ax`, gathered per tick).
+        outside = np.zeros_like(pattern)
+        outside[:n_eq + n_in, :nv] = ~pattern[:n_eq + n_in, :nv]
+        self._outside = np.flatnonzero(outside)
+        cols, rows = np.nonzero(pattern.T)
+        self._pattern = np.ravel_multi_index((rows, cols), self._A.shape)
+        self._Ax = self._A.take(self._pattern)
+        indptr = np.concatenate([[0], np.cumsum(np.bincount(cols, minlength=nx))])
+        A = scipy.sparse.csc_matrix((self._Ax, rows, indptr), shape=self._A.shape)
+        self._osqp = osqp.OSQP()
+        self._osqp.setup(self._P(), np.zeros(nx), A, self._l, self._u, **osqp_options)
+
+        # The same program as a MathematicalProgram, from the same arrays: the
+        # interior-point fallback solves it, and `prog` shows it. Its coefficients are
+        # written from those arrays only when it is used (`_sync_prog`).
         prog = MathematicalProgram()
-        self._x = prog.NewContinuousVariables(self._nx, "x")
+        self._x = prog.NewContinuousVariables(nx, "x")
         self._eq = (prog.AddLinearEqualityConstraint(self._A_eq, self._b_eq, self._x)
-                    if self._n_eq else None)
+                    if n_eq else None)
         self._in = (prog.AddLinearConstraint(self._A_in, self._lb_in, self._ub_in, self._x)
-                    if self._n_in else None)
-        self._box = prog.AddBoundingBoxConstraint(*self._box_bounds(), self._x)
-        self._cost = prog.AddQuadraticCost(self._hessian(), np.zeros(self._nx), self._x,
+                    if n_in else None)
+        self._box = prog.AddBoundingBoxConstraint(self._l[n_eq + n_in:], self._u[n_eq + n_in:],
+                                                  self._x)
+        self._cost = prog.AddQuadraticCost(self._hessian(), np.zeros(nx), self._x,
                                            is_convex=True)
-        self.prog = prog
-        self._solver = OsqpSolver()
+        self._prog = prog
         self._fallback = ClarabelSolver()
-        self._options = SolverOptions()
-        for key, value in osqp_options.items():
-            self._options.SetOption(self._solver.solver_id(), key, value)
-        self._guess = np.zeros(self._nx)
         self._dirty_rows = True
         self._dirty_cost = False
         self._dirty_box = False
+
+    @property
+    def prog(self) -> MathematicalProgram:
+        """The MathematicalProgram of the task, with the numbers set so far."""
+        self._sync_prog()
+        return self._prog
 
     # ----- layout --------------------------------------------------------------------
     def slice(self, name: str) -> slice:
@@ -335,21 +406,22 @@ class CompiledTask:
             raise KeyError(f"unknown row group {name!r}; groups: {list(self._groups)}")
         return self._groups[name]
 
-    def _hessian(self) -> np.ndarray:
-        diag = np.zeros(self._nx)
-        diag[:self.nv] = 2.0 * self._regularization
-        for name, sl in self._slack_slice.items():
-            diag[self.nv + sl.start:self.nv + sl.stop] = 2.0 * self._weight[name]
-        return np.diag(diag)
+    def _hessian_diagonal(self) -> np.ndarray:
+        return 2.0 * np.concatenate([self._regularization, self._slack_weight])
 
-    def _box_bounds(self) -> tuple[np.ndarray, np.ndarray]:
-        lb = np.full(self._nx, -np.inf)
-        ub = np.full(self._nx, np.inf)
-        lb[:self.nv], ub[:self.nv] = self._lower, self._upper
-        lb[self.nv + self._n_eq:] = 0.0  # soft-inequality slacks
-        return lb, ub
+    def _hessian(self) -> np.ndarray:
+        return np.diag(self._hessian_diagonal())
+
+    def _P(self) -> scipy.sparse.csc_matrix:
+        """The Hessian for OSQP: its upper triangle, here the (full) diagonal."""
+        index = np.arange(self._nx)
+        return scipy.sparse.csc_matrix((self._hessian_diagonal(), index,
+                                        np.arange(self._nx + 1)), shape=(self._nx, self._nx))
 
     # ----- per-tick inputs (never raise on non-finite numbers) ----------------------
+    # Rows are stored as given and checked by `_faults` when solving, in one vectorised
+    # pass over all of them instead of a check per call; the other setters (seldom
+    # called) check their numbers at once.
     def set_row(self, name: str, J, e) -> None:
         """This tick's Jacobian J (n_rows, nv) and value e (n_rows,) of a row group.
 
@@ -364,16 +436,17 @@ class CompiledTask:
             raise ValueError(
                 f"set_row({name!r}): expected J {(g.n_rows, self.nv)} and e "
                 f"({g.n_rows},), got J {J.shape} and e {e.shape}")
-        if g.kind == "soft_equality":
-            e_ok = np.isfinite(e)
-        else:
-            e_ok = ~np.isnan(e) & (e > -np.inf)
-        key = f"row:{name}"
-        if np.isfinite(J).all() and e_ok.all():
-            self._bad.pop(key, None)
-        else:
-            self._bad[key] = f"row {name!r} has non-finite values"
         self._J[name][:] = J
+        self._e[name][:] = e
+        self._dirty_rows = True
+
+    def set_values(self, name: str, e) -> None:
+        """This tick's value e (n_rows,) of a row group whose Jacobian stays as last set
+        (rows with a constant Jacobian, e.g. limits, set it once)."""
+        g = self._group(name)
+        e = np.asarray(e, dtype=float).reshape(-1)
+        if e.shape != (g.n_rows,):
+            raise ValueError(f"set_values({name!r}): expected e ({g.n_rows},), got {e.shape}")
         self._e[name][:] = e
         self._dirty_rows = True
 
@@ -418,75 +491,132 @@ class CompiledTask:
         self._dirty_box = True
 
     def _check(self, key: str, values: np.ndarray, what: str) -> None:
-        if np.all(np.isfinite(values) & (values >= 0)):
+        if _nonnegative_finite(values):
             self._bad.pop(key, None)
         else:
             self._bad[key] = f"{what} is not finite and >= 0"
 
+    def _rows_fine(self) -> bool:
+        """The quick check that no row is at fault, in a few reductions of this tick's
+        values of A (`_Ax`): a sum is finite only if every term is (a false alarm on
+        overflow just makes `_faults` look closer); e on inequality rows may be +inf,
+        never -inf or NaN; J is 0 outside its group's columns (NaN there is not)."""
+        with np.errstate(invalid="ignore", over="ignore"):
+            e_in = self._e_in.sum()
+            return bool(math.isfinite(self._Ax.sum() + self._e_eq.sum())
+                        and not math.isnan(e_in) and e_in != -math.inf
+                        and not self._A.take(self._outside).any())
+
+    def _faults(self) -> str:
+        """Why this tick's numbers cannot be solved ("" when they can): the groups with
+        non-finite rows or rows outside their columns (checked here, all rows at once),
+        and the non-finite or negative gains, weights or regularisation and NaN limits
+        that their setters recorded."""
+        faults = set(self._bad.values())
+        if not self._rows_fine():
+            for name, g in self._groups.items():
+                e = self._e[name]
+                e_ok = (np.isfinite(e) if g.kind == "soft_equality"
+                        else ~np.isnan(e) & (e > -np.inf))
+                if not (np.isfinite(self._J[name]).all() and e_ok.all()):
+                    faults.add(f"row {name!r} has non-finite values")
+                elif self._J[name][:, ~g.columns].any():
+                    faults.add(f"row {name!r} is nonzero outside its columns")
+        return "; ".join(sorted(faults))
+
     # ----- solve ---------------------------------------------------------------------
     def _stop(self, status: str, start: float, iterations: int = 0) -> TaskSolution:
-        self._guess[:] = 0.0
+        self.reset_warm_start()
         return TaskSolution(np.zeros(self.nv), np.zeros(self.num_slacks), False, status,
                             time.perf_counter() - start, math.inf, iterations)
 
     def _push_rows(self) -> None:
-        nv = self.nv
-        for name, g in self._groups.items():
-            rows = self._row_slice[name]
-            with np.errstate(invalid="ignore", over="ignore"):
-                Ke = self._gain[name] * self._e[name]
-            if g.kind == "soft_equality":
-                self._A_eq[rows, :nv] = self._J[name]
-                self._b_eq[rows] = -Ke
-                continue
-            self._A_in[rows, :nv] = self._J[name]
-            # e = +inf (safe, far away) -> inactive row, also when K = 0.
-            rhs = np.where(np.isposinf(self._e[name]), -np.inf, -np.nan_to_num(Ke))
-            self._lb_in[rows] = np.minimum(rhs, 0.0) if g.kind == "hard_inequality" else rhs
+        """The right-hand sides of all rows from e and K."""
+        np.multiply(self._gain_eq, self._e_eq, out=self._b_eq)
+        np.negative(self._b_eq, out=self._b_eq)
+        self._l[:self._n_eq] = self._b_eq
+        with np.errstate(invalid="ignore", over="ignore"):
+            rhs = -(self._gain_in * self._e_in)
+        # e = +inf (safe, far away) -> inactive row, also when K = 0 (0 * inf = NaN).
+        rhs[self._e_in == np.inf] = -np.inf
+        np.copyto(self._lb_in, np.where(self._hard_in, np.minimum(rhs, 0.0), rhs))
+
+    def _set_box_bounds(self) -> None:
+        """The variable bounds: v within its limits, soft-inequality slacks >= 0."""
+        lb, ub = self._l[self._n_eq + self._n_in:], self._u[self._n_eq + self._n_in:]
+        lb[:], ub[:] = -np.inf, np.inf
+        lb[:self.nv], ub[:self.nv] = self._lower, self._upper
+        lb[self.nv + self._n_eq:] = 0.0
+
+    def _sync_prog(self) -> None:
+        """Writes the current numbers into the MathematicalProgram (only for the
+        fallback and `prog`: the ticks that OSQP solves never need it)."""
+        self._push_rows()
+        self._set_box_bounds()
+        n_rows = self._n_eq + self._n_in
         if self._eq is not None:
             self._eq.evaluator().UpdateCoefficients(self._A_eq, self._b_eq)
         if self._in is not None:
             self._in.evaluator().UpdateCoefficients(self._A_in, self._lb_in, self._ub_in)
+        self._box.evaluator().set_bounds(self._l[n_rows:], self._u[n_rows:])
+        self._cost.evaluator().UpdateCoefficients(self._hessian(), np.zeros(self._nx), 0.0,
+                                                  is_convex=True)
+
+    def _update_osqp(self) -> None:
+        """This tick's changed numbers into OSQP's workspace (same sparsity)."""
+        update = {}
+        if self._dirty_rows:
+            self._push_rows()
+            update["Ax"] = self._Ax
+        if self._dirty_box:
+            self._set_box_bounds()
+        if self._dirty_rows or self._dirty_box:
+            update.update(l=self._l, u=self._u)
+        if self._dirty_cost:
+            update["Px"] = self._P().data
+        if update:
+            self._osqp.update(**update)
+        self._dirty_rows = self._dirty_cost = self._dirty_box = False
+
+    def _fallback_solve(self) -> tuple[np.ndarray, float] | str:
+        """(x, cost) by the interior-point solver on the MathematicalProgram, or why not."""
+        self._sync_prog()
+        result = self._fallback.Solve(self._prog)
+        if not result.is_success():
+            return f"solver failed: {result.get_solution_result().name}"
+        return np.asarray(result.GetSolution(self._x), dtype=float), result.get_optimal_cost()
 
     def solve(self) -> TaskSolution:
         """Solves this tick's QP; the stop (v = 0, success False) on any failure."""
         start = time.perf_counter()
-        if self._bad:
-            return self._stop("; ".join(sorted(set(self._bad.values()))), start)
         if self._dirty_rows:
-            self._push_rows()
-            self._dirty_rows = False
-        if self._dirty_cost:
-            self._cost.evaluator().UpdateCoefficients(self._hessian(), np.zeros(self._nx),
-                                                      0.0, is_convex=True)
-            self._dirty_cost = False
-        if self._dirty_box:
-            self._box.evaluator().set_bounds(*self._box_bounds())
-            self._dirty_box = False
-        try:
-            result = self._solver.Solve(self.prog, self._guess, self._options)
-            if not result.is_success():
-                # OSQP (first-order) can stall on a badly conditioned tick; an
-                # interior-point solver then still answers, in about half a millisecond.
-                result = self._fallback.Solve(self.prog, self._guess, None)
-        except Exception as error:  # noqa: BLE001 -- a controller must not crash on it
-            return self._stop(f"solver raised: {error}", start)
+            self._Ax = self._A.take(self._pattern)
+        faults = self._faults()
+        if faults:
+            return self._stop(faults, start)
         iterations = 0
         try:
-            iterations = int(result.get_solver_details().iter)
-        except Exception:  # noqa: BLE001 -- details are informative only
-            pass
-        if not result.is_success():
-            return self._stop(f"solver failed: {result.get_solution_result().name}", start,
-                              iterations)
-        x = np.asarray(result.GetSolution(self._x), dtype=float)
-        cost = float(result.get_optimal_cost())
+            self._update_osqp()
+            result = self._osqp.solve(raise_error=False)
+            iterations = int(result.info.iter)
+            if result.info.status_val in _OSQP_SOLVED:
+                x, cost = result.x, result.info.obj_val
+            else:
+                # OSQP (first-order) can stall on a badly conditioned tick; an
+                # interior-point solver then still answers, in about half a millisecond.
+                answer = self._fallback_solve()
+                if isinstance(answer, str):
+                    return self._stop(answer, start, iterations)
+                x, cost = answer
+                self._osqp.warm_start(x=x)
+        except Exception as error:  # noqa: BLE001 -- a controller must not crash on it
+            return self._stop(f"solver raised: {error}", start, iterations)
+        x, cost = np.array(x, dtype=float), float(cost)
         if not (np.isfinite(x).all() and math.isfinite(cost)):
             return self._stop("solver returned non-finite values", start, iterations)
-        self._guess[:] = x
         # OSQP meets bounds to its tolerance only; the commanded v meets them exactly.
         v = np.clip(x[:self.nv], self._lower, self._upper)
-        return TaskSolution(v, x[self.nv:].copy(), True, "ok", time.perf_counter() - start,
+        return TaskSolution(v, x[self.nv:], True, "ok", time.perf_counter() - start,
                             cost, iterations)
 
     # ----- monitors ------------------------------------------------------------------
@@ -514,5 +644,5 @@ class CompiledTask:
         self._fired = dict(fired or {})
 
     def reset_warm_start(self) -> None:
-        """Starts the next solve from x = 0 instead of the previous solution."""
-        self._guess[:] = 0.0
+        """Starts the next solve from x = 0, y = 0 instead of the previous solution."""
+        self._osqp.warm_start(x=np.zeros(self._nx), y=np.zeros(len(self._l)))

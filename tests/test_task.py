@@ -276,3 +276,28 @@ def test_benchmark_like_solve_time():
     for name in rows:
         task.set_row(name, J[name], np.zeros(rows[name]))
     print(f"set_row for all groups: {1e6 * (time.perf_counter() - start):.0f} us")
+
+
+def test_declared_columns_give_the_same_solution_and_refuse_others():
+    # The same task with and without declared columns (the QP's sparsity pattern).
+    def compiled(columns):
+        spec = TaskSpec({"a": 2, "b": 1})
+        spec.add_soft_equality("track", 2, 1.0, 1.0, columns=columns and ("a",))
+        spec.add_hard_inequality("limit", 1, 1.0, columns=columns and ("b",))
+        spec.add_soft_equality("pull", 1, 1.0, 1.0, columns=columns and ("b",))
+        task = spec.compile()
+        task.set_row("track", [[1.0, 0.0, 0.0], [0.0, 2.0, 0.0]], [1.0, -1.0])
+        task.set_row("limit", [[0.0, 0.0, -1.0]], [0.2])  # b <= 0.2
+        task.set_row("pull", [[0.0, 0.0, 1.0]], [-1.0])  # wants b = 1
+        return task
+
+    dense, sparse = compiled(None).solve(), compiled(True).solve()
+    assert sparse.success
+    np.testing.assert_allclose(sparse.v, dense.v, atol=1e-6)
+    np.testing.assert_allclose(sparse.v, [-1.0, 0.5, 0.2], atol=TOL)
+    task = compiled(True)
+    task.set_row("limit", [[1.0, 0.0, -1.0]], [0.2])  # touches "a": not declared
+    sol = task.solve()
+    assert not sol.success and sol.status == "row 'limit' is nonzero outside its columns"
+    task.set_row("limit", [[0.0, 0.0, -1.0]], [0.2])
+    assert task.solve().success
