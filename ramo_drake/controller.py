@@ -603,7 +603,8 @@ class ReactiveController(LeafSystem):
         d_all, grad_all, _ = field.query(
             np.concatenate([centers.reshape(-1, 3), centers_arm, grasp_centers]),
             np.concatenate([np.tile(radii, len(R_ahead)), radii_arm,
-                            self._tool_radii[:len(grasp_centers)]]))
+                            self._tool_radii[:len(grasp_centers)]]),
+            max_distance=c.damper_influence_distance)
         d, d_arm, d_grasp = np.split(d_all, [n_tools, n_tools + n_arm])
         grad = grad_all[:n_tools].reshape(centers.shape)
         J = np.zeros((n_tools, task.nv))

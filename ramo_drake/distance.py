@@ -154,6 +154,9 @@ class CloudDistance:
         self._points = np.ascontiguousarray(points)
         self._points.setflags(write=False)
         self._nns = None
+        # The cloud's bounding box: a lower bound of every distance to it, for free.
+        self._lower = points.min(axis=0) if len(points) else np.full(3, np.inf)
+        self._upper = points.max(axis=0) if len(points) else np.full(3, -np.inf)
         if len(points):
             self._nns = o3c.nns.NearestNeighborSearch(o3c.Tensor(self._points))
             if not self._nns.knn_index():
@@ -175,12 +178,17 @@ class CloudDistance:
             o3c.Tensor.from_numpy(np.ascontiguousarray(centers_W, dtype=np.float64)), 1)
         return indices.numpy()[:, 0]
 
-    def query(self, centers_W, radii) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def query(self, centers_W, radii, max_distance: float = np.inf
+              ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Signed clearance of each sphere from the cloud.
 
         Args:
             centers_W: (n, 3) sphere centres in world.
             radii: (n,) sphere radii (or a scalar).
+            max_distance: spheres surely farther than this from the cloud (by its
+                bounding box) answer d = +inf without a search: a k-d tree query far
+                from the cloud visits many of its cells, and a damper that far out
+                is inactive anyway.
 
         Returns:
             d: (n,) distance from each sphere's surface to its nearest cloud point,
@@ -204,6 +212,14 @@ class CloudDistance:
                 d[finite], grad[finite], nearest[finite] = self.query(
                     centers[finite], radii[finite])
             return d, grad, nearest
+        if np.isfinite(max_distance):
+            outside = np.maximum(np.maximum(self._lower - centers, centers - self._upper), 0.0)
+            near = np.einsum("ij,ij->i", outside, outside) <= (max_distance + radii) ** 2
+            if not near.all():
+                d, grad, nearest = np.full(n, np.inf), np.zeros((n, 3)), np.full((n, 3), np.nan)
+                if near.any():
+                    d[near], grad[near], nearest[near] = self.query(centers[near], radii[near])
+                return d, grad, nearest
         nearest = self._points[self.nearest_indices(centers)]
         delta = centers - nearest
         dist = np.sqrt(np.einsum("ij,ij->i", delta, delta))

@@ -133,6 +133,9 @@ class ControllerConfig:
     # Clearance kept to the point cloud by the virtual tools and by the arm (m).
     tool_clearance: float = 0.01
     robot_clearance: float = 0.01
+    # A clearance damper is active only within this distance of the cloud (m): farther
+    # out it would allow approach speeds beyond the arm's, and no search is needed.
+    damper_influence_distance: float = 0.2
     # ...and by the tool at the grasp pose (lip on the surface), with this weight.
     grasp_clearance: float = 0.005
     grasp_clearance_weight: float = 10.0

@@ -236,3 +236,18 @@ def test_shape_clearance_is_the_exact_distance_of_the_primitive(shape):
         np.testing.assert_allclose(grad[i], fd, atol=1e-4)
     empty_d, empty_grad = shape_clearance(CloudDistance(np.zeros((0, 3))), R, p, shape, seeds)
     assert np.all(np.isinf(empty_d)) and np.all(empty_grad == 0)
+
+
+def test_spheres_beyond_max_distance_answer_infinity_without_changing_the_rest():
+    rng = np.random.default_rng(4)
+    cloud = CloudDistance(rng.uniform(-0.1, 0.1, (2000, 3)))
+    centers = np.array([[0.0, 0.0, 0.15], [0.0, 0.0, 0.5], [0.3, 0.3, 0.3], [0.05, 0, 0]])
+    radii = np.array([0.02, 0.02, 0.3, 0.01])
+    d, grad, nearest = cloud.query(centers, radii)
+    d_cut, grad_cut, nearest_cut = cloud.query(centers, radii, max_distance=0.1)
+    # Within 0.1 m of the bounding box (counting the radius): the exact answer...
+    for i in (0, 2, 3):
+        assert d_cut[i] == d[i] and np.array_equal(grad_cut[i], grad[i])
+    # ...beyond it: +inf, no gradient, no nearest point (and truly farther than 0.1 m).
+    assert d[1] > 0.1 and np.isposinf(d_cut[1]) and np.all(grad_cut[1] == 0)
+    assert np.all(np.isnan(nearest_cut[1]))
