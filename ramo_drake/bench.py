@@ -12,8 +12,7 @@ from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform, RollPitchYaw
 from pydrake.perception import PointCloud
 from pydrake.systems.analysis import Simulator
-from pydrake.systems.framework import DiagramBuilder
-from pydrake.systems.primitives import ConstantValueSource
+from pydrake.systems.framework import DiagramBuilder, LeafSystem
 
 from ramo_drake.scenario import LoadedScenario
 from ramo_drake.scene import container_interior
@@ -22,6 +21,18 @@ from ramo_drake.scene import container_interior
 def _percentiles(samples_s: typing.Sequence[float]) -> typing.Dict[str, float]:
     ms = 1e3 * np.asarray(samples_s)
     return {"median": float(np.median(ms)), "p99": float(np.percentile(ms, 99))}
+
+
+class _Fixed(LeafSystem):
+    """An abstract value computed once and cached for good, as a sensor's output is
+    between refreshes (a `ConstantValueSource` output is copied at every time step,
+    50,000 points each tick, which is not what a controller pays in the cell)."""
+
+    def __init__(self, value):
+        super().__init__()
+        self.DeclareAbstractOutputPort("value", lambda: AbstractValue.Make(value),
+                                       lambda context, output: output.set_value(value),
+                                       prerequisites_of_calc={self.nothing_ticket()})
 
 
 def bin_cloud(loaded: LoadedScenario, n_points: int, seed: int = 0) -> np.ndarray:
@@ -57,7 +68,7 @@ def benchmark_controller(loaded: LoadedScenario, n_points: int = 50_000,
     X_WO = X_WI @ RigidTransform(RollPitchYaw(np.pi / 2, 0, 0.3), [0.08, 0.0, 0.033])
     for port, value in [(dut.point_cloud_input, cloud), (dut.X_WO_input, X_WO),
                         (dut.target_type_input, "can"), (dut.task_command_input, "approach")]:
-        source = builder.AddSystem(ConstantValueSource(AbstractValue.Make(value)))
+        source = builder.AddSystem(_Fixed(value))
         builder.Connect(source.get_output_port(), port)
     simulator = Simulator(builder.Build())
     simulator.Initialize()
