@@ -40,17 +40,21 @@ def unwanted_contacts(scene: Scene, results, target: str, held: str) -> typing.S
     robot = {int(i) for instance in (scene.robot, scene.tool)
              for i in plant.GetBodyIndices(instance)}
     found = set()
+    # (Geometry names are looked up only for the pairs that count: this runs at every
+    # controller tick, and most contacts are the pile's own.)
     for a, b in contact_pairs(scene, results):
         bodies = {g: plant.GetBodyFromFrameId(inspector.GetFrameId(g)) for g in (a, b)}
         for mine, other in ((a, b), (b, a)):
             mine_body, other_body = bodies[mine], bodies[other]
-            other_name = inspector.GetName(other)
-            if int(mine_body.index()) in robot and int(other_body.index()) not in robot \
-                    and other_body.name() != target:
-                found.add((inspector.GetName(mine), other_name))
-            if mine_body.name() == held and int(other_body.index()) not in robot and (
-                    "wall" in other_name or other_body.name() in scene.objects):
-                found.add((inspector.GetName(mine), other_name))
+            if int(other_body.index()) in robot:
+                continue
+            if int(mine_body.index()) in robot:
+                counts = other_body.name() != target
+            else:
+                counts = mine_body.name() == held and (
+                    other_body.name() in scene.objects or "wall" in inspector.GetName(other))
+            if counts:
+                found.add((inspector.GetName(mine), inspector.GetName(other)))
     return found
 
 

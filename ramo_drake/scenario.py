@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 from pydrake.common.schema import Transform
-from pydrake.geometry import Rgba
+from pydrake.geometry import Rgba, SceneGraphConfig
 from pydrake.multibody.parsing import PackageMap
 from pydrake.multibody.plant import MultibodyPlantConfig
 from pydrake.systems.analysis import SimulatorConfig
@@ -222,6 +222,9 @@ class Scenario:
         default_factory=lambda: MultibodyPlantConfig(
             time_step=0.002, discrete_contact_approximation="lagged",
             contact_model="hydroelastic_with_fallback"))
+    # Drake's scene graph settings; its default_proximity_properties fill in what the
+    # geometries do not set themselves (e.g. the items' hydroelastic margin).
+    scene_graph_config: SceneGraphConfig = dc.field(default_factory=SceneGraphConfig)
     simulator_config: SimulatorConfig = dc.field(
         default_factory=lambda: SimulatorConfig(target_realtime_rate=1.0))
     # Simulated depth cameras (Drake's RgbdSensor), by name.

@@ -60,7 +60,8 @@ class Scene:
 def AddBinPickingScene(loaded: LoadedScenario, builder: DiagramBuilder) -> Scene:
     """Adds the plant and scene graph of the cell to `builder`, finalized."""
     scenario = loaded.scenario
-    plant, scene_graph = AddMultibodyPlant(scenario.plant_config, builder)
+    plant, scene_graph = AddMultibodyPlant(scenario.plant_config,
+                                           scenario.scene_graph_config, builder)
     robot, tool, tool_frame = add_robot(plant, loaded)
     _add_floor(plant, scenario.workcell.floor_size)
     for name in ("bin", "box"):

@@ -8,7 +8,9 @@ hand, so an item heavier than the pull stays where it is, and one whose seal is 
 (peeled off over an edge, knocked sideways, suction switched off) falls.
 
 The model, every time the outputs are evaluated (a pure function of the inputs, so
-the system has no state of its own):
+the system has no state of its own). The plant evaluates the spatial forces at every
+time step; with suction off they are empty, and nothing is held, without evaluating
+the model, which then runs only when its seal or force is read:
 
 1. The *item under the cup* is the pickable item whose surface is nearest to the
    centre of the lip (the origin of the tool frame T), by the exact signed distance
@@ -47,7 +49,7 @@ from pydrake.systems.framework import (Context, DiagramBuilder, InputPort, LeafS
 
 from ramo_drake.distance import signed_distance_to_shape
 from ramo_drake.errors import RamoInputError
-from ramo_drake.objects import ObjectShape
+from ramo_drake.objects import ObjectShape, bounding_radius
 if typing.TYPE_CHECKING:  # (scenario.py holds a SuctionConfig: no import at run time)
     from ramo_drake.scenario import LoadedScenario
     from ramo_drake.scene import Scene
@@ -169,6 +171,11 @@ class SuctionGripper(LeafSystem):
         self._config = config = config if config is not None else SuctionConfig()
         check_suction_config(config, "SuctionConfig")
         self._items = dict(items)
+        # Body indices and bounding radii of the items, in the order of _items, for
+        # the bounding-sphere search of the item under the cup.
+        self._item_indices = [int(item.body.index()) for item in self._items.values()]
+        self._item_radii = np.array([bounding_radius(item.shape)
+                                     for item in self._items.values()])
         self._tool_body_index = tool_frame.body().index()
         self._X_BT = tool_frame.GetFixedPoseInBodyFrame()
         gravity = float(np.linalg.norm(plant.gravity_field().gravity_vector()))
@@ -194,9 +201,11 @@ class SuctionGripper(LeafSystem):
                           calc=self._calc_reading),
             {self.suction_on_input.ticket(), self.body_poses_input.ticket()})
         depends = {self._reading.ticket()}
+        # (Outputs that are known without the model when suction is off.)
+        gated = {self.suction_on_input.ticket(), self._reading.ticket()}
         self.spatial_forces_output: OutputPort = self.DeclareAbstractOutputPort(
             "spatial_forces", lambda: AbstractValue.Make([ExternallyAppliedSpatialForce()]),
-            self._calc_spatial_forces, prerequisites_of_calc=depends)
+            self._calc_spatial_forces, prerequisites_of_calc=gated)
         self.seal_output: OutputPort = self.DeclareVectorOutputPort(
             "seal", 1, lambda c, out: out.SetAtIndex(0, self.reading(c).seal),
             prerequisites_of_calc=depends)
@@ -204,8 +213,8 @@ class SuctionGripper(LeafSystem):
             "force", 1, lambda c, out: out.SetAtIndex(0, self.reading(c).force),
             prerequisites_of_calc=depends)
         self.held_object_output: OutputPort = self.DeclareAbstractOutputPort(
-            "held_object", lambda: AbstractValue.Make(""),
-            lambda c, out: out.set_value(self.reading(c).held), prerequisites_of_calc=depends)
+            "held_object", lambda: AbstractValue.Make(""), self._calc_held,
+            prerequisites_of_calc=gated)
 
     @property
     def config(self) -> SuctionConfig:
@@ -217,9 +226,12 @@ class SuctionGripper(LeafSystem):
 
     # ------------------------------------------------------------------ model
 
+    def _suction_on(self, context: Context) -> bool:
+        return self.suction_on_input.Eval(context)[0] > 0.5
+
     def _calc_reading(self, context: Context, value: AbstractValue) -> None:
         value.set_value(self.evaluate(self.body_poses_input.Eval(context),
-                                      self.suction_on_input.Eval(context)[0] > 0.5))
+                                      self._suction_on(context)))
 
     def evaluate(self, body_poses: typing.Sequence[RigidTransform],
                  suction_on: bool) -> SuctionReading:
@@ -229,15 +241,9 @@ class SuctionGripper(LeafSystem):
         if not self._items:
             return SuctionReading()
         X_WT = body_poses[int(self._tool_body_index)] @ self._X_BT
-        p_WT = X_WT.translation()
         # 1. The item whose surface is nearest to the lip's centre.
-        gaps = {}
-        for name, item in self._items.items():
-            X_WO = body_poses[int(item.body.index())]
-            p_OT = X_WO.inverse().multiply(p_WT)
-            gaps[name] = float(signed_distance_to_shape(p_OT[None, :], item.shape)[0])
-        name = min(gaps, key=gaps.get)
-        item, gap = self._items[name], gaps[name]
+        name, gap = self._nearest_item(body_poses, X_WT.translation())
+        item = self._items[name]
         X_WO = body_poses[int(item.body.index())]
         X_OT = X_WO.inverse() @ X_WT
 
@@ -261,9 +267,39 @@ class SuctionGripper(LeafSystem):
         return SuctionReading(item=name, seal=seal, gap=gap, force=float(force), p_W=p_W,
                               f_W=f_W, held=held)
 
+    def _nearest_item(self, body_poses: typing.Sequence[RigidTransform],
+                      p_WT: np.ndarray) -> typing.Tuple[str, float]:
+        """The item whose surface is nearest to p_WT, and its signed distance.
+
+        An item's signed distance is at least the distance from p_WT to its frame's
+        origin less its bounding radius, so the items are tested in the order of that
+        bound and the search stops at the first bound beyond the nearest surface found:
+        the answer of testing every item, but usually after one or two of them.
+        """
+        names = list(self._items)
+        centres = np.array([body_poses[i].translation() for i in self._item_indices])
+        bounds = np.linalg.norm(centres - p_WT, axis=1) - self._item_radii
+        best, best_gap = "", math.inf
+        for k in np.argsort(bounds, kind="stable"):
+            if bounds[k] > best_gap:
+                break
+            p_OT = body_poses[self._item_indices[k]].inverse().multiply(p_WT)
+            gap = float(signed_distance_to_shape(p_OT[None, :],
+                                                 self._items[names[k]].shape)[0])
+            if gap < best_gap:
+                best, best_gap = names[k], gap
+        return best, best_gap
+
+    def _calc_held(self, context: Context, output: AbstractValue) -> None:
+        # Nothing is held with suction off: the model need not run.
+        output.set_value(self.reading(context).held if self._suction_on(context) else "")
+
     def _calc_spatial_forces(self, context: Context, output: AbstractValue) -> None:
-        reading = self.reading(context)
         forces = []
+        if not self._suction_on(context):
+            output.set_value(forces)  # no pull: the model need not run
+            return
+        reading = self.reading(context)
         if reading.force > 0.0:
             body_poses = self.body_poses_input.Eval(context)
             item_index = self._items[reading.item].body.index()
