@@ -146,7 +146,8 @@ class ReactiveController(LeafSystem):
     motion. ``drop_W`` (3-vector, optional) is where a depart is to end, within the
     spread of the depart demonstrations' drop points (the sequencer spreads items
     over the box); unconnected, a depart ends where its model's mean does.
-    ``robot_desired_state`` goes to the station's PD joints. ``X_WT_target`` is the grasp pose (lip on the surface, cup along -n);
+    ``robot_desired_state`` goes to the station's PD joints. ``X_WT_target`` is
+    the grasp pose (lip on the surface, cup along -n);
     ``trajectory_W`` (3, 50) samples the predicted trajectory f(s, chi) over s in
     [0, 1]; ``virtual_tools_W`` lists the virtual tools as (X_WT, spheres);
     ``grasp_surface`` is the target's allowable surface in use (a `GraspSurface`, in
@@ -386,7 +387,8 @@ class ReactiveController(LeafSystem):
                     X_WO_transform: RigidTransform) -> _Memory:
         """The memory with the distance field of the current cloud, without the target's
         own points; rebuilt only when the cloud or the target (to the millimetre and
-        the degree) changes. An unusable cloud stops the arm."""
+        the degree; a held item: only the cloud) changes. An unusable cloud stops the
+        arm."""
         cloud = self.point_cloud_input.Eval(context)
         n = cloud.size()
         X_WO = X_WO_transform.GetAsMatrix4()
@@ -394,9 +396,11 @@ class ReactiveController(LeafSystem):
         margin = (self._config.held_item_margin if memory.phase == "depart"
                   else self._config.target_margin)
         # A fingerprint of the cloud (its size and a few points), the target, the margin.
-        key = (n, cloud.xyzs()[:, ::max(1, n // 16)].tobytes(),
-               type_name, np.round(X_WO[:3, 3], 3).tobytes(),
-               np.round(X_WO[:3, :3], 2).tobytes(), margin)
+        # A held item moves with the cup but its points in the cloud only when the cloud
+        # is refreshed: while departing, only a new cloud rebuilds the field.
+        pose_key = () if memory.phase == "depart" else (
+            np.round(X_WO[:3, 3], 3).tobytes(), np.round(X_WO[:3, :3], 2).tobytes())
+        key = (n, cloud.xyzs()[:, ::max(1, n // 16)].tobytes(), type_name, pose_key, margin)
         if key == memory.field_key:
             return memory
         if n == 0:
