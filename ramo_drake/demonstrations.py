@@ -6,7 +6,7 @@ and writes them (CSV with header ``t,x,y,z[,qw,qx,qy,qz]``, or NPZ), refuses mal
 files with a message naming the file and the fault, resamples them to the path
 variable ``s`` in [0, 1], and synthesises human-like demonstration sets for the
 shipped bin-picking cell (the paper's Fig. 4: approaches to the 8 corners of the bin,
-departs from the 8 corners to a common drop point over the box).
+departs from the 8 corners to drop points spread over the box).
 """
 
 from __future__ import annotations
