@@ -33,6 +33,22 @@ def test_simulate_writes_a_replay_of_the_scene(tmp_path, capsys, scenario_file):
     assert "Replay:" in out and "Simulated 0.3 s" in out
 
 
+def test_the_main_job_writes_its_report_and_a_replay_of_the_application(tmp_path, capsys):
+    # The default scenario for its first 4 s: the settle time and the first approach.
+    import json
+
+    report, replay = tmp_path / "report.json", tmp_path / "replay.html"
+    assert main(["simulate", "--no-live", "--seed", "0", "--duration", "4", "--report",
+                 str(report), "--replay", str(replay)]) == 0
+    summary = json.loads(report.read_text())["summary"]
+    assert summary["simulated_s"] == pytest.approx(4.0) and summary["realtime_rate"] > 0
+    payload = _replay_payload(replay)
+    # The arm, the cloud and the controller's drawings are in the replay.
+    for name in [b"iiwa_link_7", b"/cloud/0", b"/ramo/trajectory/", b"/ramo/virtual_tools/"]:
+        assert name in payload, name
+    assert "Report:" in capsys.readouterr().out
+
+
 def test_diagram_renders_svg(tmp_path):
     svg = tmp_path / "station.svg"
     assert main(["diagram", "-o", str(svg)]) == 0
