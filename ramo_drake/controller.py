@@ -49,6 +49,8 @@ COMMANDS = ("hold", "approach", "depart", "home")
 # Crowding (m^2, see `distance.crowding`) of a few points a centimetre deep: the unit
 # of the grasp-clearance rows.
 CROWDING_SCALE = 0.03
+# The distance field is kept while no cloud point has moved farther than this (m).
+CLOUD_TOLERANCE = 5e-4
 # The path damper slows s exponentially towards 1; this close counts as the end.
 END_OF_PATH = 1e-3
 VARIABLES = ("qdot", "sdot", "chidot", "fdot", "alphadot")
@@ -108,6 +110,10 @@ class _Memory:
     # The distance field of the cloud without the target, and what it was built from.
     field: typing.Optional[CloudDistance] = None
     field_key: typing.Tuple = ()
+    # The cloud (3, N) the field was built from, and the last one found within
+    # CLOUD_TOLERANCE of it (checked once per new cloud, not once per tick).
+    field_cloud: np.ndarray = dc.field(default_factory=lambda: np.zeros((3, 0)))
+    seen_cloud: np.ndarray = dc.field(default_factory=lambda: np.zeros((3, 0)))
 
     def __deepcopy__(self, memo):
         # Drake copies abstract state values; this one is never mutated in place (each
@@ -386,33 +392,39 @@ class ReactiveController(LeafSystem):
     def _with_field(self, context: Context, memory: _Memory, type_name: str,
                     X_WO_transform: RigidTransform) -> _Memory:
         """The memory with the distance field of the current cloud, without the target's
-        own points; rebuilt only when the cloud or the target (to the millimetre and
-        the degree; a held item: only the cloud) changes. An unusable cloud stops the
-        arm."""
+        own points; rebuilt only when a point of the cloud moves by more than
+        `CLOUD_TOLERANCE` or the target by a millimetre or a degree (a held item: only
+        the cloud). A resting pile creeps by micrometres, and a k-d tree costs about
+        10 ms to build. An unusable cloud stops the arm."""
         cloud = self.point_cloud_input.Eval(context)
         n = cloud.size()
         X_WO = X_WO_transform.GetAsMatrix4()
         # What touches the held item (what it lay on, what lies on it) goes with it.
         margin = (self._config.held_item_margin if memory.phase == "depart"
                   else self._config.target_margin)
-        # A fingerprint of the cloud (its size and a few points), the target, the margin.
-        # A held item moves with the cup but its points in the cloud only when the cloud
-        # is refreshed: while departing, only a new cloud rebuilds the field.
+        # The target and the margin. A held item moves with the cup but its points in
+        # the cloud only when the cloud is refreshed: while departing, only the cloud
+        # rebuilds the field.
         pose_key = () if memory.phase == "depart" else (
             np.round(X_WO[:3, 3], 3).tobytes(), np.round(X_WO[:3, :3], 2).tobytes())
-        key = (n, cloud.xyzs()[:, ::max(1, n // 16)].tobytes(), type_name, pose_key, margin)
-        if key == memory.field_key:
-            return memory
+        key = (n, type_name, pose_key, margin)
+        xyzs = cloud.xyzs()
+        if key == memory.field_key and n > 0:
+            if np.array_equal(xyzs, memory.seen_cloud):
+                return memory
+            if np.max(np.abs(xyzs - memory.field_cloud)) <= CLOUD_TOLERANCE:  # NaN: False
+                return dc.replace(memory, seen_cloud=np.array(xyzs))
         if n == 0:
             raise _Fault("the point cloud is empty: no view of the bin")
-        points = cloud.xyzs().T
+        points = xyzs.T
         finite = np.all(np.isfinite(points), axis=1)
         if not finite.all():
             raise _Fault(f"the point cloud has {int((~finite).sum())} non-finite points")
         if type_name in self._catalog.types and np.all(np.isfinite(X_WO)):
             points = points[~points_near_shape(points, X_WO, self._catalog.types[
                 type_name].shape, margin)]
-        return dc.replace(memory, field=CloudDistance(points), field_key=key)
+        return dc.replace(memory, field=CloudDistance(points), field_key=key,
+                          field_cloud=np.array(xyzs), seen_cloud=np.array(xyzs))
 
     # ------------------------------------------------------------------ geometry
 

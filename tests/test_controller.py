@@ -327,3 +327,33 @@ def test_depart_starts_at_the_pick_up_point_moves_away_from_the_wall_first_and_e
     assert np.linalg.norm(path[-1] - drop) < 0.01, path[-1]
     # It first moves away from the near (-y) wall, towards the bin's centre.
     assert path[min(60, len(path) - 1), 1] > path[0, 1] + 0.01
+
+
+def test_the_distance_field_is_rebuilt_only_when_the_cloud_really_moves():
+    # A resting pile creeps by micrometres between refreshes; a k-d tree costs about
+    # 10 ms to build. Moves within CLOUD_TOLERANCE keep the field, larger ones rebuild it.
+    from pydrake.perception import PointCloud
+    from pydrake.systems.analysis import Simulator
+
+    from ramo_drake.bench import bin_cloud
+    from ramo_drake.controller import CLOUD_TOLERANCE, ReactiveController
+
+    loaded = load_scenario(APPROACH)
+    dut = ReactiveController(loaded)
+    simulator = Simulator(dut)
+    context = simulator.get_mutable_context()
+    points = bin_cloud(loaded, 5000)
+    dut.robot_state_input.FixValue(context, np.concatenate([dut._kin.home_q, np.zeros(7)]))
+    dut.X_WO_input.FixValue(context, CAN_POSE)
+    dut.target_type_input.FixValue(context, "can")
+    dut.task_command_input.FixValue(context, "approach")
+    fields = []
+    for tick, shift in enumerate([0.0, 0.0, 0.2 * CLOUD_TOLERANCE, 0.9 * CLOUD_TOLERANCE,
+                                  3 * CLOUD_TOLERANCE]):
+        cloud = PointCloud(points.shape[1])
+        cloud.mutable_xyzs()[:] = points + np.array([[0.0], [0.0], [shift]])
+        dut.point_cloud_input.FixValue(context, cloud)
+        simulator.AdvanceTo((tick + 1) * dut.config.period)
+        fields.append(context.get_abstract_state(0).get_value().field)
+    assert fields[0] is not None and fields[0] is fields[1] is fields[2] is fields[3]
+    assert fields[4] is not fields[3]
