@@ -587,13 +587,15 @@ class GeometryPointCloudSource(_RefreshedCloudSource):
     """The scene's surfaces sampled, as a cloud from a CAD model (paper §V-B): the bin
     (floor and, unless `walls_sensed` is False, walls) and every item, re-posed from
     `body_poses` at each refresh so that moving items move in the cloud. The robot is
-    not included at all.
+    not included at all, nor the item named by ``held_object`` (the one on the suction
+    cup, as the camera source's self-filter removes it; unconnected: nothing held).
 
     .. pydrake_system::
 
         name: geometry_point_cloud_source
         input_ports:
         - body_poses
+        - held_object (optional)
         output_ports:
         - point_cloud_W
         - cloud_age
@@ -626,14 +628,21 @@ class GeometryPointCloudSource(_RefreshedCloudSource):
         self._samples = {body: np.hstack(parts) for body, parts in samples.items()}
         self.body_poses_input = self.DeclareAbstractInputPort(
             "body_poses", Value([RigidTransform()] * plant.num_bodies()))
+        self.held_object_input = self.DeclareAbstractInputPort("held_object", Value(""))
+        self._object_bodies = {name: int(body.index()) for name, body in scene.objects.items()}
         # Bin samples near the walls (the floor slab's edges under them) go as well.
         self._post = _CloudPostProcess(config, work_volume(loaded, config),
                                        bin_wall_solids(scene), fixed_poses)
 
     def _measure_now(self, context: Context, rng: np.random.Generator) -> np.ndarray:
         X_WB = self.body_poses_input.Eval(context)
+        held = self.held_object_input.Eval(context) if self.held_object_input.HasValue(
+            context) else ""
+        held_body = self._object_bodies.get(held)
         parts = []
         for body, p_B in self._samples.items():
+            if body == held_body:
+                continue
             X = X_WB[body]
             parts.append(X.rotation().matrix() @ p_B + X.translation()[:, None])
         xyz = np.hstack(parts) if parts else np.zeros((3, 0))
@@ -771,8 +780,9 @@ class FilePointCloudSource(LeafSystem):
 def AddPointCloudSource(builder: DiagramBuilder, station, loaded,
                         config: PerceptionConfig = PerceptionConfig()) -> LeafSystem:
     """Adds the source that `config.source` names, named "point_cloud_source", wired to
-    the station's exported ports (depth images, body poses). A camera source's
-    ``held_object`` input is left for the caller to connect (unconnected: nothing held).
+    the station's exported ports (depth images, body poses). A camera or geometry
+    source's ``held_object`` input is left for the caller to connect (unconnected:
+    nothing held).
     """
     where = f"{loaded.source}: perception"
     check_perception_config(config, where)

@@ -177,6 +177,25 @@ def test_geometry_cloud_moves_with_the_items(cell, at_home):
     assert dut.cloud_age_output.Eval(context)[0] == pytest.approx(0.05, abs=1e-9)
 
 
+def test_geometry_cloud_leaves_out_the_held_item(cell, at_home):
+    dut, context = geometry_source(cell, at_home)
+    index = int(at_home.station.scene.objects["can"].index())
+    X_WO = at_home.body_poses[index]
+
+    def on_can():
+        cloud = xyz(dut, context)
+        above_floor = cloud[:, cloud[2] > 0.03]
+        return (np.abs(signed_distance(X_WO.inverse() @ above_floor, Cylinder(0.033, 0.12)))
+                < 1e-3).sum()
+
+    assert on_can() > 300
+    n_all = xyz(dut, context).shape[1]
+    dut.held_object_input.FixValue(context, "can")
+    dut.ExecuteInitializationEvents(context)
+    assert on_can() == 0
+    assert 0 < xyz(dut, context).shape[1] < n_all  # the rest of the bin is still there
+
+
 def test_a_dropout_keeps_the_last_cloud_and_its_age_grows(cell, at_home):
     config = PerceptionConfig(dropout_probability=0.5, seed=3)
     dut, context = camera_source(cell, at_home, config)
