@@ -40,7 +40,7 @@ from ramo_drake.distance import (CloudDistance, Sphere, crowding, points_near_sh
                                  suction_tool_spheres)
 from ramo_drake.kinematics import RobotKinematics
 from ramo_drake.motion_model import MotionModel
-from ramo_drake.objects import ObjectShape, ObjectType
+from ramo_drake.objects import ObjectType
 from ramo_drake.primitives import GraspSurface, augmented_point, choose_surface, grasp_surfaces
 from ramo_drake.scenario import ControllerConfig, LoadedScenario
 from ramo_drake.task import CompiledTask, TaskSpec
@@ -98,11 +98,9 @@ class _Memory:
     p_pick: np.ndarray = dc.field(default_factory=lambda: np.zeros(3))
     # Where the depart is to end (NaN: where the depart model's mean ends).
     p_drop: np.ndarray = dc.field(default_factory=lambda: np.full(3, np.nan))
-    # While departing: the held item's primitive, its pose on the cup and where to
-    # look for the points nearest to it (`distance.shape_seeds`).
-    held_shape: typing.Optional[ObjectShape] = None
+    # While departing: the held item's catalog type ("": none) and its pose on the cup.
+    held_type: str = ""
     X_TO: RigidTransform = dc.field(default_factory=RigidTransform)
-    held_seeds_O: np.ndarray = dc.field(default_factory=lambda: np.zeros((0, 3)))
     # The task monitors' events of this motion: name -> time fired.
     events: typing.Dict[str, float] = dc.field(default_factory=dict)
     tick: int = 0
@@ -182,6 +180,9 @@ class ReactiveController(LeafSystem):
         radius = config.cup_diameter / 2
         self._rim_T = np.vstack([radius * np.cos(angles), radius * np.sin(angles),
                                  np.zeros_like(angles)])
+        # Where to look for the cloud points nearest to a held item, per catalog type.
+        self._held_seeds = {name: shape_seeds(object_type.shape)
+                            for name, object_type in self._catalog.types.items()}
         self._tasks = {name: self._compile(model, name)
                        for name, model in self._models.items()}
         self._slices = {name: {group: task.slice(group) for group in VARIABLES}
@@ -338,10 +339,10 @@ class ReactiveController(LeafSystem):
         model = self._models[command]
         if command == "depart":
             p = X_WT.translation()
-            held_shape, X_TO = None, RigidTransform()
-            if self.target_type_input.Eval(context):  # the item on the cup departs too
-                object_type, X_WO = self._target(context)
-                held_shape, X_TO = object_type.shape, X_WT.inverse() @ X_WO
+            held_type, X_TO = self.target_type_input.Eval(context), RigidTransform()
+            if held_type:  # the item on the cup departs too
+                _, X_WO = self._target(context)
+                X_TO = X_WT.inverse() @ X_WO
             p_drop = np.full(3, np.nan)
             chi = model.condition_on_endpoint(p, s=0.0)
             if self.drop_input.HasValue(context):
@@ -351,9 +352,7 @@ class ReactiveController(LeafSystem):
                 chi = model.condition_on_points(np.array([0.0, 1.0]), np.vstack([p, p_drop]))
             return dc.replace(memory, phase="depart", s=0.0, tick=0, events={},
                               R_start=X_WT.rotation(), chi=chi, p_pick=p.copy(), p_drop=p_drop,
-                              surface=None, held_shape=held_shape, X_TO=X_TO,
-                              held_seeds_O=np.zeros((0, 3)) if held_shape is None
-                              else shape_seeds(held_shape),
+                              surface=None, held_type=held_type, X_TO=X_TO,
                               status=ControllerStatus(phase="depart"))
         object_type, X_WO = self._target(context)
         # The learned approaches enter the bin vertically: the grasp starts on the
@@ -369,7 +368,7 @@ class ReactiveController(LeafSystem):
                          f"{np.linalg.norm(p_end - self._kin.shoulder):.2f} m from the "
                          f"shoulder, the arm reaches {self._kin.reach:.2f} m")
         return dc.replace(memory, phase="approach", s=0.0, tick=0, events={},
-                          R_start=X_WT.rotation(), held_shape=None,
+                          R_start=X_WT.rotation(), held_type="",
                           chi=model.condition_on_endpoint(p_end, s=1.0),
                           features=np.array(features, dtype=float), alpha=0.0,
                           surface=surface, status=ControllerStatus(phase="approach"))
@@ -480,10 +479,11 @@ class ReactiveController(LeafSystem):
         J_WT = self._kin.tool_jacobian()
         s = memory.s
         # One pass of the motion model: at s, at the end that row 2 holds (s = 1 when
-        # approaching, 0 when departing) and at the virtual tools' look-ahead values.
+        # approaching, 0 when departing), at the virtual tools' look-ahead values and
+        # at s = 1 (a depart's drop point).
         s_ahead = np.minimum(1.0, s + self._lookahead)
-        f, df, W = model.evaluate_all(np.concatenate([[s, 1.0 if approach else 0.0], s_ahead]),
-                                      memory.chi)
+        f, df, W = model.evaluate_all(
+            np.concatenate([[s, 1.0 if approach else 0.0], s_ahead, [1.0]]), memory.chi)
         f_s = f[0]
         if np.linalg.norm(p_WT - f_s) > c.max_tracking_error:
             raise _Fault(f"the arm cannot follow the trajectory (tool "
@@ -524,9 +524,8 @@ class ReactiveController(LeafSystem):
             # The end at this pick's drop point, when one is given.
             J_drop, e_drop = rows(3), np.zeros(3)
             if np.all(np.isfinite(memory.p_drop)):
-                f_end, _, W_end = model.evaluate_all(1.0, memory.chi)
-                J_drop[:, sl["chidot"]] = W_end
-                e_drop = f_end - memory.p_drop
+                J_drop[:, sl["chidot"]] = W[-1]
+                e_drop = f[-1] - memory.p_drop
             task.set_row("drop", J_drop, e_drop)
         task.set_row("endpoint", J, e_end)
 
@@ -555,7 +554,7 @@ class ReactiveController(LeafSystem):
             p_grasp = X_WO.multiply(surface.point(memory.features))
             grasp_centers = p_grasp + self._tool_centers_T @ R_end.T
         min_clearance, d_grasp = self._clearance_rows(
-            field, memory, task, sl, (f[2:], df[2:], W[2:], R_path[1:]), grasp_centers)
+            field, memory, task, sl, (f[2:-1], df[2:-1], W[2:-1], R_path[1:]), grasp_centers)
         J = rows(len(self._tool_spheres))
         e_grasp = np.zeros(len(self._tool_spheres))
         if approach and np.min(d_grasp, initial=np.inf) < c.grasp_clearance:
@@ -627,10 +626,11 @@ class ReactiveController(LeafSystem):
         J[:, sl["sdot"]] = (grad @ df_ahead[:, :, None]).reshape(n_tools, 1)
         J[:, sl["chidot"]] = (grad @ W_ahead).reshape(n_tools, -1)
         task.set_row("tool_clearance", J, d - c.tool_clearance)  # +inf: no point near
-        if memory.held_shape is not None:  # the held item at each virtual tool's pose
+        if memory.held_type:  # the held item at each virtual tool's pose
             R_X, p_X = memory.X_TO.rotation().matrix(), memory.X_TO.translation()
-            d_held, grad_held = shape_clearance(field, R_ahead @ R_X, f_ahead + R_ahead @ p_X,
-                                                memory.held_shape, memory.held_seeds_O)
+            d_held, grad_held = shape_clearance(
+                field, R_ahead @ R_X, f_ahead + R_ahead @ p_X,
+                self._catalog.types[memory.held_type].shape, self._held_seeds[memory.held_type])
             J = np.zeros((len(R_ahead), task.nv))
             J[:, sl["sdot"]] = np.einsum("pi,pi->p", grad_held, df_ahead)[:, None]
             J[:, sl["chidot"]] = np.einsum("pi,pij->pj", grad_held, W_ahead)

@@ -105,21 +105,13 @@ def shape_clearance(field: "CloudDistance", R_WO: np.ndarray, p_WO: np.ndarray,
     if field.num_points == 0 or poses == 0:
         return np.full(poses, np.inf), np.zeros((poses, 3))
     seeds_W = p_WO[:, None, :] + np.einsum("pij,mj->pmi", R_WO, seeds_O)
-    k = min(k, field.num_points)
-    indices, _ = field._nns.knn_search(
-        o3c.Tensor(np.ascontiguousarray(seeds_W.reshape(-1, 3))), k)
-    near_W = field.points[indices.numpy().reshape(poses, -1)]  # (P, m k, 3)
+    near_W = field.points[field.nearest_indices(seeds_W.reshape(-1, 3), k)
+                          .reshape(poses, -1)]  # (P, m k, 3)
     near_O = np.einsum("pji,pnj->pni", R_WO, near_W - p_WO[:, None, :])
     sdf = signed_distance_to_shape(near_O.reshape(-1, 3), shape).reshape(poses, -1)
     worst = np.argmin(sdf, axis=1)
     d = sdf[np.arange(poses), worst]
-    # The gradient of the signed distance at the worst point, by central differences
-    # (exact for the primitives' piecewise-linear and spherical distance fields).
-    p_star = near_O[np.arange(poses), worst]  # (P, 3)
-    h = 1e-6
-    probes = (p_star[:, None, :] + h * np.vstack([np.eye(3), -np.eye(3)])[None]).reshape(-1, 3)
-    values = signed_distance_to_shape(probes, shape).reshape(poses, 6)
-    grad_O = (values[:, :3] - values[:, 3:]) / (2 * h)
+    grad_O = signed_distance_gradient(near_O[np.arange(poses), worst], shape)
     # Moving the item by dp moves the point by -dp in its frame.
     return d, -np.einsum("pij,pj->pi", R_WO, grad_O)
 
@@ -171,12 +163,13 @@ class CloudDistance:
         """The (finite) cloud points, (N, 3), read-only."""
         return self._points
 
-    def nearest_indices(self, centers_W: np.ndarray) -> np.ndarray:
-        """Index (n,) of the nearest cloud point to each of the finite centres (n, 3);
-        the cloud must not be empty."""
+    def nearest_indices(self, centers_W: np.ndarray, k: int = 1) -> np.ndarray:
+        """Indices (n, k) of the k nearest cloud points (all of them if fewer) to each
+        of the finite centres (n, 3), nearest first; the cloud must not be empty."""
         indices, _ = self._nns.knn_search(
-            o3c.Tensor.from_numpy(np.ascontiguousarray(centers_W, dtype=np.float64)), 1)
-        return indices.numpy()[:, 0]
+            o3c.Tensor.from_numpy(np.ascontiguousarray(centers_W, dtype=np.float64)),
+            min(k, self.num_points))
+        return indices.numpy()
 
     def query(self, centers_W, radii, max_distance: float = np.inf
               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -220,7 +213,7 @@ class CloudDistance:
                 if near.any():
                     d[near], grad[near], nearest[near] = self.query(centers[near], radii[near])
                 return d, grad, nearest
-        nearest = self._points[self.nearest_indices(centers)]
+        nearest = self._points[self.nearest_indices(centers)[:, 0]]
         delta = centers - nearest
         dist = np.sqrt(np.einsum("ij,ij->i", delta, delta))
         grad = delta / np.maximum(dist, 1e-300)[:, None]  # exactly 0 where dist == 0
@@ -240,9 +233,7 @@ def crowding(field: "CloudDistance", centers_W, reach, k: int = 96):
     reach = np.broadcast_to(np.asarray(reach, dtype=float), (len(centers),))
     if field.num_points == 0 or len(centers) == 0:
         return np.zeros(len(centers)), np.zeros((len(centers), 3))
-    k = min(k, field.num_points)
-    indices, _ = field._nns.knn_search(o3c.Tensor(np.ascontiguousarray(centers)), k)
-    neighbours = field.points[indices.numpy()]  # (n, k, 3)
+    neighbours = field.points[field.nearest_indices(centers, k)]  # (n, k, 3)
     delta = centers[:, None, :] - neighbours
     dist = np.linalg.norm(delta, axis=2)
     depth = np.maximum(reach[:, None] - dist, 0.0)
@@ -280,6 +271,18 @@ def signed_distance_to_shape(points_O: np.ndarray, shape: ObjectShape) -> np.nda
     outside = np.linalg.norm(np.maximum(q, 0.0), axis=1)
     inside = np.minimum(q.max(axis=1), 0.0)
     return outside + inside
+
+
+def signed_distance_gradient(points_O: np.ndarray, shape: ObjectShape,
+                             step: float = 1e-6) -> np.ndarray:
+    """Gradient (N, 3) of `signed_distance_to_shape` at points (N, 3) in the object
+    frame, by central differences (exact for the primitives' piecewise-linear and
+    spherical fields away from their creases); 0 where the field is flat."""
+    p = _as_points(points_O, "signed_distance_gradient points_O")
+    offsets = step * np.vstack([np.eye(3), -np.eye(3)])
+    values = signed_distance_to_shape((p[:, None, :] + offsets).reshape(-1, 3),
+                                      shape).reshape(len(p), 6)
+    return (values[:, :3] - values[:, 3:]) / (2 * step)
 
 
 def pose_arrays(X_WO) -> tuple[np.ndarray, np.ndarray]:

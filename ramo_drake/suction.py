@@ -48,7 +48,7 @@ from pydrake.systems.framework import (BasicVector, Context, DiagramBuilder, Inp
                                        LeafSystem, NumericParameterIndex, OutputPort,
                                        ValueProducer)
 
-from ramo_drake.distance import signed_distance_to_shape
+from ramo_drake.distance import signed_distance_gradient, signed_distance_to_shape
 from ramo_drake.errors import RamoInputError
 from ramo_drake.objects import ObjectShape, bounding_radius
 if typing.TYPE_CHECKING:  # (scenario.py holds a SuctionConfig: no import at run time)
@@ -337,10 +337,8 @@ class SuctionGripper(LeafSystem):
 
 def _outward_normal(p_O: np.ndarray, shape: ObjectShape) -> np.ndarray:
     """Unit gradient of the shape's signed distance at p_O (the outward normal of the
-    surface point nearest to p_O), by central differences; +z of O where it vanishes."""
-    offsets = NORMAL_STEP * np.vstack([np.eye(3), -np.eye(3)])
-    d = signed_distance_to_shape(p_O[None, :] + offsets, shape)
-    grad = (d[:3] - d[3:]) / (2 * NORMAL_STEP)
+    surface point nearest to p_O); +z of O where it vanishes."""
+    grad = signed_distance_gradient(p_O[None, :], shape, NORMAL_STEP)[0]
     norm = np.linalg.norm(grad)
     return grad / norm if norm > 1e-9 else np.array([0.0, 0.0, 1.0])
 
