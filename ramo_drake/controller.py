@@ -33,7 +33,7 @@ from pydrake.common.eigen_geometry import AngleAxis
 from pydrake.common.value import AbstractValue, Value
 from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.perception import PointCloud
-from pydrake.systems.framework import BasicVector, Context, LeafSystem, State
+from pydrake.systems.framework import BasicVector, Context, LeafSystem, State, ValueProducer
 
 from ramo_drake.distance import (CloudDistance, Sphere, crowding, points_near_shape,
                                  shape_clearance, shape_seeds, signed_distance_to_shape,
@@ -51,6 +51,9 @@ COMMANDS = ("hold", "approach", "depart", "home")
 CROWDING_SCALE = 0.03
 # The distance field is kept while no cloud point has moved farther than this (m).
 CLOUD_TOLERANCE = 5e-4
+# How far (m) or how much (rotation matrix entry, about 1 degree) the target may move
+# before its points are cut from the distance field again.
+TARGET_TOLERANCE = (1e-3, np.sin(np.radians(1.0)))
 # The path damper slows s exponentially towards 1; this close counts as the end.
 END_OF_PATH = 1e-3
 VARIABLES = ("qdot", "sdot", "chidot", "fdot", "alphadot")
@@ -105,11 +108,12 @@ class _Memory:
     events: typing.Dict[str, float] = dc.field(default_factory=dict)
     tick: int = 0
     status: ControllerStatus = ControllerStatus()
-    # The distance field of the cloud without the target, and what it was built from.
+    # The distance field of the cloud without the target, and what it was built from:
+    # the target's (type, margin, departing), its pose X_WO (4, 4) and the cloud (3, N)
+    # snapshot; and the last snapshot found within CLOUD_TOLERANCE of that one.
     field: typing.Optional[CloudDistance] = None
     field_key: typing.Tuple = ()
-    # The cloud (3, N) the field was built from, and the last one found within
-    # CLOUD_TOLERANCE of it (checked once per new cloud, not once per tick).
+    field_X_WO: np.ndarray = dc.field(default_factory=lambda: np.full((4, 4), np.nan))
     field_cloud: np.ndarray = dc.field(default_factory=lambda: np.zeros((3, 0)))
     seen_cloud: np.ndarray = dc.field(default_factory=lambda: np.zeros((3, 0)))
 
@@ -197,6 +201,14 @@ class ReactiveController(LeafSystem):
         self.target_type_input = self.DeclareAbstractInputPort("target_type", Value(""))
         self.task_command_input = self.DeclareAbstractInputPort("task_command", Value("hold"))
         self.drop_input = self.DeclareVectorInputPort("drop_W", 3)
+        # A read-only copy of the cloud's points, remade by Drake's cache only when the
+        # cloud input changes: between two clouds, the tick knows by identity that the
+        # cloud is the one it has seen, without comparing 50,000 points.
+        self._cloud_snapshot = self.DeclareCacheEntry(
+            "point_cloud_W snapshot",
+            ValueProducer(allocate=lambda: AbstractValue.Make(np.zeros((3, 0))),
+                          calc=self._calc_cloud_snapshot),
+            {self.input_port_ticket(self.point_cloud_input.get_index())})
 
         self._memory = self.DeclareAbstractState(
             Value(_Memory(phase="idle", q=self._kin.home_q.copy(), qdot=np.zeros(nq))))
@@ -388,32 +400,33 @@ class ReactiveController(LeafSystem):
             raise _Fault("target pose X_WO is not finite")
         return self._catalog.types[type_name]
 
+    def _calc_cloud_snapshot(self, context: Context, value: AbstractValue) -> None:
+        xyzs = np.array(self.point_cloud_input.Eval(context).xyzs())
+        xyzs.setflags(write=False)
+        value.set_value(xyzs)
+
     def _with_field(self, context: Context, memory: _Memory, type_name: str,
                     X_WO_transform: RigidTransform) -> _Memory:
         """The memory with the distance field of the current cloud, without the target's
         own points; rebuilt only when a point of the cloud moves by more than
-        `CLOUD_TOLERANCE` or the target by a millimetre or a degree (a held item: only
-        the cloud). A resting pile creeps by micrometres, and a k-d tree costs about
-        10 ms to build. An unusable cloud stops the arm."""
-        cloud = self.point_cloud_input.Eval(context)
-        n = cloud.size()
+        `CLOUD_TOLERANCE` or the target by more than `TARGET_TOLERANCE` (a held item:
+        only the cloud). A resting pile creeps by micrometres, and a k-d tree costs
+        about 10 ms to build. An unusable cloud stops the arm."""
+        xyzs = self._cloud_snapshot.Eval(context)
         X_WO = X_WO_transform.GetAsMatrix4()
+        departing = memory.phase == "depart"
         # What touches the held item (what it lay on, what lies on it) goes with it.
-        margin = (self._config.held_item_margin if memory.phase == "depart"
-                  else self._config.target_margin)
-        # The target and the margin. A held item moves with the cup but its points in
-        # the cloud only when the cloud is refreshed: while departing, only the cloud
-        # rebuilds the field.
-        pose_key = () if memory.phase == "depart" else (
-            np.round(X_WO[:3, 3], 3).tobytes(), np.round(X_WO[:3, :3], 2).tobytes())
-        key = (n, type_name, pose_key, margin)
-        xyzs = cloud.xyzs()
-        if key == memory.field_key and n > 0:
-            if np.array_equal(xyzs, memory.seen_cloud):
+        margin = (self._config.held_item_margin if departing else self._config.target_margin)
+        key = (type_name, margin, departing)
+        if key == memory.field_key and (departing or _within(X_WO, memory.field_X_WO)):
+            # A held item moves with the cup but its points in the cloud only when the
+            # cloud is refreshed: while departing, only the cloud rebuilds the field.
+            if xyzs is memory.seen_cloud:
                 return memory
-            if np.max(np.abs(xyzs - memory.field_cloud)) <= CLOUD_TOLERANCE:  # NaN: False
-                return dc.replace(memory, seen_cloud=np.array(xyzs))
-        if n == 0:
+            if (xyzs.shape == memory.field_cloud.shape
+                    and np.max(np.abs(xyzs - memory.field_cloud)) <= CLOUD_TOLERANCE):
+                return dc.replace(memory, seen_cloud=xyzs)  # NaN: rebuilt, and refused
+        if xyzs.shape[1] == 0:
             raise _Fault("the point cloud is empty: no view of the bin")
         points = xyzs.T
         finite = np.all(np.isfinite(points), axis=1)
@@ -423,7 +436,7 @@ class ReactiveController(LeafSystem):
             points = points[~points_near_shape(points, X_WO, self._catalog.types[
                 type_name].shape, margin)]
         return dc.replace(memory, field=CloudDistance(points), field_key=key,
-                          field_cloud=np.array(xyzs), seen_cloud=np.array(xyzs))
+                          field_X_WO=X_WO, field_cloud=xyzs, seen_cloud=xyzs)
 
     # ------------------------------------------------------------------ geometry
 
@@ -737,6 +750,13 @@ class ReactiveController(LeafSystem):
         a = self._orientation_path(R_end, memory)
         _, poses = self._virtual_tools(memory, self._models[memory.phase], a)
         value.set_value([(X, self._tool_spheres) for X in poses])
+
+
+def _within(X_WO: np.ndarray, X_WO_before: np.ndarray) -> bool:
+    """Whether a pose (4, 4) is within TARGET_TOLERANCE of another (NaN: it is not)."""
+    change = np.abs(X_WO[:3] - X_WO_before[:3])
+    return bool(change[:, 3].max() <= TARGET_TOLERANCE[0]
+                and change[:, :3].max() <= TARGET_TOLERANCE[1])
 
 
 def _path_variable(s: float) -> float:

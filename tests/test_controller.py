@@ -357,3 +357,37 @@ def test_the_distance_field_is_rebuilt_only_when_the_cloud_really_moves():
         fields.append(context.get_abstract_state(0).get_value().field)
     assert fields[0] is not None and fields[0] is fields[1] is fields[2] is fields[3]
     assert fields[4] is not fields[3]
+
+
+def test_the_distance_field_follows_the_target_beyond_a_millimetre():
+    # The target's own points are cut from the field at its pose; a pose estimate that
+    # jitters within TARGET_TOLERANCE keeps the field, a larger move rebuilds it. The
+    # cloud is copied (for the check) once per new cloud, not once per tick.
+    from pydrake.perception import PointCloud
+    from pydrake.systems.analysis import Simulator
+
+    from ramo_drake.bench import bin_cloud
+    from ramo_drake.controller import TARGET_TOLERANCE, ReactiveController
+
+    loaded = load_scenario(APPROACH)
+    dut = ReactiveController(loaded)
+    simulator = Simulator(dut)
+    context = simulator.get_mutable_context()
+    cloud = PointCloud(5000)
+    cloud.mutable_xyzs()[:] = bin_cloud(loaded, 5000)
+    dut.point_cloud_input.FixValue(context, cloud)
+    dut.robot_state_input.FixValue(context, np.concatenate([dut._kin.home_q, np.zeros(7)]))
+    dut.target_type_input.FixValue(context, "can")
+    dut.task_command_input.FixValue(context, "approach")
+    fields, snapshots = [], []
+    for tick, shift in enumerate([0.0, 0.0, 0.5 * TARGET_TOLERANCE[0],
+                                  2 * TARGET_TOLERANCE[0]]):
+        dut.X_WO_input.FixValue(context, RigidTransform(CAN_POSE.rotation(),
+                                                        CAN_POSE.translation() + [shift, 0, 0]))
+        simulator.AdvanceTo((tick + 1) * dut.config.period)
+        memory = context.get_abstract_state(0).get_value()
+        fields.append(memory.field)
+        snapshots.append(memory.seen_cloud)
+    assert fields[0] is not None and fields[0] is fields[1] is fields[2]
+    assert fields[3] is not fields[2]
+    assert snapshots[0] is snapshots[1] is snapshots[2] is snapshots[3]
