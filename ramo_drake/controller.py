@@ -38,7 +38,7 @@ from pydrake.systems.framework import BasicVector, Context, LeafSystem, State, V
 from ramo_drake.distance import (CloudDistance, Sphere, crowding, points_near_shape,
                                  shape_clearance, shape_seeds, signed_distance_to_shape,
                                  suction_tool_spheres)
-from ramo_drake.kinematics import RobotKinematics
+from ramo_drake.kinematics import RobotKinematics, skew
 from ramo_drake.motion_model import MotionModel
 from ramo_drake.objects import ObjectType
 from ramo_drake.primitives import GraspSurface, augmented_point, choose_surface, grasp_surfaces
@@ -518,7 +518,7 @@ class ReactiveController(LeafSystem):
         J = rows(3)
         J[:, sl["qdot"]] = J_WT[:3]
         J[:, sl["sdot"]] = -a[:, None]
-        J[:, sl["fdot"]] = -s * (_skew(z_end) @ dz_df)  # z_end x dz/df
+        J[:, sl["fdot"]] = -s * (skew(z_end) @ dz_df)  # z_end x dz/df
         J[:, sl["alphadot"]] = -s * z_end[:, None]
         task.set_row("orientation", J, _log(R_WT @ R_path[0].T))
 
@@ -782,17 +782,6 @@ def _log(R: np.ndarray) -> np.ndarray:
     return angle_axis.angle() * angle_axis.axis()
 
 
-def _skew(w: np.ndarray) -> np.ndarray:
-    """The matrix [w]x of the cross product w x (.)."""
-    return (w @ _SKEW).reshape(3, 3)
-
-
-# [w]x = w @ _SKEW reshaped to (3, 3): K_ij = -sum_k eps_ijk w_k (Levi-Civita eps).
-_SKEW = np.array([[0, 0, 0, 0, 0, -1, 0, 1, 0],
-                  [0, 0, 1, 0, 0, 0, -1, 0, 0],
-                  [0, -1, 0, 1, 0, 0, 0, 0, 0]], dtype=float)
-
-
 def _exp(w: np.ndarray) -> np.ndarray:
     """Rotation matrices (..., 3, 3) of axis-angle vectors (..., 3), all at once.
 
@@ -802,7 +791,7 @@ def _exp(w: np.ndarray) -> np.ndarray:
     w = np.asarray(w, dtype=float)
     h = 0.5 * np.sqrt(np.sum(w * w, axis=-1))[..., None, None]
     sinc = np.divide(np.sin(h), h, out=np.ones_like(h), where=h > 0)
-    K = (w @ _SKEW).reshape(w.shape[:-1] + (3, 3))
+    K = skew(w)
     return np.eye(3) + (sinc * np.cos(h)) * K + (0.5 * sinc * sinc) * (K @ K)
 
 
@@ -811,7 +800,7 @@ def _tool_rotation(z: np.ndarray, alpha: float, R_start: RotationMatrix) -> np.n
     turned by the smallest rotation that takes its z axis to `z`, then spun by `alpha`
     about `z`. (Drake's AngleAxis: for two rotations, faster than `_exp`.)"""
     z_start = R_start.col(2)
-    axis = _skew(z_start) @ z
+    axis = skew(z_start) @ z
     sin, cos = math.sqrt(axis @ axis), float(z_start @ z)
     if sin < 1e-9:
         align = RotationMatrix() if cos > 0 else RotationMatrix(AngleAxis(np.pi, R_start.col(0)))

@@ -211,8 +211,13 @@ class CloudDistance:
             if not near.all():
                 d, grad, nearest = np.full(n, np.inf), np.zeros((n, 3)), np.full((n, 3), np.nan)
                 if near.any():
-                    d[near], grad[near], nearest[near] = self.query(centers[near], radii[near])
+                    d[near], grad[near], nearest[near] = self._nearest(centers[near], radii[near])
                 return d, grad, nearest
+        return self._nearest(centers, radii)
+
+    def _nearest(self, centers: np.ndarray, radii: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """`query` for finite centres of a non-empty cloud."""
         nearest = self._points[self.nearest_indices(centers)[:, 0]]
         delta = centers - nearest
         dist = np.sqrt(np.einsum("ij,ij->i", delta, delta))

@@ -98,17 +98,24 @@ class RobotKinematics:
         """Centres (n, 3) in W, radii (n,) and translational Jacobians (n, 3, nq)."""
         X_WB = np.array([link.frame.CalcPoseInWorld(self._context).GetAsMatrix34()
                          for link in self.links])[self._sphere_link]
-        centers = np.einsum("nij,nj->ni", X_WB[:, :, :3], self._centers_B) + X_WB[:, :, 3]
+        centers = (X_WB[:, :, :3] @ self._centers_B[:, :, None])[:, :, 0] + X_WB[:, :, 3]
         J_WT = self.tool_jacobian()
-        w, v = J_WT[:3], J_WT[3:]
-        r = centers - self.tool_pose().translation()  # (n, 3): c - p_T
-        # v_T + w x r, per joint column: (n, 3, nq).
-        J = np.empty((len(centers), 3, J_WT.shape[1]))
-        J[:, 0] = v[0] + w[1] * r[:, 2:3] - w[2] * r[:, 1:2]
-        J[:, 1] = v[1] + w[2] * r[:, 0:1] - w[0] * r[:, 2:3]
-        J[:, 2] = v[2] + w[0] * r[:, 1:2] - w[1] * r[:, 0:1]
+        # v_T + w x r = v_T - [r]x w with r = c - p_T, per joint column: (n, 3, nq).
+        J = J_WT[3:] - skew(centers - self.tool_pose().translation()) @ J_WT[:3]
         J *= self._moved_by[:, None, :]
         return centers, self._radii.copy(), J
+
+
+def skew(w: np.ndarray) -> np.ndarray:
+    """The matrices [w]x (..., 3, 3) of the cross products w x (.), for w (..., 3)."""
+    w = np.asarray(w, dtype=float)
+    return (w @ _SKEW).reshape(w.shape[:-1] + (3, 3))
+
+
+# [w]x = w @ _SKEW reshaped to (3, 3): K_ij = -sum_k eps_ijk w_k (Levi-Civita eps).
+_SKEW = np.array([[0, 0, 0, 0, 0, -1, 0, 1, 0],
+                  [0, 0, 1, 0, 0, 0, -1, 0, 0],
+                  [0, -1, 0, 1, 0, 0, 0, 0, 0]], dtype=float)
 
 
 def _moved_by(plant: MultibodyPlant, bodies, tool_body) -> np.ndarray:
