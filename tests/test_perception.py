@@ -325,7 +325,7 @@ def test_voxel_downsample_keeps_one_point_per_cell():
     assert voxel_downsample(points, 0.0).shape == (3, 4)
 
 
-def test_replay_shows_the_cloud_changing(cell, at_home):
+def test_replay_shows_the_cloud_changing_and_draws_a_still_one_once(cell, at_home):
     meshcat = Meshcat()
     builder = DiagramBuilder()
     source = builder.AddSystem(GeometryPointCloudSource(
@@ -336,21 +336,27 @@ def test_replay_shows_the_cloud_changing(cell, at_home):
     builder.Connect(source.cloud_age_output, visualizer.cloud_age_input)
     diagram = builder.Build()
     simulator = Simulator(diagram)
-    diagram.get_input_port(0).FixValue(simulator.get_mutable_context(), at_home.body_poses)
+    context = simulator.get_mutable_context()
+    diagram.get_input_port(0).FixValue(context, at_home.body_poses)
     meshcat.StartRecording()
-    # Refreshes at 0, 0.1, 0.2, 0.3 s; the visualizer draws each at its next check, the
-    # last at 0.35 s (events at the same time see each other's state before the update).
+    # Refreshes at 0, 0.1, 0.2, 0.3 s, each drawn at the visualizer's next check: the
+    # one at 0.1 s is the cloud of 0 s again, so only that one is drawn. An item then
+    # rises by 1 cm: the cloud of 0.2 s is drawn; the one of 0.3 s is that one again.
+    simulator.AdvanceTo(0.18)
+    poses = list(at_home.body_poses)
+    item = at_home.station.scene.objects[ITEMS[0].name].index()
+    poses[item] = RigidTransform([0.0, 0.0, 0.01]) @ poses[item]
+    diagram.get_input_port(0).FixValue(context, poses)
     simulator.AdvanceTo(0.38)
     meshcat.StopRecording()
     meshcat.PublishRecording()
     commands = replay_commands(meshcat.StaticHtml())
-    for k in range(4):  # refreshed at 0, 0.1, 0.2, 0.3 s
-        assert meshcat.HasPath(f"/cloud/{k}")
-        assert any(f"/cloud/{k}".encode() in c and b"set_object" in c for c in commands), k
-    assert not any(b"/cloud/4" in c for c in commands)
+    drawn = [k for k in range(4) if any(
+        f"/cloud/{k}".encode() in c and b"set_object" in c for c in commands)]
+    assert drawn == [0, 1]
     animation = [c for c in commands if b"set_animation" in c]
     assert len(animation) == 1
-    for k in range(4):
+    for k in drawn:
         assert f"/cloud/{k}".encode() in animation[0]
     assert b".visible" in animation[0]
 
