@@ -29,18 +29,21 @@ clutter:
   settle_time: 2.0
 simulation_duration: 2.0  # (for task.command: hold)
 plant_config:
-  # 5 ms: two plant steps per controller tick (10 ms); the pile's contact costs about
-  # the same per step as at 2 ms. The items' hydroelastic margin below keeps them from
-  # moving into the cup or the cell within a step.
-  time_step: 0.005
+  # 10 ms: one plant step per controller tick. The pile's contact costs about the
+  # same per step whatever the step, so this halves the plant's cost against 5 ms.
+  # The SAP-based "similar" approximation: at 10 ms, "lagged" let a held parcel be
+  # knocked off the cup within one step. A thin item gets a larger hydroelastic
+  # margin than the one below, so that it cannot pass through the floor when it
+  # lands (scene.landing_margin).
+  time_step: 0.01
   contact_model: hydroelastic_with_fallback
-  discrete_contact_approximation: lagged
+  discrete_contact_approximation: similar
 scene_graph_config:
   default_proximity_properties:
     # Drake's hydroelastic margin (m), for the compliant items (the only geometry it
     # applies to): speculative contact constraints for surfaces closer than this, so
     # that the solver stops an item in the step in which it would reach into the cup
-    # or the cell; no force at a distance. Without it, at 5 ms steps, the cup's 87 N
+    # or the cell; no force at a distance. Without it, at 5 ms steps already, the cup's 87 N
     # pull (up to 1000 m/s^2 on a light item) drew a parcel 10 mm into the rigid cup
     # as the seal formed, and it came off tilted.
     margin: 0.001

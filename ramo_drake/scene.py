@@ -24,7 +24,8 @@ from pydrake.common.schema import Transform
 from pydrake.systems.framework import DiagramBuilder
 
 from ramo_drake.errors import RamoInputError
-from ramo_drake.objects import EnvelopeShape, drake_shape, half_extent_along, spatial_inertia
+from ramo_drake.objects import (EnvelopeShape, drake_shape, extents, half_extent_along,
+                                spatial_inertia)
 from ramo_drake.scenario import ContainerConfig, LoadedScenario, ObjectInstance
 
 FLOOR = Rgba(0.55, 0.55, 0.52, 1.0)
@@ -38,6 +39,9 @@ HYDROELASTIC_RESOLUTION = 0.01  # m, mesh size of the compliant items
 # Point contact (arm and tool against anything): N/m per geometry; two in contact
 # combine in series (half of this).
 POINT_CONTACT_STIFFNESS = 1e5
+# The fastest an item lands (m/s): after a fall of 0.3 m, more than from the bin's rim
+# to its floor or from the release point over the box to the box's floor.
+LANDING_SPEED = 2.5
 
 
 @dc.dataclass(frozen=True)
@@ -77,6 +81,9 @@ def AddBinPickingScene(loaded: LoadedScenario, builder: DiagramBuilder) -> Scene
         properties = _contact_properties(object_type.friction)
         AddCompliantHydroelasticProperties(HYDROELASTIC_RESOLUTION, HYDROELASTIC_MODULUS,
                                            properties)
+        margin = landing_margin(object_type.shape, scenario.plant_config.time_step)
+        if margin > _default_margin(scenario):
+            properties.AddProperty("hydroelastic", "margin", margin)
         plant.RegisterCollisionGeometry(body, RigidTransform(), shape, placement.name,
                                         properties)
         plant.RegisterVisualGeometry(body, RigidTransform(), shape, placement.name,
@@ -244,6 +251,20 @@ def _add_fixed_geometry(plant: MultibodyPlant, body: Body, X_BG: RigidTransform,
     AddRigidHydroelasticProperties(properties)
     plant.RegisterCollisionGeometry(body, X_BG, shape, name, properties)
     plant.RegisterVisualGeometry(body, X_BG, shape, name, color.rgba)
+
+
+def landing_margin(shape, time_step: float) -> float:
+    """The hydroelastic margin (m) an item needs so that, landing at LANDING_SPEED, it
+    is caught by a contact constraint before it passes its own mid-plane within one
+    plant step: beyond that, hydroelastic pressure pushes it on through what it landed
+    on (a 1 cm envelope falling onto the floor at 10 ms steps). Drake's margin starts
+    the constraint that far out and adds no force at a distance; 0 when not needed."""
+    return max(0.0, LANDING_SPEED * time_step - float(extents(shape).min()) / 2)
+
+
+def _default_margin(scenario) -> float:
+    margin = scenario.scene_graph_config.default_proximity_properties.margin
+    return 0.0 if margin is None else float(margin)
 
 
 def _contact_properties(friction: float) -> ProximityProperties:

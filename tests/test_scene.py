@@ -135,3 +135,27 @@ def test_joint_limits_are_the_published_ones(default_scenario):
     speed = np.degrees(plant.GetVelocitiesFromArray(scene.robot, plant.GetVelocityUpperLimits()))
     np.testing.assert_allclose(upper, [170, 120, 170, 120, 170, 120, 175], atol=1e-6)
     np.testing.assert_allclose(speed, [85, 85, 100, 75, 130, 135, 135], atol=1e-6)
+
+
+@pytest.mark.parametrize("landing_speed, lands", [(None, True), (0.0, False)])
+def test_a_dropped_envelope_lands_on_the_floor_at_10_ms_steps(default_scenario, monkeypatch,
+                                                              landing_speed, lands):
+    # A 1 cm envelope falling 0.3 m moves 2.4 cm in one 10 ms step: without the margin
+    # that scene.landing_margin gives it, it passes its mid-plane into the bin's floor
+    # and hydroelastic pressure pushes it through.
+    import dataclasses as dc
+
+    import ramo_drake.scene as scene_module
+    from tests.helpers import placed
+
+    if landing_speed is not None:
+        monkeypatch.setattr(scene_module, "LANDING_SPEED", landing_speed)
+    scenario = default_scenario.scenario
+    assert scenario.plant_config.time_step == pytest.approx(0.01)
+    floor_z = scenario.workcell.bin.floor_thickness
+    x, y, _ = scenario.workcell.bin.X_WC.translation
+    loaded = dc.replace(default_scenario, scenario=dc.replace(
+        scenario, clutter=None, objects=[placed("envelope", "envelope", [x, y, floor_z + 0.3])]))
+    run = simulate(loaded, 0.5)
+    z = run.object_poses()["envelope"].translation()[2]
+    assert (abs(z - (floor_z + 0.005)) < 0.002) == lands, z
