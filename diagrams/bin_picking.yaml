@@ -43,10 +43,14 @@ scene_graph_config:
     # Drake's hydroelastic margin (m), for the compliant items (the only geometry it
     # applies to): speculative contact constraints for surfaces closer than this, so
     # that the solver stops an item in the step in which it would reach into the cup
-    # or the cell; no force at a distance. Without it, at 5 ms steps already, the cup's 87 N
-    # pull (up to 1000 m/s^2 on a light item) drew a parcel 10 mm into the rigid cup
-    # as the seal formed, and it came off tilted.
+    # or the cell; no force at a distance. Without it, already at 5 ms steps, the
+    # cup's 87 N pull (up to 1000 m/s^2 on a light item) drew a parcel 10 mm into the
+    # rigid cup as the seal formed, and it came off tilted.
     margin: 0.001
+# The compliant cans' and balls' mesh size (m; 1 cm by default): at 2 cm a can's
+# section is a 10-gon, within 1.7 mm of its circle, and the resting pile's contact
+# costs a quarter less.
+item_mesh_resolution: 0.02
 simulator_config:
   target_realtime_rate: 1.0
   publish_every_time_step: false

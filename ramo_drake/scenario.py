@@ -251,6 +251,9 @@ class Scenario:
     # Drake's scene graph settings; its default_proximity_properties fill in what the
     # geometries do not set themselves (e.g. the items' hydroelastic margin).
     scene_graph_config: SceneGraphConfig = dc.field(default_factory=SceneGraphConfig)
+    # Mesh size (m) of the items' compliant hydroelastic geometry: that of the cans and
+    # balls (a box's compliant mesh is made from its medial axis, whatever this is).
+    item_mesh_resolution: float = 0.01
     simulator_config: SimulatorConfig = dc.field(
         default_factory=lambda: SimulatorConfig(target_realtime_rate=1.0))
     # Simulated depth cameras (Drake's RgbdSensor), by name.
@@ -366,6 +369,9 @@ def check_scenario(scenario: Scenario, *, source: str, base_dir: Path) -> Loaded
             raise RamoInputError(
                 f"{source}: clutter.settle_time: expected 0 or more seconds, "
                 f"got {clutter.settle_time}")
+    if not (np.isfinite(scenario.item_mesh_resolution) and scenario.item_mesh_resolution > 0):
+        raise RamoInputError(f"{source}: item_mesh_resolution: expected a positive number "
+                             f"of metres, got {scenario.item_mesh_resolution}")
     if not scenario.simulation_duration > 0:
         raise RamoInputError(
             f"{source}: simulation_duration: expected a positive number of seconds, "

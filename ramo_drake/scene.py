@@ -35,7 +35,6 @@ FLOOR = Rgba(0.55, 0.55, 0.52, 1.0)
 # steps. The suction tool is rigid hydroelastic too (its model file says so); the
 # arm's links have no hydroelastic properties and use point contact.
 HYDROELASTIC_MODULUS = 1e7  # Pa
-HYDROELASTIC_RESOLUTION = 0.01  # m, mesh size of the compliant items
 # Point contact (arm and tool against anything): N/m per geometry; two in contact
 # combine in series (half of this).
 POINT_CONTACT_STIFFNESS = 1e5
@@ -79,7 +78,7 @@ def AddBinPickingScene(loaded: LoadedScenario, builder: DiagramBuilder) -> Scene
         body = plant.AddRigidBody(placement.name, instance, spatial_inertia(object_type))
         shape = drake_shape(object_type.shape)
         properties = _contact_properties(object_type.friction)
-        AddCompliantHydroelasticProperties(HYDROELASTIC_RESOLUTION, HYDROELASTIC_MODULUS,
+        AddCompliantHydroelasticProperties(scenario.item_mesh_resolution, HYDROELASTIC_MODULUS,
                                            properties)
         margin = landing_margin(object_type.shape, scenario.plant_config.time_step)
         if margin > _default_margin(scenario):
@@ -263,8 +262,7 @@ def landing_margin(shape, time_step: float) -> float:
 
 
 def _default_margin(scenario) -> float:
-    margin = scenario.scene_graph_config.default_proximity_properties.margin
-    return 0.0 if margin is None else float(margin)
+    return scenario.scene_graph_config.default_proximity_properties.margin or 0.0
 
 
 def _contact_properties(friction: float) -> ProximityProperties:
