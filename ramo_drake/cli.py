@@ -269,9 +269,9 @@ def _bench(args) -> None:
 
         result = benchmark_controller(loaded)
     text = json.dumps(result, indent=2)
-    print(text)
-    if args.json:
+    if args.json:  # first: a measurement is not lost with a closed stdout
         write_text_atomically(args.json, text + "\n")
+    print(text)
 
 
 def _learn(args) -> None:
