@@ -205,6 +205,10 @@ class SequencerConfig:
     release_time: float = 0.8
     # A failed seal is retried this many times before the item is skipped.
     max_retries: int = 1
+    # An approach or a depart whose path variable s has not grown by 0.01 in this long
+    # (s) is given up as stalled (e.g. a held item caught under clutter); the cup lets
+    # go of a held item, and the next target is taken.
+    stall_time: float = 5.0
     # Items are dropped this high above the box's rim (m; the depart demonstrations'
     # drop height), at these (x, y) offsets from the box's centre in turn (m), so they
     # spread over the box instead of piling up (within the demonstrations' spread).
@@ -382,6 +386,9 @@ def check_scenario(scenario: Scenario, *, source: str, base_dir: Path) -> Loaded
     check_pose_estimation_config(scenario.pose_estimation, f"{source}: pose_estimation")
     check_suction_config(scenario.suction, f"{source}: suction")
     _check_controller(scenario.controller, package_map, base_dir, source)
+    if not scenario.sequencer.stall_time > 0:
+        raise RamoInputError(f"{source}: sequencer.stall_time: expected a positive number of "
+                             f"seconds, got {scenario.sequencer.stall_time}")
     offsets = scenario.sequencer.drop_offsets
     if not offsets:
         raise RamoInputError(f"{source}: sequencer.drop_offsets: expected one or more "

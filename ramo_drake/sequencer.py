@@ -21,6 +21,11 @@ from ramo_drake.scenario import SequencerConfig
 from ramo_drake.scene import Scene, container_interior
 
 
+# How much the path variable s must move to count as progress (see
+# SequencerConfig.stall_time).
+STALL_PROGRESS = 0.01
+
+
 @dc.dataclass(frozen=True)
 class PickRecord:
     """What happened to one pick (times in s, distances in m)."""
@@ -53,6 +58,9 @@ class _Plan:
     grasp_time: float = float("nan")
     depart_start: float = float("nan")
     sealed_since: float = float("nan")
+    # The last time the motion's path variable had moved by STALL_PROGRESS, and to what.
+    progress_time: float = 0.0
+    progress_s: float = 0.0
     retries: int = 0
     min_clearance: float = float("inf")
     grasp: typing.Tuple[str, typing.Tuple[float, ...]] = ("", ())
@@ -158,12 +166,16 @@ class PickSequencer(LeafSystem):
                               first_motion=float("nan"), min_clearance=float("inf"))
         if plan.phase == "locate":  # until the pose estimator reports the new target
             if self.estimated_object_input.Eval(context) == plan.target:
-                return dc.replace(plan, phase="approach", since=t)
+                return dc.replace(plan, phase="approach", since=t, progress_time=t,
+                                  progress_s=0.0)
             return plan
         if plan.phase == "approach":
             plan = self._watch_motion(context, plan, status, t)
             if status.phase == "stopped":
                 return self._record(plan, t, False, status.message or "controller stopped")
+            plan = self._watch_progress(plan, status, t)
+            if t - plan.progress_time > c.stall_time:
+                return self._record(plan, t, False, f"stalled in approach at s = {status.s:.2f}")
             if status.phase == "at_grasp":
                 return dc.replace(plan, phase="seal", since=t, sealed_since=float("nan"),
                                   grasp_time=t,
@@ -173,7 +185,8 @@ class PickSequencer(LeafSystem):
             if held == plan.target:
                 since = plan.sealed_since if np.isfinite(plan.sealed_since) else t
                 if t - since >= c.seal_time:
-                    return dc.replace(plan, phase="depart", since=t, depart_start=t)
+                    return dc.replace(plan, phase="depart", since=t, depart_start=t,
+                                      progress_time=t, progress_s=0.0)
                 return dc.replace(plan, sealed_since=since) if since != plan.sealed_since \
                     else plan
             if t - plan.since >= c.seal_timeout:
@@ -187,6 +200,9 @@ class PickSequencer(LeafSystem):
                 return self._record(plan, t, False, "lost during depart")
             if status.phase == "stopped":
                 return self._record(plan, t, False, status.message or "controller stopped")
+            plan = self._watch_progress(plan, status, t)
+            if t - plan.progress_time > c.stall_time:
+                return self._record(plan, t, False, f"stalled in depart at s = {status.s:.2f}")
             if status.phase == "departed":
                 return dc.replace(plan, phase="release", since=t)
             return plan
@@ -213,6 +229,14 @@ class PickSequencer(LeafSystem):
         if first == plan.first_motion and clearance == plan.min_clearance:
             return plan
         return dc.replace(plan, first_motion=first, min_clearance=clearance)
+
+    @staticmethod
+    def _watch_progress(plan: _Plan, status: ControllerStatus, t: float) -> _Plan:
+        """Notes when the motion's path variable last moved by STALL_PROGRESS (either way:
+        the status may still show the previous motion's s when a new one starts)."""
+        if abs(status.s - plan.progress_s) >= STALL_PROGRESS:
+            return dc.replace(plan, progress_time=t, progress_s=status.s)
+        return plan
 
     def _record(self, plan: _Plan, t: float, success: bool, outcome: str) -> _Plan:
         """Closes the pick with its record; the arm goes home for the next one."""

@@ -57,6 +57,8 @@ def _refused(capsys, path, *extra):
      "sequencer.drop_offsets[1]: (0.2, 0.0) is outside the box"),
     ("  time_limit: 90.0", "  time_limit: 90.0\n  drop_offsets: []",
      "sequencer.drop_offsets: expected one or more offsets"),
+    ("  time_limit: 90.0", "  time_limit: 90.0\n  stall_time: -1",
+     "sequencer.stall_time: expected a positive number of seconds, got -1"),
     ("item_mesh_resolution: 0.02", "item_mesh_resolution: 0",
      "item_mesh_resolution: expected a positive number of metres, got 0"),
 ])

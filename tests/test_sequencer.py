@@ -42,3 +42,47 @@ def test_target_is_the_named_item_or_the_highest_left_in_the_bin(default_scenari
     # Until the pose estimator reports that item, the arm is only told to hold.
     assert dut.task_command_output.Eval(context) == "hold"
     assert dut.suction_on_output.Eval(context)[0] == 0.0
+
+
+@pytest.mark.parametrize("stuck_in", ["approach", "depart"])
+def test_a_motion_that_stops_making_progress_is_given_up_and_the_item_let_go(
+        default_scenario, stuck_in):
+    scenario = dc.replace(default_scenario.scenario, objects=ITEMS, clutter=None)
+    loaded = dc.replace(default_scenario, scenario=scenario)
+    station = build_station(loaded)
+    config = loaded.scenario.sequencer
+    dut = PickSequencer(station.scene, loaded, config)
+    context = dut.CreateDefaultContext()
+    plant = station.scene.plant
+    poses = plant.get_body_poses_output_port().Eval(plant.CreateDefaultContext())
+    dut.body_poses_input.FixValue(context, AbstractValue.Make(poses))
+    dut.robot_state_input.FixValue(context, np.zeros(14))
+    dut.seal_input.FixValue(context, [1.0])
+    dut.estimated_object_input.FixValue(context, AbstractValue.Make("high_can"))
+    held = "high_can" if stuck_in == "depart" else ""
+    dut.held_object_input.FixValue(context, AbstractValue.Make(held))
+
+    def status(s):
+        phase = "at_grasp" if held and dut.phase(context) == "approach" else stuck_in
+        dut.controller_status_input.FixValue(
+            context, AbstractValue.Make(ControllerStatus(phase=phase, s=s)))
+
+    simulator = Simulator(dut, context)
+    t = config.start_after
+    # The status shows the previous motion's end until the new motion starts; then
+    # progress for a second (s grows), then none: given up stall_time after the last
+    # progress, not before.
+    for s in np.concatenate([[1.0] * 5, np.linspace(0.0, 0.3, 101)]):
+        t += 0.01
+        status(s)
+        simulator.AdvanceTo(t)
+    assert dut.phase(context) == stuck_in
+    simulator.AdvanceTo(t + config.stall_time - 0.1)
+    assert dut.phase(context) == stuck_in
+    assert dut.report_output.Eval(context) == ()
+    simulator.AdvanceTo(t + config.stall_time + 0.1)
+    record, = dut.report_output.Eval(context)
+    assert record.object == "high_can" and not record.success
+    assert record.outcome == f"stalled in {stuck_in} at s = 0.30"
+    assert dut.phase(context) == "homing"
+    assert dut.suction_on_output.Eval(context)[0] == 0.0  # a held item is let go
