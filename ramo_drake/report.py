@@ -30,32 +30,43 @@ def contact_pairs(scene: Scene, results) -> typing.Set[typing.Tuple[int, int]]:
     return pairs
 
 
-def unwanted_contacts(scene: Scene, results, target: str, held: str) -> typing.Set[
+def unwanted_contacts(scene: Scene, results, target: str, held: str,
+                      geometries: typing.Optional[typing.Dict] = None) -> typing.Set[
         typing.Tuple[str, str]]:
     """Contacts of the robot (arm and tool) with anything but the target, and of the
     held item with the walls of the bin or the box or with other items, as pairs of
-    geometry names. (The held item leaving the floor it rested on is not one.)"""
+    geometry names. (The held item leaving the floor it rested on is not one.)
+
+    `geometries`, a dict kept by the caller across calls, holds what each geometry id
+    stands for once it has been looked up: this runs at every controller tick."""
+    geometries = {} if geometries is None else geometries
+    found = set()
+    for a, b in contact_pairs(scene, results):
+        info = {g: geometries.get(g) or geometries.setdefault(g, _geometry_info(scene, g))
+                for g in (a, b)}
+        for mine, other in ((a, b), (b, a)):
+            (mine_body, mine_robot, mine_name, _), (other_body, other_robot, other_name,
+                                                    other_wall) = info[mine], info[other]
+            if other_robot:
+                continue
+            if mine_robot:
+                counts = other_body != target
+            else:
+                counts = mine_body == held and (other_body in scene.objects or other_wall)
+            if counts:
+                found.add((mine_name, other_name))
+    return found
+
+
+def _geometry_info(scene: Scene, geometry) -> typing.Tuple[str, bool, str, bool]:
+    """(body name, whether the body is the robot's or the tool's, geometry name,
+    whether the geometry is a wall)."""
     plant = scene.plant
     inspector = scene.scene_graph.model_inspector()
-    robot = {int(i) for instance in (scene.robot, scene.tool)
-             for i in plant.GetBodyIndices(instance)}
-    found = set()
-    # (Geometry names are looked up only for the pairs that count: this runs at every
-    # controller tick, and most contacts are the pile's own.)
-    for a, b in contact_pairs(scene, results):
-        bodies = {g: plant.GetBodyFromFrameId(inspector.GetFrameId(g)) for g in (a, b)}
-        for mine, other in ((a, b), (b, a)):
-            mine_body, other_body = bodies[mine], bodies[other]
-            if int(other_body.index()) in robot:
-                continue
-            if int(mine_body.index()) in robot:
-                counts = other_body.name() != target
-            else:
-                counts = mine_body.name() == held and (
-                    other_body.name() in scene.objects or "wall" in inspector.GetName(other))
-            if counts:
-                found.add((inspector.GetName(mine), inspector.GetName(other)))
-    return found
+    body = plant.GetBodyFromFrameId(inspector.GetFrameId(geometry))
+    name = inspector.GetName(geometry)
+    return (body.name(), body.model_instance() in (scene.robot, scene.tool), name,
+            "wall" in name)
 
 
 def run_pick_and_place(loaded: LoadedScenario, *, meshcat: typing.Optional[Meshcat] = None,
@@ -89,6 +100,7 @@ def run_pick_and_place(loaded: LoadedScenario, *, meshcat: typing.Optional[Meshc
     # wall or another item): not caused by the robot, so not counted.
     resting: typing.Dict[str, typing.Set] = {}
     ticks: typing.List[float] = []
+    geometries: typing.Dict = {}  # what each geometry id stands for (unwanted_contacts)
     if meshcat is not None:
         meshcat.StartRecording(set_visualizations_while_recording=realtime)
     run.simulator.Initialize()
@@ -105,7 +117,7 @@ def run_pick_and_place(loaded: LoadedScenario, *, meshcat: typing.Optional[Meshc
         held = gripper.GetOutputPort("held_object").Eval(contexts[gripper])
         if target:
             results = scene.plant.get_contact_results_output_port().Eval(plant_context)
-            found = unwanted_contacts(scene, results, target, held)
+            found = unwanted_contacts(scene, results, target, held, geometries)
             if held and held not in resting:  # what it touched as it was picked up
                 resting[held] = {pair for pair in found if pair[0].startswith(held)}
             contacts.setdefault(target, set()).update(found - resting.get(held, set()))
