@@ -460,9 +460,13 @@ class ReactiveController(LeafSystem):
         """R(s) = exp(s a) R_start at each of `s_values`: (n, 3, 3)."""
         return _exp(np.multiply.outer(s_values, a)) @ memory.R_start.matrix()
 
+    def _lookahead_s(self, s: float) -> np.ndarray:
+        """The values of s at which the virtual tools are, ahead of s."""
+        return np.minimum(1.0, s + self._lookahead)
+
     def _virtual_tools(self, memory: _Memory, model: MotionModel, a: np.ndarray):
         """Look-ahead values s_i and the virtual tool poses X_WT(s_i)."""
-        s_ahead = np.minimum(1.0, memory.s + self._lookahead)
+        s_ahead = self._lookahead_s(memory.s)
         f_ahead = model.evaluate(s_ahead, memory.chi)
         R_ahead = self._path_rotations(memory, a, s_ahead)
         poses = [RigidTransform(RotationMatrix(R), f) for R, f in zip(R_ahead, f_ahead)]
@@ -494,7 +498,7 @@ class ReactiveController(LeafSystem):
         # One pass of the motion model: at s, at the end that row 2 holds (s = 1 when
         # approaching, 0 when departing), at the virtual tools' look-ahead values and
         # at s = 1 (a depart's drop point).
-        s_ahead = np.minimum(1.0, s + self._lookahead)
+        s_ahead = self._lookahead_s(s)
         f, df, W = model.evaluate_all(
             np.concatenate([[s, 1.0 if approach else 0.0], s_ahead, [1.0]]), memory.chi)
         f_s = f[0]

@@ -58,8 +58,8 @@ def MakeRamoStation(scenario: typing.Union[Scenario, LoadedScenario],
     hardware station (`build_station`) and what its `task.command` needs around it;
     for pick_and_place that is perception, pose estimation, the reactive controller,
     the suction gripper and the sequencer. With a `meshcat`, it draws there."""
-    return build_simulation(checked_scenario(scenario), meshcat=meshcat,
-                            commander=commander_for(checked_scenario(scenario))).diagram
+    loaded = checked_scenario(scenario)
+    return build_simulation(loaded, meshcat=meshcat, commander=commander_for(loaded)).diagram
 
 
 @dc.dataclass
