@@ -10,7 +10,11 @@ DESIGN §4.2). Each row has a per-tick Jacobian J (d e / d v) and value e, and a
   keeps ``v = 0`` feasible even when the row is already violated (e < 0): the robot may
   then stand still, and is asked nothing impossible. A value e = +inf on an inequality
   row ("infinitely far on the safe side", e.g. no cloud point at all) makes the row
-  inactive.
+  inactive;
+- limit damper: the hard inequalities ``x - x_lower >= 0`` and ``x_upper - x >= 0`` on
+  the position x of one variable group itself (joint limits, the latent prior's box).
+  Their Jacobian is the identity, so they are not rows at all but narrow that group's
+  bounds: ``max(lower, min(-K e_lower, 0)) <= v_g <= min(upper, max(K e_upper, 0))``.
 
 `TaskSpec` declares the groups and rows; `TaskSpec.compile` builds the program
 once, with decision variables ``x = [v; sigma_eq; sigma_in]``:
@@ -18,7 +22,8 @@ once, with decision variables ``x = [v; sigma_eq; sigma_in]``:
 - one `LinearEqualityConstraint` for all soft equality rows: ``J v - sigma_eq = -K e``;
 - one `LinearConstraint` for all inequality rows:
   ``J v + S sigma_in >= lb`` (S selects the soft rows' slacks), ub = +inf;
-- one `BoundingBoxConstraint`: v within its limits, ``sigma_in >= 0``;
+- one `BoundingBoxConstraint`: v within its limits and its limit dampers,
+  ``sigma_in >= 0``;
 - one `QuadraticCost` with a diagonal Hessian:
   ``sum_groups eps_g ||v_g||^2 + sum_rows w_i sigma_i^2``.
 
@@ -26,10 +31,10 @@ The program is held twice over the same numbers: as an OSQP workspace (the osqp
 module), set up once with a fixed sparsity pattern (each row group declares the
 variable groups its Jacobian touches), and as a `MathematicalProgram` with the
 constraints and the cost above. Per tick, `CompiledTask` writes the new numbers into
-the workspace (`OSQP.update`: the values of A and P, l and u) and solves, warm-started
-from the previous primal and dual solution; this skips what a Drake `Solve` redoes on
-every call (parsing the program, a new workspace, its setup), which was most of the
-solve time of the controller's QP. The `MathematicalProgram` gets the same numbers
+the workspace (the values of A and P, l and u) and solves, warm-started from the
+previous primal and dual solution; this skips what a Drake `Solve` redoes on every
+call (parsing the program, a new workspace, its setup), which was most of the solve
+time of the controller's QP. The `MathematicalProgram` gets the same numbers
 (`UpdateCoefficients`, `set_bounds`) only when it is used: by the interior-point
 fallback, or when read through `CompiledTask.prog`. Non-finite inputs never raise on
 this path: they are recorded and `solve` returns the stop solution ``v = 0`` with a
@@ -56,13 +61,16 @@ from ramo_drake.errors import RamoInputError
 
 DEFAULT_REGULARIZATION = 1e-4
 # OSQP 1.x settings (the osqp module refuses unknown names). Polishing is off: it costs
-# a second factorisation per solve, and 1e-5 ADMM accuracy is plenty for velocities
-# integrated over one tick. Data scaling and the termination check interval stay at
-# OSQP's defaults: on the nearly flat directions of the regularised QP (eps = 1e-4)
-# either changes which point within tolerance OSQP stops at.
+# a second factorisation per solve. Data scaling is off: OSQP redoes its equilibration
+# whenever A changes, which is every tick here, and that cost as much as the
+# factorisation itself. Unscaled, the ADMM needs the tighter tolerance to land as close
+# to the optimum on the regularised QP's nearly flat directions (eps = 1e-4): replayed
+# ticks of the controller's QP were within 2e-3 of the exact solution with these
+# settings, against 1.2e-2 scaled at 1e-5, and faster.
 DEFAULT_OSQP_OPTIONS: dict[str, float | int] = {
-    "eps_abs": 1e-5,
-    "eps_rel": 1e-5,
+    "eps_abs": 1e-6,
+    "eps_rel": 1e-6,
+    "scaling": 0,
     "max_iter": 4000,
     "polishing": 0,
     "warm_starting": 1,
@@ -71,6 +79,7 @@ DEFAULT_OSQP_OPTIONS: dict[str, float | int] = {
 
 # OSQP statuses that count as solved (as Drake's OsqpSolver counts them).
 _OSQP_SOLVED = (osqp.SolverStatus.OSQP_SOLVED, osqp.SolverStatus.OSQP_SOLVED_INACCURATE)
+_OSQP_INFINITY = float(osqp.constant("OSQP_INFTY"))
 
 RowKind = Literal["soft_equality", "soft_inequality", "hard_inequality"]
 
@@ -164,6 +173,8 @@ class TaskSpec:
         self._upper = np.full(self._nv, np.inf)
         self._regularization = np.full(self._nv, DEFAULT_REGULARIZATION)
         self._monitors: dict[str, _Monitor] = {}
+        # Limit dampers: name -> (variable group, gain per entry).
+        self._limit_dampers: dict[str, tuple[str, np.ndarray]] = {}
 
     @property
     def nv(self) -> int:
@@ -181,7 +192,7 @@ class TaskSpec:
 
     def _add_rows(self, name: str, kind: RowKind, n_rows: int, weight, gain,
                   columns: Sequence[str] | None) -> None:
-        if name in self._rows:
+        if name in self._rows or name in self._limit_dampers:
             raise RamoInputError(f"TaskSpec: row group {name!r} is declared twice")
         if int(n_rows) != n_rows or n_rows < 1:
             raise RamoInputError(
@@ -213,6 +224,25 @@ class TaskSpec:
                             columns: Sequence[str] | None = None) -> None:
         """Velocity-damper rows ``J v >= min(-gain * e, 0)``; e >= 0 is the safe side."""
         self._add_rows(name, "hard_inequality", n_rows, 0.0, gain, columns)
+
+    def add_limit_damper(self, name: str, variable: str, gain) -> None:
+        """Hard velocity dampers on the position x of variable group `variable` itself.
+
+        Per tick, `CompiledTask.set_values(name, e)` gives e = [x - x_lower; x_upper - x]
+        (2 n values; +inf where a side has no limit), and the group's velocities are held
+        to ``min(-K e_lower, 0) <= v <= max(K e_upper, 0)``. The rows' Jacobian would be
+        the identity, so they narrow the group's bounds instead: the QP gets no rows for
+        them."""
+        if name in self._rows or name in self._limit_dampers:
+            raise RamoInputError(f"TaskSpec: row group {name!r} is declared twice")
+        sl = self.slice(variable)
+        for other, (group, _) in self._limit_dampers.items():
+            if group == variable:
+                raise RamoInputError(
+                    f"TaskSpec: limit damper {name!r}: variable group {variable!r} already "
+                    f"has one ({other!r})")
+        self._limit_dampers[name] = (variable, _nonnegative(
+            gain, sl.stop - sl.start, f"limit damper {name!r} gain"))
 
     def set_variable_limits(self, name: str, lower, upper) -> None:
         """Hard bounds on a group (scalars or arrays); widened to contain 0 so that the
@@ -336,6 +366,13 @@ class CompiledTask:
                 self._weight[name][:] = g.weight
         self._lower = spec._lower.copy()
         self._upper = spec._upper.copy()
+        # The limit dampers' e (+inf: inactive) and gains, per entry of v.
+        self._dampers = {name: self._var_slices[group]
+                         for name, (group, _) in spec._limit_dampers.items()}
+        self._damper_e_lower, self._damper_e_upper = np.full(nv, np.inf), np.full(nv, np.inf)
+        self._damper_gain = np.zeros(nv)
+        for name, (group, gain) in spec._limit_dampers.items():
+            self._damper_gain[self._var_slices[group]] = gain
         self._regularization = spec._regularization.copy()
         self._bad: dict[str, str] = {}  # what setters found non-finite -> message
         self._set_box_bounds()
@@ -358,6 +395,12 @@ class CompiledTask:
         A = scipy.sparse.csc_matrix((self._Ax, rows, indptr), shape=self._A.shape)
         self._osqp = osqp.OSQP()
         self._osqp.setup(self._P(), np.zeros(nx), A, self._l, self._u, **osqp_options)
+        # Per tick, the extension's solver is called directly: the Python wrapper's
+        # `update` and `solve` also keep a cache for derivatives and copy the solver's
+        # information into a new namespace on every call, about 60 us a tick here.
+        self._solver = self._osqp._solver
+        # l and u as OSQP takes them, with +-inf clipped to its infinity.
+        self._l_osqp, self._u_osqp = np.empty_like(self._l), np.empty_like(self._u)
 
         # The same program as a MathematicalProgram, from the same arrays: the
         # interior-point fallback solves it, and `prog` shows it. Its coefficients are
@@ -375,6 +418,7 @@ class CompiledTask:
         self._prog = prog
         self._fallback = ClarabelSolver()
         self._dirty_rows = True
+        self._rows_in_place = False  # `row` views handed out: rows change unseen
         self._dirty_cost = False
         self._dirty_box = False
 
@@ -440,9 +484,29 @@ class CompiledTask:
         self._e[name][:] = e
         self._dirty_rows = True
 
+    def row(self, name: str) -> tuple[np.ndarray, np.ndarray]:
+        """The Jacobian J (n_rows, nv) and value e (n_rows,) of a row group as writable
+        views of the program's own arrays, for a caller that fills them in place each
+        tick (no copies, no shape checks): from then on every `solve` reads all rows
+        anew, and checks them as it checks `set_row`'s (non-finite values, J nonzero
+        outside the group's columns). Entries not written keep their last values."""
+        self._group(name)
+        self._rows_in_place = True
+        return self._J[name], self._e[name]
+
     def set_values(self, name: str, e) -> None:
         """This tick's value e (n_rows,) of a row group whose Jacobian stays as last set
-        (rows with a constant Jacobian, e.g. limits, set it once)."""
+        (rows with a constant Jacobian, e.g. a prior, set it once), or of a limit damper
+        (2 n values: the lower sides, then the upper ones)."""
+        if name in self._dampers:
+            sl = self._dampers[name]
+            n = sl.stop - sl.start
+            e = np.asarray(e, dtype=float).reshape(-1)
+            if e.shape != (2 * n,):
+                raise ValueError(f"set_values({name!r}): expected e ({2 * n},), got {e.shape}")
+            self._damper_e_lower[sl], self._damper_e_upper[sl] = e[:n], e[n:]
+            self._dirty_box = True
+            return
         g = self._group(name)
         e = np.asarray(e, dtype=float).reshape(-1)
         if e.shape != (g.n_rows,):
@@ -502,7 +566,7 @@ class CompiledTask:
         overflow just makes `_faults` look closer); e on inequality rows may be +inf,
         never -inf or NaN; J is 0 outside its group's columns (NaN there is not)."""
         with np.errstate(invalid="ignore", over="ignore"):
-            e_in = self._e_in.sum()
+            e_in = self._e_in.sum() + self._damper_e_lower.sum() + self._damper_e_upper.sum()
             return bool(math.isfinite(self._Ax.sum() + self._e_eq.sum())
                         and not math.isnan(e_in) and e_in != -math.inf
                         and not self._A.take(self._outside).any())
@@ -522,6 +586,10 @@ class CompiledTask:
                     faults.add(f"row {name!r} has non-finite values")
                 elif self._J[name][:, ~g.columns].any():
                     faults.add(f"row {name!r} is nonzero outside its columns")
+            for name, sl in self._dampers.items():
+                e = np.concatenate([self._damper_e_lower[sl], self._damper_e_upper[sl]])
+                if (np.isnan(e) | (e == -np.inf)).any():
+                    faults.add(f"limit damper {name!r} has non-finite values")
         return "; ".join(sorted(faults))
 
     # ----- solve ---------------------------------------------------------------------
@@ -542,10 +610,18 @@ class CompiledTask:
         np.copyto(self._lb_in, np.where(self._hard_in, np.minimum(rhs, 0.0), rhs))
 
     def _set_box_bounds(self) -> None:
-        """The variable bounds: v within its limits, soft-inequality slacks >= 0."""
+        """The variable bounds: v within its limits and its limit dampers'
+        ``min(-K e_lower, 0) <= v <= max(K e_upper, 0)`` (e = +inf: no bound, also for
+        K = 0), soft-inequality slacks >= 0."""
         lb, ub = self._l[self._n_eq + self._n_in:], self._u[self._n_eq + self._n_in:]
+        with np.errstate(invalid="ignore"):
+            lower = np.minimum(-self._damper_gain * self._damper_e_lower, 0.0)
+            upper = np.maximum(self._damper_gain * self._damper_e_upper, 0.0)
+        lower[self._damper_e_lower == np.inf] = -np.inf
+        upper[self._damper_e_upper == np.inf] = np.inf
         lb[:], ub[:] = -np.inf, np.inf
-        lb[:self.nv], ub[:self.nv] = self._lower, self._upper
+        np.maximum(self._lower, lower, out=lb[:self.nv])
+        np.minimum(self._upper, upper, out=ub[:self.nv])
         lb[self.nv + self._n_eq:] = 0.0
 
     def _sync_prog(self) -> None:
@@ -564,18 +640,18 @@ class CompiledTask:
 
     def _update_osqp(self) -> None:
         """This tick's changed numbers into OSQP's workspace (same sparsity)."""
-        update = {}
         if self._dirty_rows:
             self._push_rows()
-            update["Ax"] = self._Ax
         if self._dirty_box:
             self._set_box_bounds()
         if self._dirty_rows or self._dirty_box:
-            update.update(l=self._l, u=self._u)
-        if self._dirty_cost:
-            update["Px"] = self._P().data
-        if update:
-            self._osqp.update(**update)
+            np.clip(self._l, -_OSQP_INFINITY, _OSQP_INFINITY, out=self._l_osqp)
+            np.clip(self._u, -_OSQP_INFINITY, _OSQP_INFINITY, out=self._u_osqp)
+            self._solver.update_data_vec(q=None, l=self._l_osqp, u=self._u_osqp)
+        if self._dirty_rows or self._dirty_cost:
+            self._solver.update_data_mat(
+                P_x=self._P().data if self._dirty_cost else None, P_i=None,
+                A_x=self._Ax if self._dirty_rows else None, A_i=None)
         self._dirty_rows = self._dirty_cost = self._dirty_box = False
 
     def _fallback_solve(self) -> tuple[np.ndarray, float] | str:
@@ -589,18 +665,20 @@ class CompiledTask:
     def solve(self) -> TaskSolution:
         """Solves this tick's QP; the stop (v = 0, success False) on any failure."""
         start = time.perf_counter()
+        self._dirty_rows = self._dirty_rows or self._rows_in_place
         if self._dirty_rows:
-            self._Ax = self._A.take(self._pattern)
+            self._A.take(self._pattern, out=self._Ax)
         faults = self._faults()
         if faults:
             return self._stop(faults, start)
         iterations = 0
         try:
             self._update_osqp()
-            result = self._osqp.solve(raise_error=False)
-            iterations = int(result.info.iter)
-            if result.info.status_val in _OSQP_SOLVED:
-                x, cost = result.x, result.info.obj_val
+            self._solver.solve()
+            info = self._solver.info
+            iterations = int(info.iter)
+            if info.status_val in _OSQP_SOLVED:
+                x, cost = self._solver.solution.x, info.obj_val
             else:
                 # OSQP (first-order) can stall on a badly conditioned tick; an
                 # interior-point solver then still answers, in about half a millisecond.
@@ -608,14 +686,16 @@ class CompiledTask:
                 if isinstance(answer, str):
                     return self._stop(answer, start, iterations)
                 x, cost = answer
-                self._osqp.warm_start(x=x)
+                self._solver.warm_start(x, None)
         except Exception as error:  # noqa: BLE001 -- a controller must not crash on it
             return self._stop(f"solver raised: {error}", start, iterations)
         x, cost = np.array(x, dtype=float), float(cost)
         if not (np.isfinite(x).all() and math.isfinite(cost)):
             return self._stop("solver returned non-finite values", start, iterations)
         # OSQP meets bounds to its tolerance only; the commanded v meets them exactly.
-        v = np.clip(x[:self.nv], self._lower, self._upper)
+        n_rows = self._n_eq + self._n_in
+        v = np.clip(x[:self.nv], self._l[n_rows:n_rows + self.nv],
+                    self._u[n_rows:n_rows + self.nv])
         return TaskSolution(v, x[self.nv:], True, "ok", time.perf_counter() - start,
                             cost, iterations)
 
@@ -645,4 +725,4 @@ class CompiledTask:
 
     def reset_warm_start(self) -> None:
         """Starts the next solve from x = 0, y = 0 instead of the previous solution."""
-        self._osqp.warm_start(x=np.zeros(self._nx), y=np.zeros(len(self._l)))
+        self._solver.warm_start(np.zeros(self._nx), np.zeros(len(self._l)))

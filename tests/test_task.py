@@ -301,3 +301,71 @@ def test_declared_columns_give_the_same_solution_and_refuse_others():
     assert not sol.success and sol.status == "row 'limit' is nonzero outside its columns"
     task.set_row("limit", [[0.0, 0.0, -1.0]], [0.2])
     assert task.solve().success
+
+
+def _tracking_task(limits: str):
+    """v (3) pulled to (2, -2, -0.5), with dampers on the position x of v: x in
+    [-1, 1]^3 at x = (0.9, -0.95, 0.0), gain 5, as two rows each ("rows") or as a
+    limit damper ("damper")."""
+    spec = TaskSpec({"v": 3, "w": 1})
+    spec.add_soft_equality("track", 3, 1.0, 1.0, columns=("v",))
+    if limits == "rows":
+        spec.add_hard_inequality("limits", 6, 5.0, columns=("v",))
+    else:
+        spec.add_limit_damper("limits", "v", 5.0)
+    task = spec.compile()
+    task.set_row("track", np.hstack([np.eye(3), np.zeros((3, 1))]), [-2.0, 2.0, 0.5])
+    x = np.array([0.9, -0.95, 0.0])
+    if limits == "rows":
+        task.set_row("limits", np.hstack([np.vstack([np.eye(3), -np.eye(3)]), np.zeros((6, 1))]),
+                     np.concatenate([x + 1.0, 1.0 - x]))
+    else:
+        task.set_values("limits", np.concatenate([x + 1.0, 1.0 - x]))
+    return task
+
+
+def test_a_limit_damper_bounds_like_its_rows_without_adding_rows():
+    rows, damper = _tracking_task("rows"), _tracking_task("damper")
+    assert damper.num_rows == rows.num_rows - 6
+    expected, sol = rows.solve(), damper.solve()
+    assert sol.success
+    np.testing.assert_allclose(sol.v, expected.v, atol=1e-5)
+    # v <= K (1 - x) = 0.5 and v >= -K (x + 1) = -0.25; the third is free.
+    np.testing.assert_allclose(sol.v, [0.5, -0.25, -0.5, 0.0], atol=TOL)
+    # A violated limit lets v stand still or move back, never further out; +inf is
+    # no limit at all.
+    damper.set_values("limits", [np.inf, np.inf, np.inf, -0.1, np.inf, np.inf])
+    np.testing.assert_allclose(damper.solve().v, [0.0, -2.0, -0.5, 0.0], atol=TOL)
+
+
+def test_a_bad_limit_damper_is_refused_or_stops_the_solve():
+    spec = TaskSpec({"v": 2, "w": 1})
+    with pytest.raises(RamoInputError, match="gain"):
+        spec.add_limit_damper("other", "w", -1.0)
+    spec.add_limit_damper("limits", "v", 1.0)
+    with pytest.raises(RamoInputError, match="declared twice"):
+        spec.add_soft_equality("limits", 1, 1.0, 1.0)
+    with pytest.raises(RamoInputError, match="'v' already has one"):
+        spec.add_limit_damper("more_limits", "v", 1.0)
+    task = spec.compile()
+    with pytest.raises(ValueError, match=r"expected e \(4,\)"):
+        task.set_values("limits", [1.0, 1.0])
+    task.set_values("limits", [1.0, np.nan, 1.0, 1.0])
+    sol = task.solve()
+    assert not sol.success and sol.status == "limit damper 'limits' has non-finite values"
+    task.set_values("limits", [1.0, 1.0, 1.0, 1.0])
+    assert task.solve().success
+
+
+def test_rows_written_in_place_are_solved_and_checked():
+    by_copy, in_place = (_tracking_task("rows") for _ in range(2))
+    J, e = in_place.row("track")
+    J[:, :3] = 2.0 * np.eye(3)  # the same rows, written where the program keeps them
+    e[:] = [-1.0, 1.0, 0.25]
+    by_copy.set_row("track", np.hstack([2.0 * np.eye(3), np.zeros((3, 1))]), [-1.0, 1.0, 0.25])
+    np.testing.assert_allclose(in_place.solve().v, by_copy.solve().v, atol=1e-6)
+    J[0, 3] = 1.0  # outside the declared columns: the next solve is a stop
+    sol = in_place.solve()
+    assert not sol.success and sol.status == "row 'track' is nonzero outside its columns"
+    J[0, 3], e[1] = 0.0, np.nan
+    assert in_place.solve().status == "row 'track' has non-finite values"
