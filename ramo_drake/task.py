@@ -143,6 +143,18 @@ def _nonnegative(value, n: int, what: str) -> np.ndarray:
     return array
 
 
+def _damper_rhs(gain: np.ndarray, e: np.ndarray, sign: float) -> np.ndarray:
+    """sign K e where e is finite, sign * inf elsewhere: e = +inf (safe, far away) makes
+    a row inactive, also when K = 0, without computing 0 * inf. (A NaN or -inf e is a
+    fault that stops the solve before its numbers are used.)"""
+    finite = np.isfinite(e)
+    rhs = np.full(e.shape, sign * np.inf)
+    np.multiply(gain, e, out=rhs, where=finite)
+    if sign < 0:
+        np.negative(rhs, out=rhs, where=finite)
+    return rhs
+
+
 def _nonnegative_finite(values: np.ndarray) -> bool:
     return bool(np.isfinite(values).all() and (values >= 0).all())
 
@@ -418,7 +430,7 @@ class CompiledTask:
         self._prog = prog
         self._fallback = ClarabelSolver()
         self._dirty_rows = True
-        self._rows_in_place = False  # `row` views handed out: rows change unseen
+        self._in_place = False  # views handed out (`row`, `limit_damper`): numbers change unseen
         self._dirty_cost = False
         self._dirty_box = False
 
@@ -491,8 +503,17 @@ class CompiledTask:
         anew, and checks them as it checks `set_row`'s (non-finite values, J nonzero
         outside the group's columns). Entries not written keep their last values."""
         self._group(name)
-        self._rows_in_place = True
+        self._in_place = True
         return self._J[name], self._e[name]
+
+    def limit_damper(self, name: str) -> tuple[np.ndarray, np.ndarray]:
+        """e_lower and e_upper (n,) of a limit damper as writable views, like `row`:
+        from then on every `solve` reads (and checks) them anew."""
+        if name not in self._dampers:
+            raise KeyError(f"unknown limit damper {name!r}; limit dampers: {list(self._dampers)}")
+        self._in_place = True
+        sl = self._dampers[name]
+        return self._damper_e_lower[sl], self._damper_e_upper[sl]
 
     def set_values(self, name: str, e) -> None:
         """This tick's value e (n_rows,) of a row group whose Jacobian stays as last set
@@ -562,14 +583,14 @@ class CompiledTask:
 
     def _rows_fine(self) -> bool:
         """The quick check that no row is at fault, in a few reductions of this tick's
-        values of A (`_Ax`): a sum is finite only if every term is (a false alarm on
-        overflow just makes `_faults` look closer); e on inequality rows may be +inf,
-        never -inf or NaN; J is 0 outside its group's columns (NaN there is not)."""
-        with np.errstate(invalid="ignore", over="ignore"):
-            e_in = self._e_in.sum() + self._damper_e_lower.sum() + self._damper_e_upper.sum()
-            return bool(math.isfinite(self._Ax.sum() + self._e_eq.sum())
-                        and not math.isnan(e_in) and e_in != -math.inf
-                        and not self._A.take(self._outside).any())
+        values of A (`_Ax`) and e: J and e of equality rows finite; e of inequality rows
+        and dampers may be +inf, never -inf or NaN (a minimum that is NaN or -inf); J is
+        0 outside its group's columns (NaN there is not)."""
+        return bool(np.isfinite(self._Ax).all() and np.isfinite(self._e_eq).all()
+                    and self._e_in.min(initial=np.inf) > -np.inf
+                    and self._damper_e_lower.min() > -np.inf
+                    and self._damper_e_upper.min() > -np.inf
+                    and not self._A.take(self._outside).any())
 
     def _faults(self) -> str:
         """Why this tick's numbers cannot be solved ("" when they can): the groups with
@@ -603,22 +624,15 @@ class CompiledTask:
         np.multiply(self._gain_eq, self._e_eq, out=self._b_eq)
         np.negative(self._b_eq, out=self._b_eq)
         self._l[:self._n_eq] = self._b_eq
-        with np.errstate(invalid="ignore", over="ignore"):
-            rhs = -(self._gain_in * self._e_in)
-        # e = +inf (safe, far away) -> inactive row, also when K = 0 (0 * inf = NaN).
-        rhs[self._e_in == np.inf] = -np.inf
+        rhs = _damper_rhs(self._gain_in, self._e_in, -1.0)
         np.copyto(self._lb_in, np.where(self._hard_in, np.minimum(rhs, 0.0), rhs))
 
     def _set_box_bounds(self) -> None:
         """The variable bounds: v within its limits and its limit dampers'
-        ``min(-K e_lower, 0) <= v <= max(K e_upper, 0)`` (e = +inf: no bound, also for
-        K = 0), soft-inequality slacks >= 0."""
+        ``min(-K e_lower, 0) <= v <= max(K e_upper, 0)``, soft-inequality slacks >= 0."""
         lb, ub = self._l[self._n_eq + self._n_in:], self._u[self._n_eq + self._n_in:]
-        with np.errstate(invalid="ignore"):
-            lower = np.minimum(-self._damper_gain * self._damper_e_lower, 0.0)
-            upper = np.maximum(self._damper_gain * self._damper_e_upper, 0.0)
-        lower[self._damper_e_lower == np.inf] = -np.inf
-        upper[self._damper_e_upper == np.inf] = np.inf
+        lower = np.minimum(_damper_rhs(self._damper_gain, self._damper_e_lower, -1.0), 0.0)
+        upper = np.maximum(_damper_rhs(self._damper_gain, self._damper_e_upper, 1.0), 0.0)
         lb[:], ub[:] = -np.inf, np.inf
         np.maximum(self._lower, lower, out=lb[:self.nv])
         np.minimum(self._upper, upper, out=ub[:self.nv])
@@ -645,8 +659,10 @@ class CompiledTask:
         if self._dirty_box:
             self._set_box_bounds()
         if self._dirty_rows or self._dirty_box:
-            np.clip(self._l, -_OSQP_INFINITY, _OSQP_INFINITY, out=self._l_osqp)
-            np.clip(self._u, -_OSQP_INFINITY, _OSQP_INFINITY, out=self._u_osqp)
+            np.minimum(np.maximum(self._l, -_OSQP_INFINITY, out=self._l_osqp), _OSQP_INFINITY,
+                       out=self._l_osqp)
+            np.minimum(np.maximum(self._u, -_OSQP_INFINITY, out=self._u_osqp), _OSQP_INFINITY,
+                       out=self._u_osqp)
             self._solver.update_data_vec(q=None, l=self._l_osqp, u=self._u_osqp)
         if self._dirty_rows or self._dirty_cost:
             self._solver.update_data_mat(
@@ -665,7 +681,8 @@ class CompiledTask:
     def solve(self) -> TaskSolution:
         """Solves this tick's QP; the stop (v = 0, success False) on any failure."""
         start = time.perf_counter()
-        self._dirty_rows = self._dirty_rows or self._rows_in_place
+        if self._in_place:
+            self._dirty_rows = self._dirty_box = True
         if self._dirty_rows:
             self._A.take(self._pattern, out=self._Ax)
         faults = self._faults()

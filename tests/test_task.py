@@ -369,3 +369,14 @@ def test_rows_written_in_place_are_solved_and_checked():
     assert not sol.success and sol.status == "row 'track' is nonzero outside its columns"
     J[0, 3], e[1] = 0.0, np.nan
     assert in_place.solve().status == "row 'track' has non-finite values"
+
+
+def test_limit_dampers_written_in_place_are_solved_and_checked():
+    task = _tracking_task("damper")
+    lower, upper = task.limit_damper("limits")
+    upper[0] = 0.02  # v_0 <= K e = 0.1
+    np.testing.assert_allclose(task.solve().v, [0.1, -0.25, -0.5, 0.0], atol=TOL)
+    lower[2] = np.nan
+    assert task.solve().status == "limit damper 'limits' has non-finite values"
+    with pytest.raises(KeyError, match="unknown limit damper 'track'"):
+        task.limit_damper("track")
