@@ -29,7 +29,6 @@ import time
 import typing
 
 import numpy as np
-from pydrake.common.eigen_geometry import AngleAxis
 from pydrake.common.value import AbstractValue, Value
 from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.perception import PointCloud
@@ -38,10 +37,11 @@ from pydrake.systems.framework import BasicVector, Context, LeafSystem, State, V
 from ramo_drake.distance import (CloudDistance, Sphere, crowding, points_near_shape,
                                  shape_clearance, shape_seeds, signed_distance_to_shape,
                                  suction_tool_spheres)
-from ramo_drake.kinematics import RobotKinematics, skew
+from ramo_drake.kinematics import RobotKinematics
 from ramo_drake.motion_model import MotionModel
 from ramo_drake.objects import ObjectType
 from ramo_drake.primitives import GraspSurface, augmented_point, choose_surface, grasp_surfaces
+from ramo_drake.rotations import log_rotation, rotations_along, skew, tool_rotation
 from ramo_drake.scenario import ControllerConfig, LoadedScenario
 from ramo_drake.task import CompiledTask, TaskSpec
 
@@ -57,6 +57,7 @@ TARGET_TOLERANCE = (1e-3, np.sin(np.radians(1.0)))
 # The path damper slows s exponentially towards 1; this close counts as the end.
 END_OF_PATH = 1e-3
 VARIABLES = ("qdot", "sdot", "chidot", "fdot", "alphadot")
+LIMIT_DAMPERS = ("feature_limits", "chi_limits", "joint_limits", "path_end")
 
 
 @dc.dataclass(frozen=True)
@@ -97,7 +98,7 @@ class _Memory:
     features: np.ndarray = dc.field(default_factory=lambda: np.zeros(2))
     alpha: float = 0.0
     surface: typing.Optional[GraspSurface] = None
-    R_start: RotationMatrix = dc.field(default_factory=RotationMatrix)
+    R_start: np.ndarray = dc.field(default_factory=lambda: np.eye(3))  # tool at s = 0
     p_pick: np.ndarray = dc.field(default_factory=lambda: np.zeros(3))
     # Where the depart is to end (NaN: where the depart model's mean ends).
     p_drop: np.ndarray = dc.field(default_factory=lambda: np.full(3, np.nan))
@@ -191,7 +192,20 @@ class ReactiveController(LeafSystem):
                        for name, model in self._models.items()}
         self._slices = {name: {group: task.slice(group) for group in VARIABLES}
                         for name, task in self._tasks.items()}
+        # Each tick writes its rows' numbers where the program keeps them.
+        self._rows = {name: {row: task.row(row) for row in task.row_names()}
+                      for name, task in self._tasks.items()}
+        self._dampers = {name: {limits: task.limit_damper(limits) for limits in LIMIT_DAMPERS}
+                         for name, task in self._tasks.items()}
         self._lookahead = np.asarray(config.lookahead, dtype=float)
+        # The radii of the spheres a tick queries: the virtual tools', the arm's, and
+        # (approaching) the tool's at the grasp pose.
+        radii = np.concatenate([np.tile(self._tool_radii, len(self._lookahead)),
+                                self._kin.sphere_radii])
+        self._query_radii = {False: radii, True: np.concatenate([radii, self._tool_radii])}
+        self._no_centers = np.zeros((0, 3))
+        margin = np.radians(config.joint_limit_margin_deg)
+        self._q_lower, self._q_upper = self._kin.q_lower + margin, self._kin.q_upper - margin
 
         nq = self._nq
         self.robot_state_input = self.DeclareVectorInputPort("robot_state", 2 * nq)
@@ -256,10 +270,10 @@ class ReactiveController(LeafSystem):
         spec.add_soft_equality("preferred", 2, c.preferred_weight, 1.0, columns=("fdot",))
         spec.add_soft_equality("prior", k, c.prior_weight, 1.0, columns=("chidot",))
         spec.add_soft_equality("speed", 1, c.speed_weight, 1.0, columns=("sdot",))
-        spec.add_hard_inequality("feature_limits", 4, c.limit_gain, columns=("fdot",))
-        spec.add_hard_inequality("chi_limits", 2 * k, c.limit_gain, columns=("chidot",))
-        spec.add_hard_inequality("joint_limits", 2 * nq, c.limit_gain, columns=("qdot",))
-        spec.add_hard_inequality("path_end", 1, c.limit_gain, columns=("sdot",))
+        spec.add_limit_damper("feature_limits", "fdot", c.limit_gain)
+        spec.add_limit_damper("chi_limits", "chidot", c.limit_gain)
+        spec.add_limit_damper("joint_limits", "qdot", c.limit_gain)
+        spec.add_limit_damper("path_end", "sdot", c.limit_gain)
         # Virtual tools are predictions: a soft damper, which also pushes the predicted
         # path out of clutter that appears on it. The arm's own clearance is hard.
         spec.add_soft_inequality("tool_clearance", len(c.lookahead) * len(self._tool_spheres),
@@ -292,14 +306,8 @@ class ReactiveController(LeafSystem):
             J[:, task.slice(group)] = np.vstack(blocks)
             task.set_row(name, J, np.zeros(len(J)))
 
-        eye_q, eye_k = np.eye(nq), np.eye(k)
-        if motion == "approach":
-            constant_rows("feature_limits", "fdot", [np.eye(2), -np.eye(2)])
-        constant_rows("prior", "chidot", [eye_k])
-        constant_rows("chi_limits", "chidot", [eye_k, -eye_k])
-        constant_rows("joint_limits", "qdot", [eye_q, -eye_q])
+        constant_rows("prior", "chidot", [np.eye(k)])
         constant_rows("speed", "sdot", [[[1.0]]])
-        constant_rows("path_end", "sdot", [[[-1.0]]])
         return task
 
     # ------------------------------------------------------------------ events
@@ -363,8 +371,8 @@ class ReactiveController(LeafSystem):
                     raise _Fault(f"the drop point {p_drop} is not finite")
                 chi = model.condition_on_points(np.array([0.0, 1.0]), np.vstack([p, p_drop]))
             return dc.replace(memory, phase="depart", s=0.0, tick=0, events={},
-                              R_start=X_WT.rotation(), chi=chi, p_pick=p.copy(), p_drop=p_drop,
-                              surface=None, held_type=held_type, X_TO=X_TO,
+                              R_start=X_WT.rotation().matrix(), chi=chi, p_pick=p.copy(),
+                              p_drop=p_drop, surface=None, held_type=held_type, X_TO=X_TO,
                               status=ControllerStatus(phase="depart"))
         object_type, X_WO = self._target(context)
         # The learned approaches enter the bin vertically: the grasp starts on the
@@ -380,7 +388,7 @@ class ReactiveController(LeafSystem):
                          f"{np.linalg.norm(p_end - self._kin.shoulder):.2f} m from the "
                          f"shoulder, the arm reaches {self._kin.reach:.2f} m")
         return dc.replace(memory, phase="approach", s=0.0, tick=0, events={},
-                          R_start=X_WT.rotation(), held_type="",
+                          R_start=X_WT.rotation().matrix(), held_type="",
                           chi=model.condition_on_endpoint(p_end, s=1.0),
                           features=np.array(features, dtype=float), alpha=0.0,
                           surface=surface, status=ControllerStatus(phase="approach"))
@@ -445,20 +453,20 @@ class ReactiveController(LeafSystem):
         target's pose (unused when departing)."""
         if memory.phase == "depart":
             z = np.array([0.0, 0.0, -1.0])  # cup down over the box
-            return _tool_rotation(z, 0.0, memory.R_start), z, np.zeros((3, 2))
+            return tool_rotation(z, 0.0, memory.R_start), z, np.zeros((3, 2))
         surface = memory.surface
         R_WO = X_WO.rotation().matrix()
         z = -R_WO @ surface.normal(memory.features)
         dz_df = -R_WO @ surface.normal_jacobian(memory.features)
-        return _tool_rotation(z, memory.alpha, memory.R_start), z, dz_df
+        return tool_rotation(z, memory.alpha, memory.R_start), z, dz_df
 
     def _orientation_path(self, R_end: np.ndarray, memory: _Memory) -> np.ndarray:
         """a = log(R_end R_start^T): R(s) = exp(s a) R_start."""
-        return _log(R_end @ memory.R_start.matrix().T)
+        return log_rotation(R_end @ memory.R_start.T)
 
     def _path_rotations(self, memory: _Memory, a: np.ndarray, s_values: np.ndarray):
         """R(s) = exp(s a) R_start at each of `s_values`: (n, 3, 3)."""
-        return _exp(np.multiply.outer(s_values, a)) @ memory.R_start.matrix()
+        return rotations_along(a, s_values, memory.R_start)
 
     def _lookahead_s(self, s: float) -> np.ndarray:
         """The values of s at which the virtual tools are, ahead of s."""
@@ -475,20 +483,20 @@ class ReactiveController(LeafSystem):
     # ------------------------------------------------------------------ per tick
 
     def _motion_step(self, context: Context, memory: _Memory) -> _Memory:
+        """One tick of an approach or a depart: this tick's numbers into the rows of
+        the motion's program (written in place, `CompiledTask.row`), one solve, the
+        velocities integrated over the period."""
         c = self._config
         approach = memory.phase == "approach"
         model = self._models[memory.phase]
         task = self._tasks[memory.phase]
         sl = self._slices[memory.phase]
+        rows = self._rows[memory.phase]
         type_name = self.target_type_input.Eval(context)
         X_WO = self.X_WO_input.Eval(context)
         memory = self._with_field(context, memory, type_name, X_WO)
-        field = memory.field
         if approach:
             self._check_target(type_name, X_WO)
-
-        def rows(n):
-            return np.zeros((n, task.nv))
 
         self._kin.set_positions(memory.q)
         X_WT = self._kin.tool_pose()
@@ -502,16 +510,17 @@ class ReactiveController(LeafSystem):
         f, df, W = model.evaluate_all(
             np.concatenate([[s, 1.0 if approach else 0.0], s_ahead, [1.0]]), memory.chi)
         f_s = f[0]
-        if np.linalg.norm(p_WT - f_s) > c.max_tracking_error:
+        tracking_error = p_WT - f_s
+        if math.sqrt(tracking_error @ tracking_error) > c.max_tracking_error:
             raise _Fault(f"the arm cannot follow the trajectory (tool "
-                         f"{np.linalg.norm(p_WT - f_s):.3f} m from f(s, chi))")
+                         f"{np.linalg.norm(tracking_error):.3f} m from f(s, chi))")
 
         # 1. Position tracking, e = p_WT - f(s, chi).
-        J = rows(3)
+        J, e = rows["position"]
         J[:, sl["qdot"]] = J_WT[3:]
         J[:, sl["sdot"]] = -df[0][:, None]
         J[:, sl["chidot"]] = -W[0]
-        task.set_row("position", J, p_WT - f_s)
+        e[:] = tracking_error
 
         # 1b. Orientation tracking of R(s) = exp(s a) R_start; R_end turns with the
         # surface normal (features) and with alpha about the cup axis. R(s) at the
@@ -519,15 +528,15 @@ class ReactiveController(LeafSystem):
         R_end, z_end, dz_df = self._end_orientation(memory, X_WO)
         a = self._orientation_path(R_end, memory)
         R_path = self._path_rotations(memory, a, np.concatenate([[s], s_ahead]))
-        J = rows(3)
+        J, e = rows["orientation"]
         J[:, sl["qdot"]] = J_WT[:3]
         J[:, sl["sdot"]] = -a[:, None]
         J[:, sl["fdot"]] = -s * (skew(z_end) @ dz_df)  # z_end x dz/df
         J[:, sl["alphadot"]] = -s * z_end[:, None]
-        task.set_row("orientation", J, _log(R_WT @ R_path[0].T))
+        e[:] = log_rotation(R_WT @ R_path[0].T)
 
         # 2. The end on the augmented surface (approach), or the start pinned (depart).
-        J = rows(3)
+        J, e_end = rows["endpoint"]
         J[:, sl["chidot"]] = W[1]
         if approach:
             surface = memory.surface
@@ -535,58 +544,63 @@ class ReactiveController(LeafSystem):
             m = c.approach_margin
             J[:, sl["fdot"]] = -R_WO @ (surface.point_jacobian(memory.features)
                                          + m * surface.normal_jacobian(memory.features))
-            e_end = f[1] - X_WO.multiply(augmented_point(surface, memory.features, m))
+            e_end[:] = f[1] - X_WO.multiply(augmented_point(surface, memory.features, m))
         else:
-            e_end = f[1] - memory.p_pick
+            e_end[:] = f[1] - memory.p_pick
             # The end at this pick's drop point, when one is given.
-            J_drop, e_drop = rows(3), np.zeros(3)
+            J, e = rows["drop"]
             if np.all(np.isfinite(memory.p_drop)):
-                J_drop[:, sl["chidot"]] = W[-1]
-                e_drop = f[-1] - memory.p_drop
-            task.set_row("drop", J_drop, e_drop)
-        task.set_row("endpoint", J, e_end)
+                J[:, sl["chidot"]] = W[-1]
+                e[:] = f[-1] - memory.p_drop
+            else:
+                J[:] = 0.0
+                e[:] = 0.0
 
         # 3. Grasp limits and the preferred point (approach only; features fixed else).
-        J = rows(2)
-        e_pref, e_limits = np.zeros(2), np.ones(4)
+        dampers = self._dampers[memory.phase]
         if approach:
-            weight = np.asarray(surface.preferred_weight, dtype=float)
+            J, e = rows["preferred"]
+            weight = surface.preferred_weight
             J[:, sl["fdot"]] = np.diag(weight)
-            e_pref = weight * (memory.features - surface.preferred)
-            e_limits = np.concatenate([
-                np.where(np.isfinite(surface.lower), memory.features - surface.lower, 1.0),
-                np.where(np.isfinite(surface.upper), surface.upper - memory.features, 1.0)])
-        task.set_row("preferred", J, e_pref)
-        task.set_values("feature_limits", e_limits)
+            e[:] = weight * (memory.features - surface.preferred)
+            lower, upper = dampers["feature_limits"]
+            np.subtract(memory.features, surface.lower, out=lower)  # inf: no limit
+            np.subtract(surface.upper, memory.features, out=upper)
 
         # 4. Latent prior.
-        task.set_values("prior", memory.chi)
-        task.set_values("chi_limits", np.concatenate([c.chi_limit + memory.chi,
-                                                      c.chi_limit - memory.chi]))
+        rows["prior"][1][:] = memory.chi
+        lower, upper = dampers["chi_limits"]
+        np.add(c.chi_limit, memory.chi, out=lower)
+        np.subtract(c.chi_limit, memory.chi, out=upper)
 
         # 5. Clearance of the virtual tools ahead, of the arm, and of the tool at the
         # grasp pose (its crowding only where a point is near).
-        grasp_centers = np.zeros((0, 3))
+        grasp_centers = self._no_centers
         if approach:
             p_grasp = X_WO.multiply(surface.point(memory.features))
             grasp_centers = p_grasp + self._tool_centers_T @ R_end.T
         min_clearance, d_grasp = self._clearance_rows(
-            field, memory, task, sl, (f[2:-1], df[2:-1], W[2:-1], R_path[1:]), grasp_centers)
-        J = rows(len(self._tool_spheres))
-        e_grasp = np.zeros(len(self._tool_spheres))
-        if approach and np.min(d_grasp, initial=np.inf) < c.grasp_clearance:
-            e_grasp, grad = crowding(field, grasp_centers, self._tool_radii + c.grasp_clearance)
-            J[:, sl["fdot"]] = grad @ (R_WO @ surface.point_jacobian(memory.features))
-        task.set_row("grasp_clearance", J / CROWDING_SCALE, e_grasp / CROWDING_SCALE)
+            memory, rows, sl, (f[2:-1], df[2:-1], W[2:-1], R_path[1:]), grasp_centers)
+        if approach:
+            J, e = rows["grasp_clearance"]
+            if d_grasp.min() < c.grasp_clearance:
+                crowd, grad = crowding(memory.field, grasp_centers,
+                                       self._tool_radii + c.grasp_clearance)
+                dp_df = R_WO @ surface.point_jacobian(memory.features)
+                J[:, sl["fdot"]] = (grad @ dp_df) / CROWDING_SCALE
+                e[:] = crowd / CROWDING_SCALE
+            else:
+                J[:] = 0.0
+                e[:] = 0.0
 
-        # 6. Joint limits (the arm frozen while the features initialise), path speed.
-        margin = np.radians(c.joint_limit_margin_deg)
-        task.set_values("joint_limits", np.concatenate([
-            memory.q - self._kin.q_lower - margin, self._kin.q_upper - margin - memory.q]))
+        # 6. Joint limits, path speed. While the features initialise, the arm is frozen:
+        # its limit dampers' e = 0 hold qdot at 0, and s is not pulled along.
         moving = 0.0 if memory.tick < c.init_ticks else 1.0
-        task.set_variable_limits("qdot", -moving * self._kin.v_upper, moving * self._kin.v_upper)
-        task.set_values("speed", [-c.nominal_sdot * moving])
-        task.set_values("path_end", [1.0 - s])
+        lower, upper = dampers["joint_limits"]
+        np.multiply(moving, memory.q - self._q_lower, out=lower)
+        np.multiply(moving, self._q_upper - memory.q, out=upper)
+        rows["speed"][1][0] = -c.nominal_sdot * moving
+        dampers["path_end"][1][0] = 1.0 - s
 
         solution = task.solve()
         if not solution.success:
@@ -600,8 +614,8 @@ class ReactiveController(LeafSystem):
         task.reset_monitors(memory.events)
         end_error = np.inf
         if s >= 1.0 - END_OF_PATH:
-            angle = np.degrees(np.linalg.norm(_log(R_WT @ R_end.T)))
-            end_error = max(np.linalg.norm(p_WT - f_s) / c.converged_distance,
+            angle = np.degrees(np.linalg.norm(log_rotation(R_WT @ R_end.T)))
+            end_error = max(np.linalg.norm(tracking_error) / c.converged_distance,
                             angle / c.converged_angle_deg if approach else 0.0)
         if task.update_monitor("end_reached", end_error, context.get_time()):
             phase = "contact" if approach else "departed"
@@ -610,55 +624,57 @@ class ReactiveController(LeafSystem):
             phase=phase, s=new_s, endpoint_distance=float(np.linalg.norm(e_end)),
             min_clearance=min_clearance, grasp_surface=surface.name if approach else "",
             target_type=type_name if approach else "",
-            grasp_features=tuple(float(x) for x in features) if approach else (),
+            grasp_features=tuple(features.tolist()) if approach else (),
             solve_time_s=solution.solve_time_s, events=tuple(sorted(events.items())))
+        qdot = v[sl["qdot"]]
         return dc.replace(
-            memory, phase=phase, q=memory.q + dt * v[sl["qdot"]], qdot=v[sl["qdot"]].copy(),
-            s=new_s, chi=memory.chi + dt * v[sl["chidot"]], features=features,
+            memory, phase=phase, q=memory.q + dt * qdot, qdot=qdot, s=new_s,
+            chi=memory.chi + dt * v[sl["chidot"]], features=features,
             alpha=memory.alpha + dt * float(v[sl["alphadot"]][0]), tick=memory.tick + 1,
             events=events, status=status)
 
-    def _clearance_rows(self, field: CloudDistance, memory: _Memory, task: CompiledTask, sl,
-                        ahead, grasp_centers: np.ndarray) -> typing.Tuple[float, np.ndarray]:
+    def _clearance_rows(self, memory: _Memory, rows, sl, ahead, grasp_centers: np.ndarray
+                        ) -> typing.Tuple[float, np.ndarray]:
         """Dampers d_i - d_safe >= 0 for the virtual tools and the arm's spheres.
 
         `ahead` holds f, df/ds, W = df/dchi and R at the look-ahead values of s.
         Returns the smallest of the clearances, and the clearances of the tool's
         spheres at `grasp_centers` (one k-d tree query answers all)."""
         c = self._config
+        field = memory.field
         f_ahead, df_ahead, W_ahead, R_ahead = ahead
-        offsets, radii = self._tool_centers_T, self._tool_radii
         # (tools, spheres, 3): f(s_i) + R(s_i) offset.
-        centers = f_ahead[:, None, :] + (R_ahead @ offsets.T).transpose(0, 2, 1)
-        centers_arm, radii_arm, J_arm = self._kin.sphere_kinematics()
-        n_tools, n_arm = centers.shape[0] * centers.shape[1], len(centers_arm)
+        centers = f_ahead[:, None, :] + (R_ahead @ self._tool_centers_T.T).transpose(0, 2, 1)
+        centers_arm, _, J_arm = self._kin.sphere_kinematics()
+        n_tools = centers.shape[0] * centers.shape[1]
+        n_robot = n_tools + len(centers_arm)
         d_all, grad_all, _ = field.query(
             np.concatenate([centers.reshape(-1, 3), centers_arm, grasp_centers]),
-            np.concatenate([np.tile(radii, len(R_ahead)), radii_arm,
-                            self._tool_radii[:len(grasp_centers)]]),
+            self._query_radii[len(grasp_centers) > 0],
             max_distance=c.damper_influence_distance)
-        d, d_arm, d_grasp = np.split(d_all, [n_tools, n_tools + n_arm])
         grad = grad_all[:n_tools].reshape(centers.shape)
-        J = np.zeros((n_tools, task.nv))
+        J, e = rows["tool_clearance"]
         J[:, sl["sdot"]] = (grad @ df_ahead[:, :, None]).reshape(n_tools, 1)
         J[:, sl["chidot"]] = (grad @ W_ahead).reshape(n_tools, -1)
-        task.set_row("tool_clearance", J, d - c.tool_clearance)  # +inf: no point near
-        if memory.held_type:  # the held item at each virtual tool's pose
-            R_X, p_X = memory.X_TO.rotation().matrix(), memory.X_TO.translation()
-            d_held, grad_held = shape_clearance(
-                field, R_ahead @ R_X, f_ahead + R_ahead @ p_X,
-                self._catalog.types[memory.held_type].shape, self._held_seeds[memory.held_type])
-            J = np.zeros((len(R_ahead), task.nv))
-            J[:, sl["sdot"]] = np.einsum("pi,pi->p", grad_held, df_ahead)[:, None]
-            J[:, sl["chidot"]] = np.einsum("pi,pij->pj", grad_held, W_ahead)
-            task.set_row("held_clearance", J, d_held - c.tool_clearance)
-        elif memory.phase == "depart":  # nothing on the cup: the rows stay inactive
-            task.set_row("held_clearance", np.zeros((len(R_ahead), task.nv)),
-                         np.full(len(R_ahead), np.inf))
-        J = np.zeros((n_arm, task.nv))
-        J[:, sl["qdot"]] = np.einsum("ni,nij->nj", grad_all[n_tools:n_tools + n_arm], J_arm)
-        task.set_row("robot_clearance", J, d_arm - c.robot_clearance)
-        return float(min(d.min(initial=np.inf), d_arm.min(initial=np.inf))), d_grasp
+        np.subtract(d_all[:n_tools], c.tool_clearance, out=e)  # +inf: no point near
+        if memory.phase == "depart":  # the held item at each virtual tool's pose
+            J, e = rows["held_clearance"]
+            if memory.held_type:
+                R_X, p_X = memory.X_TO.rotation().matrix(), memory.X_TO.translation()
+                d_held, grad_held = shape_clearance(
+                    field, R_ahead @ R_X, f_ahead + R_ahead @ p_X,
+                    self._catalog.types[memory.held_type].shape,
+                    self._held_seeds[memory.held_type])
+                J[:, sl["sdot"]] = np.einsum("pi,pi->p", grad_held, df_ahead)[:, None]
+                J[:, sl["chidot"]] = np.einsum("pi,pij->pj", grad_held, W_ahead)
+                e[:] = d_held - c.tool_clearance
+            else:  # nothing on the cup: the rows stay inactive
+                J[:] = 0.0
+                e[:] = np.inf
+        J, e = rows["robot_clearance"]
+        J[:, sl["qdot"]] = np.einsum("ni,nij->nj", grad_all[n_tools:n_robot], J_arm)
+        np.subtract(d_all[n_tools:n_robot], c.robot_clearance, out=e)
+        return float(d_all[:n_robot].min(initial=np.inf)), d_all[n_robot:]
 
     def _contact_step(self, context: Context, memory: _Memory) -> _Memory:
         """The last motion: straight along -n onto the grasp point, orientation held,
@@ -671,7 +687,7 @@ class ReactiveController(LeafSystem):
         X_WT = self._kin.tool_pose()
         p_grasp = X_WO.multiply(surface.point(memory.features))
         n_W = X_WO.rotation().matrix() @ surface.normal(memory.features)
-        R_end = _tool_rotation(-n_W, memory.alpha, memory.R_start)
+        R_end = tool_rotation(-n_W, memory.alpha, memory.R_start)
         # How far the rim is from the item: on a curved surface it touches before the
         # cup's centre does.
         rim_W = X_WT.multiply(self._rim_T)
@@ -682,7 +698,7 @@ class ReactiveController(LeafSystem):
         # Slow down over the last centimetre, so the cup does not shove the item.
         along = min(c.contact_speed, max(gap, 0.0) / 0.2)
         v_des = -c.tracking_gain * lateral - along * n_W
-        w_des = -c.tracking_gain * _log(X_WT.rotation().matrix() @ R_end.T)
+        w_des = -c.tracking_gain * log_rotation(X_WT.rotation().matrix() @ R_end.T)
         qdot = np.linalg.lstsq(self._kin.tool_jacobian(), np.concatenate([w_des, v_des]),
                                rcond=1e-6)[0]
         qdot = np.clip(qdot, -self._kin.v_upper, self._kin.v_upper)
@@ -731,7 +747,7 @@ class ReactiveController(LeafSystem):
                 _, X_WO = self._target(context)
                 surface = memory.surface
                 n_W = X_WO.rotation().matrix() @ surface.normal(memory.features)
-                R = _tool_rotation(-n_W, memory.alpha, memory.R_start)
+                R = tool_rotation(-n_W, memory.alpha, memory.R_start)
                 X = RigidTransform(RotationMatrix(R), X_WO.multiply(surface.point(memory.features)))
             except _Fault:
                 pass
@@ -778,36 +794,3 @@ def _stopped(memory: _Memory, message: str, solver_ok: bool = True) -> _Memory:
     status = dc.replace(memory.status, phase="stopped", message=message, solver_ok=solver_ok)
     return dc.replace(memory, phase="stopped", qdot=np.zeros_like(memory.qdot), status=status,
                       tick=memory.tick + 1)
-
-
-def _log(R: np.ndarray) -> np.ndarray:
-    """The axis-angle vector of a rotation matrix."""
-    angle_axis = RotationMatrix(R).ToAngleAxis()
-    return angle_axis.angle() * angle_axis.axis()
-
-
-def _exp(w: np.ndarray) -> np.ndarray:
-    """Rotation matrices (..., 3, 3) of axis-angle vectors (..., 3), all at once.
-
-    Rodrigues' formula R = I + sin(t)/t [w]x + (1 - cos t)/t^2 [w]x^2 with t = |w|,
-    from h = t/2 and sinc(h) = sin(h)/h (1 at h = 0): sin(t)/t = sinc(h) cos(h) and
-    (1 - cos t)/t^2 = sinc(h)^2 / 2, exact at t = 0 without a branch."""
-    w = np.asarray(w, dtype=float)
-    h = 0.5 * np.sqrt(np.sum(w * w, axis=-1))[..., None, None]
-    sinc = np.divide(np.sin(h), h, out=np.ones_like(h), where=h > 0)
-    K = skew(w)
-    return np.eye(3) + (sinc * np.cos(h)) * K + (0.5 * sinc * sinc) * (K @ K)
-
-
-def _tool_rotation(z: np.ndarray, alpha: float, R_start: RotationMatrix) -> np.ndarray:
-    """The tool orientation (3, 3) with its z axis along the unit vector `z`: R_start
-    turned by the smallest rotation that takes its z axis to `z`, then spun by `alpha`
-    about `z`. (Drake's AngleAxis: for two rotations, faster than `_exp`.)"""
-    z_start = R_start.col(2)
-    axis = skew(z_start) @ z
-    sin, cos = math.sqrt(axis @ axis), float(z_start @ z)
-    if sin < 1e-9:
-        align = RotationMatrix() if cos > 0 else RotationMatrix(AngleAxis(np.pi, R_start.col(0)))
-    else:
-        align = RotationMatrix(AngleAxis(math.atan2(sin, cos), axis / sin))
-    return RotationMatrix(AngleAxis(alpha, z)).multiply(align).multiply(R_start).matrix()

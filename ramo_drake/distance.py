@@ -137,7 +137,10 @@ class CloudDistance:
     Non-finite points are dropped. The k-d tree is built once in the constructor with
     open3d's batched `open3d.core.nns.NearestNeighborSearch` (one call answers all the
     spheres of a tick; about 3x faster than looping over `KDTreeFlann` queries in
-    Python). An empty cloud answers d = +inf, grad = 0.
+    Python). The tree holds the points in single precision, which searches a third
+    faster; it only picks the nearest point (a tie within 1e-7 m could go either way),
+    and the distances are computed from the points in double precision. An empty cloud
+    answers d = +inf, grad = 0.
     """
 
     def __init__(self, points_W: np.ndarray) -> None:
@@ -150,7 +153,8 @@ class CloudDistance:
         self._lower = points.min(axis=0) if len(points) else np.full(3, np.inf)
         self._upper = points.max(axis=0) if len(points) else np.full(3, -np.inf)
         if len(points):
-            self._nns = o3c.nns.NearestNeighborSearch(o3c.Tensor(self._points))
+            self._nns = o3c.nns.NearestNeighborSearch(
+                o3c.Tensor(self._points.astype(np.float32)))
             if not self._nns.knn_index():
                 raise RuntimeError("open3d could not build the k-d tree of the cloud")
 
@@ -167,7 +171,7 @@ class CloudDistance:
         """Indices (n, k) of the k nearest cloud points (all of them if fewer) to each
         of the finite centres (n, 3), nearest first; the cloud must not be empty."""
         indices, _ = self._nns.knn_search(
-            o3c.Tensor.from_numpy(np.ascontiguousarray(centers_W, dtype=np.float64)),
+            o3c.Tensor.from_numpy(np.ascontiguousarray(centers_W, dtype=np.float32)),
             min(k, self.num_points))
         return indices.numpy()
 
@@ -193,27 +197,23 @@ class CloudDistance:
         """
         centers = np.asarray(centers_W, dtype=float).reshape(-1, 3)
         n = len(centers)
-        radii = np.asarray(radii, dtype=float)
-        if radii.ndim == 0:
-            radii = np.full(n, float(radii))
+        radii = np.broadcast_to(np.asarray(radii, dtype=float), (n,))
         if self._nns is None or n == 0:
             return np.full(n, np.inf), np.zeros((n, 3)), np.full((n, 3), np.nan)
-        if not np.isfinite(centers).all():  # a NaN centre has no nearest point
-            finite = np.isfinite(centers).all(axis=1)
-            d, grad, nearest = np.full(n, np.nan), np.zeros((n, 3)), np.full((n, 3), np.nan)
-            if finite.any():
-                d[finite], grad[finite], nearest[finite] = self.query(
-                    centers[finite], radii[finite])
-            return d, grad, nearest
-        if np.isfinite(max_distance):
-            outside = np.maximum(np.maximum(self._lower - centers, centers - self._upper), 0.0)
-            near = np.einsum("ij,ij->i", outside, outside) <= (max_distance + radii) ** 2
-            if not near.all():
-                d, grad, nearest = np.full(n, np.inf), np.zeros((n, 3)), np.full((n, 3), np.nan)
-                if near.any():
-                    d[near], grad[near], nearest[near] = self._nearest(centers[near], radii[near])
-                return d, grad, nearest
-        return self._nearest(centers, radii)
+        # Squared distance to the cloud's bounding box: a lower bound of the squared
+        # distance to the cloud, and not finite exactly for a centre that is not.
+        gap = np.maximum(np.maximum(self._lower - centers, centers - self._upper), 0.0)
+        gap_squared = np.einsum("ij,ij->i", gap, gap)
+        finite = np.isfinite(gap_squared)
+        search = finite & (gap_squared <= (max_distance + radii) ** 2)
+        if search.all():
+            return self._nearest(centers, radii)
+        d, grad, nearest = np.full(n, np.inf), np.zeros((n, 3)), np.full((n, 3), np.nan)
+        d[~finite] = np.nan  # a non-finite centre has no nearest point
+        if search.any():
+            d[search], grad[search], nearest[search] = self._nearest(centers[search],
+                                                                     radii[search])
+        return d, grad, nearest
 
     def _nearest(self, centers: np.ndarray, radii: np.ndarray
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

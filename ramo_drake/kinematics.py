@@ -26,6 +26,7 @@ from pydrake.multibody.tree import Frame, JacobianWrtVariable
 from pydrake.systems.framework import DiagramBuilder
 
 from ramo_drake.errors import RamoInputError
+from ramo_drake.rotations import skew
 from ramo_drake.scenario import LoadedScenario
 from ramo_drake.scene import add_robot
 
@@ -64,6 +65,7 @@ class RobotKinematics:
             [np.full(len(link.radii), i) for i, link in enumerate(self.links)])
         self._centers_B = np.concatenate([link.centers_B.T for link in self.links])
         self._radii = np.concatenate([link.radii for link in self.links])
+        self._radii.setflags(write=False)
         self._moved_by = _moved_by(plant, [link.frame.body() for link in self.links],
                                    tool_frame.body())[self._sphere_link]
         # The shoulder (second joint's origin) and how far the tool frame can be from
@@ -76,6 +78,11 @@ class RobotKinematics:
         self.shoulder = shoulder_frame.CalcPoseInWorld(stretched).translation()
         self.reach = float(np.linalg.norm(
             tool_frame.CalcPoseInWorld(stretched).translation() - self.shoulder))
+
+    @property
+    def sphere_radii(self) -> np.ndarray:
+        """(n,) the radii of the spheres on the links, in `sphere_kinematics` order."""
+        return self._radii
 
     def set_positions(self, q: np.ndarray) -> None:
         self.plant.SetPositions(self._context, q)
@@ -104,18 +111,6 @@ class RobotKinematics:
         J = J_WT[3:] - skew(centers - self.tool_pose().translation()) @ J_WT[:3]
         J *= self._moved_by[:, None, :]
         return centers, self._radii.copy(), J
-
-
-def skew(w: np.ndarray) -> np.ndarray:
-    """The matrices [w]x (..., 3, 3) of the cross products w x (.), for w (..., 3)."""
-    w = np.asarray(w, dtype=float)
-    return (w @ _SKEW).reshape(w.shape[:-1] + (3, 3))
-
-
-# [w]x = w @ _SKEW reshaped to (3, 3): K_ij = -sum_k eps_ijk w_k (Levi-Civita eps).
-_SKEW = np.array([[0, 0, 0, 0, 0, -1, 0, 1, 0],
-                  [0, 0, 1, 0, 0, 0, -1, 0, 0],
-                  [0, -1, 0, 1, 0, 0, 0, 0, 0]], dtype=float)
 
 
 def _moved_by(plant: MultibodyPlant, bodies, tool_body) -> np.ndarray:

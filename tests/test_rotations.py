@@ -1,0 +1,63 @@
+"""The tick's rotations agree with Drake's AngleAxis and RotationMatrix."""
+
+import numpy as np
+import pytest
+from pydrake.common.eigen_geometry import AngleAxis
+from pydrake.math import RollPitchYaw, RotationMatrix
+
+from ramo_drake.rotations import log_rotation, rotations_along, skew, tool_rotation
+
+
+def _drake_tool_rotation(z, alpha, R_start: RotationMatrix) -> np.ndarray:
+    """The definition: the smallest rotation of R_start's z axis onto z, then alpha about z."""
+    z_start = R_start.col(2)
+    axis = np.cross(z_start, z)
+    sin, cos = np.linalg.norm(axis), z_start @ z
+    if sin < 1e-12:
+        align = RotationMatrix() if cos > 0 else RotationMatrix(AngleAxis(np.pi, R_start.col(0)))
+    else:
+        align = RotationMatrix(AngleAxis(np.arctan2(sin, cos), axis / sin))
+    return RotationMatrix(AngleAxis(alpha, z)).multiply(align).multiply(R_start).matrix()
+
+
+def _unit(v):
+    v = np.asarray(v, dtype=float)
+    return v / np.linalg.norm(v)
+
+
+def test_skew_is_the_cross_product():
+    rng = np.random.default_rng(0)
+    w, v = rng.normal(size=(5, 3)), rng.normal(size=3)
+    np.testing.assert_allclose(skew(w) @ v, np.cross(w, v), atol=1e-15)
+
+
+R_START = RotationMatrix(RollPitchYaw(3.0, 0.2, -0.4))
+
+
+@pytest.mark.parametrize("z, alpha", [
+    (_unit([0.1, 0.2, -0.97]), 0.3),
+    (_unit([0.9, -0.3, 0.1]), -1.2),
+    (R_START.col(2), 0.5),  # no turn needed
+    (-R_START.col(2), 0.0),  # the half turn
+    (_unit(-R_START.col(2) + [1e-7, 0.0, 0.0]), 0.0),  # nearly the half turn
+    (_unit(-R_START.col(2) + [3e-5, 2e-5, 0.0]), 2.0),
+])
+def test_tool_rotation_matches_drake(z, alpha):
+    R = tool_rotation(z, alpha, R_START.matrix())
+    np.testing.assert_allclose(R, _drake_tool_rotation(z, alpha, R_START), atol=1e-9)
+    np.testing.assert_allclose(R[:, 2], z, atol=1e-12)
+    np.testing.assert_allclose(R @ R.T, np.eye(3), atol=1e-12)
+
+
+def test_rotations_along_a_path_match_drake():
+    a = np.array([0.4, -1.1, 0.7])
+    s = np.array([0.0, 0.25, 0.6, 1.0])
+    R = rotations_along(a, s, R_START.matrix())
+    angle = np.linalg.norm(a)
+    for s_i, R_i in zip(s, R):
+        expected = RotationMatrix(AngleAxis(s_i * angle, a / angle)).multiply(R_START)
+        np.testing.assert_allclose(R_i, expected.matrix(), atol=1e-12)
+    np.testing.assert_allclose(log_rotation(R[-1] @ R_START.matrix().T), a, atol=1e-12)
+    # No turn at all: R_start at every s.
+    np.testing.assert_array_equal(rotations_along(np.zeros(3), s, R_START.matrix()),
+                                  np.broadcast_to(R_START.matrix(), (4, 3, 3)))
