@@ -41,7 +41,7 @@ from ramo_drake.kinematics import RobotKinematics
 from ramo_drake.motion_model import MotionModel
 from ramo_drake.objects import ObjectType
 from ramo_drake.primitives import GraspSurface, augmented_point, choose_surface, grasp_surfaces
-from ramo_drake.rotations import log_rotation, rotations_along, skew, tool_rotation
+from ramo_drake.rotations import log_rotation, rotations_along, skew, tool_rotation, tool_turn
 from ramo_drake.scenario import ControllerConfig, LoadedScenario
 from ramo_drake.task import CompiledTask, TaskSpec
 
@@ -449,20 +449,17 @@ class ReactiveController(LeafSystem):
     # ------------------------------------------------------------------ geometry
 
     def _end_orientation(self, memory: _Memory, X_WO: typing.Optional[RigidTransform]):
-        """R_end (3, 3) at s = 1, its z axis and dz/dfeatures (3, 2); X_WO is the
-        target's pose (unused when departing)."""
+        """R_end (3, 3) at s = 1, the turn a = log(R_end R_start^T) that R(s) follows,
+        R_end's z axis and dz/dfeatures (3, 2); X_WO is the target's pose (unused when
+        departing)."""
         if memory.phase == "depart":
             z = np.array([0.0, 0.0, -1.0])  # cup down over the box
-            return tool_rotation(z, 0.0, memory.R_start), z, np.zeros((3, 2))
+            return (*tool_turn(z, 0.0, memory.R_start), z, np.zeros((3, 2)))
         surface = memory.surface
         R_WO = X_WO.rotation().matrix()
         z = -R_WO @ surface.normal(memory.features)
         dz_df = -R_WO @ surface.normal_jacobian(memory.features)
-        return tool_rotation(z, memory.alpha, memory.R_start), z, dz_df
-
-    def _orientation_path(self, R_end: np.ndarray, memory: _Memory) -> np.ndarray:
-        """a = log(R_end R_start^T): R(s) = exp(s a) R_start."""
-        return log_rotation(R_end @ memory.R_start.T)
+        return (*tool_turn(z, memory.alpha, memory.R_start), z, dz_df)
 
     def _path_rotations(self, memory: _Memory, a: np.ndarray, s_values: np.ndarray):
         """R(s) = exp(s a) R_start at each of `s_values`: (n, 3, 3)."""
@@ -525,8 +522,7 @@ class ReactiveController(LeafSystem):
         # 1b. Orientation tracking of R(s) = exp(s a) R_start; R_end turns with the
         # surface normal (features) and with alpha about the cup axis. R(s) at the
         # look-ahead values orients the virtual tools.
-        R_end, z_end, dz_df = self._end_orientation(memory, X_WO)
-        a = self._orientation_path(R_end, memory)
+        R_end, a, z_end, dz_df = self._end_orientation(memory, X_WO)
         R_path = self._path_rotations(memory, a, np.concatenate([[s], s_ahead]))
         J, e = rows["orientation"]
         J[:, sl["qdot"]] = J_WT[:3]
@@ -766,8 +762,7 @@ class ReactiveController(LeafSystem):
         if memory.phase not in ("approach", "depart"):
             value.set_value([])
             return
-        R_end, _, _ = self._end_orientation(memory, self.X_WO_input.Eval(context))
-        a = self._orientation_path(R_end, memory)
+        _, a, _, _ = self._end_orientation(memory, self.X_WO_input.Eval(context))
         _, poses = self._virtual_tools(memory, self._models[memory.phase], a)
         value.set_value([(X, self._tool_spheres) for X in poses])
 

@@ -143,16 +143,16 @@ def _nonnegative(value, n: int, what: str) -> np.ndarray:
     return array
 
 
-def _damper_rhs(gain: np.ndarray, e: np.ndarray, sign: float) -> np.ndarray:
-    """sign K e where e is finite, sign * inf elsewhere: e = +inf (safe, far away) makes
-    a row inactive, also when K = 0, without computing 0 * inf. (A NaN or -inf e is a
-    fault that stops the solve before its numbers are used.)"""
-    finite = np.isfinite(e)
-    rhs = np.full(e.shape, sign * np.inf)
-    np.multiply(gain, e, out=rhs, where=finite)
-    if sign < 0:
-        np.negative(rhs, out=rhs, where=finite)
-    return rhs
+def _damper_rhs(sign: float, gain: np.ndarray, e: np.ndarray) -> np.ndarray:
+    """sign K e, with e = +inf (safe, far away) giving sign * inf, an inactive row, also
+    where K = 0 (0 * inf is not computed). A NaN or -inf e is a fault that stops the
+    solve before these numbers are used."""
+    if gain.all():
+        rhs = gain * e
+    else:  # K = 0 somewhere: 0 * inf would be NaN
+        rhs = np.full(e.shape, np.inf)
+        np.multiply(gain, e, out=rhs, where=e != np.inf)
+    return np.negative(rhs, out=rhs) if sign < 0 else rhs
 
 
 def _nonnegative_finite(values: np.ndarray) -> bool:
@@ -359,7 +359,13 @@ class CompiledTask:
                 rows = self._row_slice[name]
                 self._A_in[rows, nv + sl.start:nv + sl.stop] = np.eye(sl.stop - sl.start)
         self._A[n_eq + n_in:] = np.eye(nx)
-        self._e_eq, self._e_in = np.zeros(n_eq), np.zeros(n_in)
+        # e of the equality rows; and of the inequality rows, then the limit dampers'
+        # lower and upper sides (which may be +inf), in one array.
+        self._e_eq = np.zeros(n_eq)
+        self._e_one_sided = np.concatenate([np.zeros(n_in), np.full(2 * nv, np.inf)])
+        self._e_in = self._e_one_sided[:n_in]
+        self._damper_e_lower = self._e_one_sided[n_in:n_in + nv]
+        self._damper_e_upper = self._e_one_sided[n_in + nv:]
         self._gain_eq, self._gain_in = np.zeros(n_eq), np.zeros(n_in)
         self._hard_in = np.zeros(n_in, dtype=bool)
         self._slack_weight = np.zeros(self.num_slacks)
@@ -381,12 +387,14 @@ class CompiledTask:
         # The limit dampers' e (+inf: inactive) and gains, per entry of v.
         self._dampers = {name: self._var_slices[group]
                          for name, (group, _) in spec._limit_dampers.items()}
-        self._damper_e_lower, self._damper_e_upper = np.full(nv, np.inf), np.full(nv, np.inf)
-        self._damper_gain = np.zeros(nv)
+        self._damper_gain = np.ones(nv)  # (where no damper is, e stays +inf)
         for name, (group, gain) in spec._limit_dampers.items():
             self._damper_gain[self._var_slices[group]] = gain
         self._regularization = spec._regularization.copy()
         self._bad: dict[str, str] = {}  # what setters found non-finite -> message
+        # The slacks' bounds: free for the equality rows, >= 0 for the soft inequalities.
+        self._l[n_eq + n_in:], self._u[n_eq + n_in:] = -np.inf, np.inf
+        self._l[n_eq + n_in + nv + n_eq:] = 0.0
         self._set_box_bounds()
 
         # The fixed sparsity pattern of A: each row's J where its group's columns are;
@@ -587,9 +595,7 @@ class CompiledTask:
         and dampers may be +inf, never -inf or NaN (a minimum that is NaN or -inf); J is
         0 outside its group's columns (NaN there is not)."""
         return bool(np.isfinite(self._Ax).all() and np.isfinite(self._e_eq).all()
-                    and self._e_in.min(initial=np.inf) > -np.inf
-                    and self._damper_e_lower.min() > -np.inf
-                    and self._damper_e_upper.min() > -np.inf
+                    and self._e_one_sided.min() > -np.inf
                     and not self._A.take(self._outside).any())
 
     def _faults(self) -> str:
@@ -624,19 +630,17 @@ class CompiledTask:
         np.multiply(self._gain_eq, self._e_eq, out=self._b_eq)
         np.negative(self._b_eq, out=self._b_eq)
         self._l[:self._n_eq] = self._b_eq
-        rhs = _damper_rhs(self._gain_in, self._e_in, -1.0)
-        np.copyto(self._lb_in, np.where(self._hard_in, np.minimum(rhs, 0.0), rhs))
+        np.copyto(self._lb_in, _damper_rhs(-1.0, self._gain_in, self._e_in))
+        np.minimum(self._lb_in, 0.0, out=self._lb_in, where=self._hard_in)
 
     def _set_box_bounds(self) -> None:
-        """The variable bounds: v within its limits and its limit dampers'
-        ``min(-K e_lower, 0) <= v <= max(K e_upper, 0)``, soft-inequality slacks >= 0."""
-        lb, ub = self._l[self._n_eq + self._n_in:], self._u[self._n_eq + self._n_in:]
-        lower = np.minimum(_damper_rhs(self._damper_gain, self._damper_e_lower, -1.0), 0.0)
-        upper = np.maximum(_damper_rhs(self._damper_gain, self._damper_e_upper, 1.0), 0.0)
-        lb[:], ub[:] = -np.inf, np.inf
-        np.maximum(self._lower, lower, out=lb[:self.nv])
-        np.minimum(self._upper, upper, out=ub[:self.nv])
-        lb[self.nv + self._n_eq:] = 0.0
+        """The bounds of v: its limits and its limit dampers'
+        ``min(-K e_lower, 0) <= v <= max(K e_upper, 0)`` (the slacks' are fixed)."""
+        start = self._n_eq + self._n_in
+        lower = np.minimum(_damper_rhs(-1.0, self._damper_gain, self._damper_e_lower), 0.0)
+        upper = np.maximum(_damper_rhs(1.0, self._damper_gain, self._damper_e_upper), 0.0)
+        np.maximum(self._lower, lower, out=self._l[start:start + self.nv])
+        np.minimum(self._upper, upper, out=self._u[start:start + self.nv])
 
     def _sync_prog(self) -> None:
         """Writes the current numbers into the MathematicalProgram (only for the

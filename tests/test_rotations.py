@@ -5,7 +5,7 @@ import pytest
 from pydrake.common.eigen_geometry import AngleAxis
 from pydrake.math import RollPitchYaw, RotationMatrix
 
-from ramo_drake.rotations import log_rotation, rotations_along, skew, tool_rotation
+from ramo_drake.rotations import log_rotation, rotations_along, skew, tool_rotation, tool_turn
 
 
 def _drake_tool_rotation(z, alpha, R_start: RotationMatrix) -> np.ndarray:
@@ -61,3 +61,18 @@ def test_rotations_along_a_path_match_drake():
     # No turn at all: R_start at every s.
     np.testing.assert_array_equal(rotations_along(np.zeros(3), s, R_START.matrix()),
                                   np.broadcast_to(R_START.matrix(), (4, 3, 3)))
+
+
+@pytest.mark.parametrize("z, alpha", [
+    (_unit([0.1, 0.2, -0.97]), 0.3),
+    (_unit([0.9, -0.3, 0.1]), -2.9),
+    (R_START.col(2), 0.0),  # no turn at all
+    (-R_START.col(2), 1.0),
+    (_unit(-R_START.col(2) + [3e-5, 2e-5, 0.0]), 2.0),
+])
+def test_the_turn_to_the_tool_rotation_is_its_logarithm(z, alpha):
+    R_end, a = tool_turn(z, alpha, R_START.matrix())
+    np.testing.assert_allclose(R_end, tool_rotation(z, alpha, R_START.matrix()), atol=0)
+    np.testing.assert_allclose(a, log_rotation(R_end @ R_START.matrix().T), atol=1e-9)
+    np.testing.assert_allclose(rotations_along(a, np.array([1.0]), R_START.matrix())[0], R_end,
+                               atol=1e-12)
