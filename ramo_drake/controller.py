@@ -58,6 +58,7 @@ TARGET_TOLERANCE = (1e-3, np.sin(np.radians(1.0)))
 END_OF_PATH = 1e-3
 VARIABLES = ("qdot", "sdot", "chidot", "fdot", "alphadot")
 LIMIT_DAMPERS = ("feature_limits", "chi_limits", "joint_limits", "path_end")
+_EYE2 = np.eye(2)
 
 
 @dc.dataclass(frozen=True)
@@ -198,11 +199,16 @@ class ReactiveController(LeafSystem):
         self._dampers = {name: {limits: task.limit_damper(limits) for limits in LIMIT_DAMPERS}
                          for name, task in self._tasks.items()}
         self._lookahead = np.asarray(config.lookahead, dtype=float)
-        # The radii of the spheres a tick queries: the virtual tools', the arm's, and
-        # (approaching) the tool's at the grasp pose.
-        radii = np.concatenate([np.tile(self._tool_radii, len(self._lookahead)),
-                                self._kin.sphere_radii])
-        self._query_radii = {False: radii, True: np.concatenate([radii, self._tool_radii])}
+        # The radii of the spheres a tick queries: those of n distinct virtual tools, the
+        # arm's, and (approaching) the tool's at the grasp pose; and which distinct tool
+        # each of the look-ahead values has (they repeat the last one where clamped at 1).
+        tools = len(self._lookahead)
+        self._query_radii = {
+            (n, grasp): np.concatenate([np.tile(self._tool_radii, n), self._kin.sphere_radii]
+                                       + ([self._tool_radii] if grasp else []))
+            for n in range(1, tools + 1) for grasp in (False, True)}
+        self._distinct_tool = {n: np.minimum(np.arange(tools), n - 1)
+                               for n in range(1, tools + 1)}
         self._no_centers = np.zeros((0, 3))
         margin = np.radians(config.joint_limit_margin_deg)
         self._q_lower, self._q_upper = self._kin.q_lower + margin, self._kin.q_upper - margin
@@ -557,7 +563,7 @@ class ReactiveController(LeafSystem):
         if approach:
             J, e = rows["preferred"]
             weight = surface.preferred_weight
-            J[:, sl["fdot"]] = np.diag(weight)
+            J[:, sl["fdot"]] = weight * _EYE2
             e[:] = weight * (memory.features - surface.preferred)
             lower, upper = dampers["feature_limits"]
             np.subtract(memory.features, surface.lower, out=lower)  # inf: no limit
@@ -576,7 +582,8 @@ class ReactiveController(LeafSystem):
             p_grasp = X_WO.multiply(surface.point(memory.features))
             grasp_centers = p_grasp + self._tool_centers_T @ R_end.T
         min_clearance, d_grasp = self._clearance_rows(
-            memory, rows, sl, (f[2:-1], df[2:-1], W[2:-1], R_path[1:]), grasp_centers)
+            memory, rows, sl, (f[2:-1], df[2:-1], W[2:-1], R_path[1:]),
+            min(len(s_ahead), int(np.count_nonzero(s_ahead < 1.0)) + 1), grasp_centers)
         if approach:
             J, e = rows["grasp_clearance"]
             if d_grasp.min() < c.grasp_clearance:
@@ -617,7 +624,7 @@ class ReactiveController(LeafSystem):
             phase = "contact" if approach else "departed"
         events = task.monitors()
         status = ControllerStatus(
-            phase=phase, s=new_s, endpoint_distance=float(np.linalg.norm(e_end)),
+            phase=phase, s=new_s, endpoint_distance=math.sqrt(e_end @ e_end),
             min_clearance=min_clearance, grasp_surface=surface.name if approach else "",
             target_type=type_name if approach else "",
             grasp_features=tuple(features.tolist()) if approach else (),
@@ -629,38 +636,45 @@ class ReactiveController(LeafSystem):
             alpha=memory.alpha + dt * float(v[sl["alphadot"]][0]), tick=memory.tick + 1,
             events=events, status=status)
 
-    def _clearance_rows(self, memory: _Memory, rows, sl, ahead, grasp_centers: np.ndarray
-                        ) -> typing.Tuple[float, np.ndarray]:
+    def _clearance_rows(self, memory: _Memory, rows, sl, ahead, distinct: int,
+                        grasp_centers: np.ndarray) -> typing.Tuple[float, np.ndarray]:
         """Dampers d_i - d_safe >= 0 for the virtual tools and the arm's spheres.
 
-        `ahead` holds f, df/ds, W = df/dchi and R at the look-ahead values of s.
-        Returns the smallest of the clearances, and the clearances of the tool's
-        spheres at `grasp_centers` (one k-d tree query answers all)."""
+        `ahead` holds f, df/ds, W = df/dchi and R at the look-ahead values of s, of
+        which the first `distinct` differ: the look-ahead values clamped at s = 1
+        repeat the last virtual tool, which is queried once and its clearances copied
+        (the same program, fewer queries near the end of a motion). Returns the
+        smallest of the clearances, and the clearances of the tool's spheres at
+        `grasp_centers` (one k-d tree query answers all)."""
         c = self._config
         field = memory.field
         f_ahead, df_ahead, W_ahead, R_ahead = ahead
-        # (tools, spheres, 3): f(s_i) + R(s_i) offset.
-        centers = f_ahead[:, None, :] + (R_ahead @ self._tool_centers_T.T).transpose(0, 2, 1)
+        tool = self._distinct_tool[distinct]
+        # (distinct tools, spheres, 3): f(s_i) + R(s_i) offset.
+        centers = (f_ahead[:distinct, None, :]
+                   + (R_ahead[:distinct] @ self._tool_centers_T.T).transpose(0, 2, 1))
         centers_arm, _, J_arm = self._kin.sphere_kinematics()
         n_tools = centers.shape[0] * centers.shape[1]
         n_robot = n_tools + len(centers_arm)
         d_all, grad_all, _ = field.query(
             np.concatenate([centers.reshape(-1, 3), centers_arm, grasp_centers]),
-            self._query_radii[len(grasp_centers) > 0],
+            self._query_radii[distinct, len(grasp_centers) > 0],
             max_distance=c.damper_influence_distance)
-        grad = grad_all[:n_tools].reshape(centers.shape)
+        grad = grad_all[:n_tools].reshape(centers.shape)[tool]  # (tools, spheres, 3)
         J, e = rows["tool_clearance"]
-        J[:, sl["sdot"]] = (grad @ df_ahead[:, :, None]).reshape(n_tools, 1)
-        J[:, sl["chidot"]] = (grad @ W_ahead).reshape(n_tools, -1)
-        np.subtract(d_all[:n_tools], c.tool_clearance, out=e)  # +inf: no point near
+        J[:, sl["sdot"]] = (grad @ df_ahead[:, :, None]).reshape(-1, 1)
+        J[:, sl["chidot"]] = (grad @ W_ahead).reshape(len(e), -1)
+        np.subtract(d_all[:n_tools].reshape(distinct, -1)[tool].reshape(-1), c.tool_clearance,
+                    out=e)  # +inf: no point near
         if memory.phase == "depart":  # the held item at each virtual tool's pose
             J, e = rows["held_clearance"]
             if memory.held_type:
                 R_X, p_X = memory.X_TO.rotation().matrix(), memory.X_TO.translation()
                 d_held, grad_held = shape_clearance(
-                    field, R_ahead @ R_X, f_ahead + R_ahead @ p_X,
+                    field, R_ahead[:distinct] @ R_X, f_ahead[:distinct] + R_ahead[:distinct] @ p_X,
                     self._catalog.types[memory.held_type].shape,
                     self._held_seeds[memory.held_type])
+                d_held, grad_held = d_held[tool], grad_held[tool]
                 J[:, sl["sdot"]] = np.einsum("pi,pi->p", grad_held, df_ahead)[:, None]
                 J[:, sl["chidot"]] = np.einsum("pi,pij->pj", grad_held, W_ahead)
                 e[:] = d_held - c.tool_clearance
@@ -668,7 +682,7 @@ class ReactiveController(LeafSystem):
                 J[:] = 0.0
                 e[:] = np.inf
         J, e = rows["robot_clearance"]
-        J[:, sl["qdot"]] = np.einsum("ni,nij->nj", grad_all[n_tools:n_robot], J_arm)
+        J[:, sl["qdot"]] = (grad_all[n_tools:n_robot, None, :] @ J_arm)[:, 0]
         np.subtract(d_all[n_tools:n_robot], c.robot_clearance, out=e)
         return float(d_all[:n_robot].min(initial=np.inf)), d_all[n_robot:]
 

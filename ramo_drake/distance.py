@@ -19,7 +19,7 @@ from __future__ import annotations
 import dataclasses as dc
 
 import numpy as np
-import open3d.core as o3c
+from pykdtree.kdtree import KDTree
 
 from ramo_drake.errors import RamoInputError
 from ramo_drake.objects import (
@@ -134,10 +134,10 @@ def _as_points(points, what: str) -> np.ndarray:
 class CloudDistance:
     """Nearest-point distances from spheres to a fixed point cloud (in world).
 
-    Non-finite points are dropped. The k-d tree is built once in the constructor with
-    open3d's batched `open3d.core.nns.NearestNeighborSearch` (one call answers all the
-    spheres of a tick; about 3x faster than looping over `KDTreeFlann` queries in
-    Python). The tree holds the points in single precision, which searches a third
+    Non-finite points are dropped. The k-d tree (pykdtree's) is built once in the
+    constructor, and one call answers all the spheres of a tick. In the controller's
+    tick it answered in half the time of open3d's `NearestNeighborSearch`, which the
+    first versions used. The tree holds the points in single precision, which searches
     faster; it only picks the nearest point (a tie within 1e-7 m could go either way),
     and the distances are computed from the points in double precision. An empty cloud
     answers d = +inf, grad = 0.
@@ -148,15 +148,10 @@ class CloudDistance:
         points = points[np.all(np.isfinite(points), axis=1)]
         self._points = np.ascontiguousarray(points)
         self._points.setflags(write=False)
-        self._nns = None
         # The cloud's bounding box: a lower bound of every distance to it, for free.
         self._lower = points.min(axis=0) if len(points) else np.full(3, np.inf)
         self._upper = points.max(axis=0) if len(points) else np.full(3, -np.inf)
-        if len(points):
-            self._nns = o3c.nns.NearestNeighborSearch(
-                o3c.Tensor(self._points.astype(np.float32)))
-            if not self._nns.knn_index():
-                raise RuntimeError("open3d could not build the k-d tree of the cloud")
+        self._tree = KDTree(self._points.astype(np.float32)) if len(points) else None
 
     @property
     def num_points(self) -> int:
@@ -170,10 +165,9 @@ class CloudDistance:
     def nearest_indices(self, centers_W: np.ndarray, k: int = 1) -> np.ndarray:
         """Indices (n, k) of the k nearest cloud points (all of them if fewer) to each
         of the finite centres (n, 3), nearest first; the cloud must not be empty."""
-        indices, _ = self._nns.knn_search(
-            o3c.Tensor.from_numpy(np.ascontiguousarray(centers_W, dtype=np.float32)),
-            min(k, self.num_points))
-        return indices.numpy()
+        centers = np.ascontiguousarray(centers_W, dtype=np.float32).reshape(-1, 3)
+        _, indices = self._tree.query(centers, k=min(k, self.num_points))
+        return indices.reshape(len(centers), -1)
 
     def query(self, centers_W, radii, max_distance: float = np.inf
               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -197,13 +191,15 @@ class CloudDistance:
         """
         centers = np.asarray(centers_W, dtype=float).reshape(-1, 3)
         n = len(centers)
-        radii = np.broadcast_to(np.asarray(radii, dtype=float), (n,))
-        if self._nns is None or n == 0:
+        radii = np.asarray(radii, dtype=float)
+        if radii.ndim == 0:
+            radii = np.full(n, float(radii))
+        if self._tree is None or n == 0:
             return np.full(n, np.inf), np.zeros((n, 3)), np.full((n, 3), np.nan)
         # Squared distance to the cloud's bounding box: a lower bound of the squared
         # distance to the cloud, and not finite exactly for a centre that is not.
         gap = np.maximum(np.maximum(self._lower - centers, centers - self._upper), 0.0)
-        gap_squared = np.einsum("ij,ij->i", gap, gap)
+        gap_squared = (gap * gap).sum(axis=1)
         finite = np.isfinite(gap_squared)
         search = finite & (gap_squared <= (max_distance + radii) ** 2)
         if search.all():
@@ -220,7 +216,7 @@ class CloudDistance:
         """`query` for finite centres of a non-empty cloud."""
         nearest = self._points[self.nearest_indices(centers)[:, 0]]
         delta = centers - nearest
-        dist = np.sqrt(np.einsum("ij,ij->i", delta, delta))
+        dist = np.sqrt((delta * delta).sum(axis=1))
         grad = delta / np.maximum(dist, 1e-300)[:, None]  # exactly 0 where dist == 0
         return dist - radii, grad, nearest
 
