@@ -391,3 +391,36 @@ def test_the_distance_field_follows_the_target_beyond_a_millimetre():
     assert fields[0] is not None and fields[0] is fields[1] is fields[2]
     assert fields[3] is not fields[2]
     assert snapshots[0] is snapshots[1] is snapshots[2] is snapshots[3]
+
+
+def test_the_arm_holds_still_while_the_grasp_features_initialise():
+    # For controller.init_ticks ticks, the features settle on the surface and the arm
+    # does not move; then it follows the trajectory.
+    from pydrake.perception import PointCloud
+    from pydrake.systems.analysis import Simulator
+
+    from ramo_drake.bench import bin_cloud
+    from ramo_drake.controller import ReactiveController
+
+    loaded = load_scenario(APPROACH)
+    dut = ReactiveController(loaded, dc.replace(loaded.scenario.controller, init_ticks=3))
+    simulator = Simulator(dut)
+    context = simulator.get_mutable_context()
+    cloud = PointCloud(5000)
+    cloud.mutable_xyzs()[:] = bin_cloud(loaded, 5000)
+    dut.point_cloud_input.FixValue(context, cloud)
+    home = dut._kin.home_q
+    dut.robot_state_input.FixValue(context, np.concatenate([home, np.zeros(7)]))
+    dut.X_WO_input.FixValue(context, CAN_POSE)
+    dut.target_type_input.FixValue(context, "can")
+    dut.task_command_input.FixValue(context, "approach")
+    q, features = [], []
+    for tick in range(5):
+        simulator.AdvanceTo((tick + 1) * dut.config.period)
+        q.append(dut.desired_state_output.Eval(context)[:7].copy())
+        features.append(dut.status_output.Eval(context).grasp_features)
+    assert dut.status_output.Eval(context).phase == "approach"
+    # After k + 1 ticks (t = 0 to k periods): three ticks hold the arm, the fourth moves it.
+    np.testing.assert_array_equal(q[2], home)
+    assert features[0] != features[2]
+    assert np.linalg.norm(q[3] - home) > 1e-5
