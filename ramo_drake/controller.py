@@ -674,10 +674,10 @@ class ReactiveController(LeafSystem):
                     field, R_ahead[:distinct] @ R_X, f_ahead[:distinct] + R_ahead[:distinct] @ p_X,
                     self._catalog.types[memory.held_type].shape,
                     self._held_seeds[memory.held_type])
-                d_held, grad_held = d_held[tool], grad_held[tool]
-                J[:, sl["sdot"]] = np.einsum("pi,pi->p", grad_held, df_ahead)[:, None]
-                J[:, sl["chidot"]] = np.einsum("pi,pij->pj", grad_held, W_ahead)
-                e[:] = d_held - c.tool_clearance
+                grad_held = grad_held[tool, None, :]  # (tools, 1, 3)
+                J[:, sl["sdot"]] = (grad_held @ df_ahead[:, :, None])[:, 0]
+                J[:, sl["chidot"]] = (grad_held @ W_ahead)[:, 0]
+                np.subtract(d_held[tool], c.tool_clearance, out=e)
             else:  # nothing on the cup: the rows stay inactive
                 J[:] = 0.0
                 e[:] = np.inf

@@ -102,7 +102,8 @@ class RobotKinematics:
         return self._J_WT
 
     def sphere_kinematics(self) -> typing.Tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Centres (n, 3) in W, radii (n,) and translational Jacobians (n, 3, nq)."""
+        """Centres (n, 3) in W, radii (n,; read-only) and translational Jacobians
+        (n, 3, nq)."""
         X_WB = np.array([link.frame.CalcPoseInWorld(self._context).GetAsMatrix34()
                          for link in self.links])[self._sphere_link]
         centers = (X_WB[:, :, :3] @ self._centers_B[:, :, None])[:, :, 0] + X_WB[:, :, 3]
@@ -110,7 +111,7 @@ class RobotKinematics:
         # v_T + w x r = v_T - [r]x w with r = c - p_T, per joint column: (n, 3, nq).
         J = J_WT[3:] - skew(centers - self.tool_pose().translation()) @ J_WT[:3]
         J *= self._moved_by[:, None, :]
-        return centers, self._radii.copy(), J
+        return centers, self._radii, J
 
 
 def _moved_by(plant: MultibodyPlant, bodies, tool_body) -> np.ndarray:

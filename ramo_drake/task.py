@@ -202,10 +202,13 @@ class TaskSpec:
             raise KeyError(f"unknown variable group {name!r}; groups: {list(self._slices)}")
         return self._slices[name]
 
-    def _add_rows(self, name: str, kind: RowKind, n_rows: int, weight, gain,
-                  columns: Sequence[str] | None) -> None:
+    def _check_new_name(self, name: str) -> None:
         if name in self._rows or name in self._limit_dampers:
             raise RamoInputError(f"TaskSpec: row group {name!r} is declared twice")
+
+    def _add_rows(self, name: str, kind: RowKind, n_rows: int, weight, gain,
+                  columns: Sequence[str] | None) -> None:
+        self._check_new_name(name)
         if int(n_rows) != n_rows or n_rows < 1:
             raise RamoInputError(
                 f"TaskSpec: row group {name!r}: expected a positive number of rows, got "
@@ -245,8 +248,7 @@ class TaskSpec:
         to ``min(-K e_lower, 0) <= v <= max(K e_upper, 0)``. The rows' Jacobian would be
         the identity, so they narrow the group's bounds instead: the QP gets no rows for
         them."""
-        if name in self._rows or name in self._limit_dampers:
-            raise RamoInputError(f"TaskSpec: row group {name!r} is declared twice")
+        self._check_new_name(name)
         sl = self.slice(variable)
         for other, (group, _) in self._limit_dampers.items():
             if group == variable:
@@ -392,7 +394,9 @@ class CompiledTask:
             self._damper_gain[self._var_slices[group]] = gain
         self._regularization = spec._regularization.copy()
         self._bad: dict[str, str] = {}  # what setters found non-finite -> message
-        # The slacks' bounds: free for the equality rows, >= 0 for the soft inequalities.
+        # The bounds of v in l and u; the slacks' after them are fixed: free for the
+        # equality rows, >= 0 for the soft inequalities.
+        self._v_bounds = slice(n_eq + n_in, n_eq + n_in + nv)
         self._l[n_eq + n_in:], self._u[n_eq + n_in:] = -np.inf, np.inf
         self._l[n_eq + n_in + nv + n_eq:] = 0.0
         self._set_box_bounds()
@@ -636,11 +640,10 @@ class CompiledTask:
     def _set_box_bounds(self) -> None:
         """The bounds of v: its limits and its limit dampers'
         ``min(-K e_lower, 0) <= v <= max(K e_upper, 0)`` (the slacks' are fixed)."""
-        start = self._n_eq + self._n_in
         lower = np.minimum(_damper_rhs(-1.0, self._damper_gain, self._damper_e_lower), 0.0)
         upper = np.maximum(_damper_rhs(1.0, self._damper_gain, self._damper_e_upper), 0.0)
-        np.maximum(self._lower, lower, out=self._l[start:start + self.nv])
-        np.minimum(self._upper, upper, out=self._u[start:start + self.nv])
+        np.maximum(self._lower, lower, out=self._l[self._v_bounds])
+        np.minimum(self._upper, upper, out=self._u[self._v_bounds])
 
     def _sync_prog(self) -> None:
         """Writes the current numbers into the MathematicalProgram (only for the
@@ -714,9 +717,7 @@ class CompiledTask:
         if not (np.isfinite(x).all() and math.isfinite(cost)):
             return self._stop("solver returned non-finite values", start, iterations)
         # OSQP meets bounds to its tolerance only; the commanded v meets them exactly.
-        n_rows = self._n_eq + self._n_in
-        v = np.clip(x[:self.nv], self._l[n_rows:n_rows + self.nv],
-                    self._u[n_rows:n_rows + self.nv])
+        v = np.clip(x[:self.nv], self._l[self._v_bounds], self._u[self._v_bounds])
         return TaskSolution(v, x[self.nv:], True, "ok", time.perf_counter() - start,
                             cost, iterations)
 
