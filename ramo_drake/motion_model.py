@@ -10,9 +10,9 @@ Between the M samples, b(s) and W(s) are interpolated by a cubic Hermite spline 
 Catmull-Rom (central finite-difference) tangents, one-sided at the ends: C1 in s and
 exact at the samples. The cubic coefficients of b and of every column of W are
 precomputed for each interval and stacked together with those of their s-derivatives,
-so that evaluating f, df/ds and W at a batch of s values is one gather and a couple of
-small matrix products -- cheap enough for the reactive controller to do each tick at
-many look-ahead values of s.
+so that evaluating f, df/ds and W at a batch of s values is one compiled pass of
+Horner's rule over them (`_spline`) -- cheap enough for the reactive controller to do
+each tick at many look-ahead values of s.
 
 `TrajectoryGenerator` wraps a model as a stateless Drake system.
 """
@@ -30,6 +30,7 @@ from pydrake.systems.framework import BasicVector, Context, LeafSystem
 from ramo_drake.demonstrations import Demonstration, as_demonstration, resample
 from ramo_drake.files import write_file_atomically
 from ramo_drake.errors import RamoInputError
+from ramo_drake.jit import kernel
 
 FORMAT_VERSION = 1
 S_TOLERANCE = 1e-9  # s this far outside [0, 1] is clipped; further is refused
@@ -83,7 +84,7 @@ class MotionModel:
         self._coefficients = np.ascontiguousarray(
             np.concatenate([value, derivative], axis=2).transpose(0, 2, 1)
         )
-        self._M_minus_1 = M - 1
+        self._no_chi = np.zeros(k)
         # For Woodbury: M_post = W^T W + sigma^2 I, the latent posterior precision * sigma^2.
         self._posterior_precision_chol = np.linalg.cholesky(
             self._W.T @ self._W + self._sigma2 * np.eye(k)
@@ -209,11 +210,12 @@ class MotionModel:
 
     # ---------------------------------------------------------------- evaluation
 
-    def _stacked(self, s: float | np.ndarray) -> tuple[np.ndarray, bool]:
-        """(n, 2, 3, k+1): value and d/ds of [b | W] at s; and whether s was scalar.
+    def _stacked(self, s: float | np.ndarray, chi: np.ndarray | None = None
+                 ) -> tuple[np.ndarray, np.ndarray, bool]:
+        """(n, 2, 3, k+1): value and d/ds of [b | W] at s; (n, 2, 3): f and df/ds there
+        for the latent values chi (b and db/ds when chi is None); whether s was scalar.
 
-        Hot path of the controller: one gather of interval coefficients and one
-        batched product with [1, u, u^2, u^3]; the range check runs on a Python list
+        Hot path of the controller (`_spline`); the range check runs on a Python list
         because for the few values of s used per tick that beats numpy reductions.
         """
         s_array = np.asarray(s, dtype=np.float64)
@@ -223,13 +225,14 @@ class MotionModel:
         lo, hi, total = min(listed), max(listed), sum(listed)
         if not (lo >= -S_TOLERANCE and hi <= 1.0 + S_TOLERANCE and total == total):
             raise RamoInputError(f"s: must lie in [0, 1], got values in [{lo}, {hi}] (sum {total})")
-        x = values * self._M_minus_1
-        i = x.astype(np.intp)  # truncation: s in [-1e-9, 0) maps to interval 0
-        np.minimum(i, self._M_minus_1 - 1, out=i)
-        u = x - i  # in [-1e-7, 1 + 1e-7]: the end polynomials extend by at most 1e-9 in s
-        powers = u[:, None, None] ** _POWERS_COLUMN  # (n, 4, 1)
-        stacked = np.matmul(self._coefficients.take(i, axis=0), powers)
-        return stacked.reshape(len(listed), 2, 3, -1), scalar
+        if chi is None:
+            chi = self._no_chi
+        else:
+            chi = np.asarray(chi, dtype=np.float64).ravel()
+            if chi.size != self.n_components:
+                raise RamoInputError(f"chi: expected {self.n_components} latent values, got {chi.size}")
+        stacked, f_df = _spline(self._coefficients, values, chi)
+        return stacked.reshape(len(listed), 2, 3, -1), f_df.reshape(-1, 2, 3), scalar
 
     def evaluate_all(
         self, s: float | np.ndarray, chi: np.ndarray
@@ -240,11 +243,7 @@ class MotionModel:
         are accepted (the end polynomials are extended that far, changing f by less
         than 1e-8 m); further outside is refused with RamoInputError.
         """
-        stacked, scalar = self._stacked(s)
-        chi1 = np.array([1.0, *np.asarray(chi, dtype=np.float64).ravel().tolist()])
-        if chi1.size != stacked.shape[-1]:
-            raise RamoInputError(f"chi: expected {stacked.shape[-1] - 1} latent values, got {chi1.size - 1}")
-        f_df = np.dot(stacked.reshape(-1, chi1.size), chi1).reshape(-1, 2, 3)
+        stacked, f_df, scalar = self._stacked(s, chi)
         W = stacked[:, 0, :, 1:]
         if scalar:
             return f_df[0, 0], f_df[0, 1], W[0]
@@ -260,17 +259,17 @@ class MotionModel:
 
     def mean(self, s: float | np.ndarray) -> np.ndarray:
         """b(s): (n, 3), or (3,) for scalar s."""
-        stacked, scalar = self._stacked(s)
+        stacked, _, scalar = self._stacked(s)
         return stacked[0, 0, :, 0] if scalar else stacked[:, 0, :, 0]
 
     def basis(self, s: float | np.ndarray) -> np.ndarray:
         """W(s) = df/dchi: (n, 3, k), or (3, k) for scalar s."""
-        stacked, scalar = self._stacked(s)
+        stacked, _, scalar = self._stacked(s)
         return stacked[0, 0, :, 1:] if scalar else stacked[:, 0, :, 1:]
 
     def basis_derivative(self, s: float | np.ndarray) -> np.ndarray:
         """dW/ds: (n, 3, k), or (3, k) for scalar s."""
-        stacked, scalar = self._stacked(s)
+        stacked, _, scalar = self._stacked(s)
         return stacked[0, 1, :, 1:] if scalar else stacked[:, 1, :, 1:]
 
     # ---------------------------------------------------------------- probability
@@ -384,7 +383,30 @@ class MotionModel:
                    n_demonstrations=int(a["n_demonstrations"]))
 
 
-_POWERS_COLUMN = np.arange(4.0)[:, None]  # exponents of [1, u, u^2, u^3]
+@kernel
+def _spline(coefficients: np.ndarray, s: np.ndarray, chi: np.ndarray
+            ) -> tuple[np.ndarray, np.ndarray]:
+    """The stacked spline at the values s (n,): its columns (value|d/ds, axis, j) as
+    (n, 2*3*(k+1)), and their sums with the weights [1, chi] over j, f and df/ds (n, 6).
+
+    `coefficients` (M-1, 2*3*(k+1), 4) holds each interval's cubic in the local u in
+    [0, 1]; s in [-1e-9, 0) falls in the first interval (truncation) and s = 1 at the
+    end of the last, whose polynomials extend by at most 1e-9 in s beyond it.
+    """
+    intervals, columns = coefficients.shape[0], chi.shape[0] + 1
+    stacked = np.empty((s.shape[0], coefficients.shape[1]))
+    f_df = np.zeros((s.shape[0], coefficients.shape[1] // columns))
+    for n in range(s.shape[0]):
+        x = s[n] * intervals
+        i = min(int(x), intervals - 1)
+        u = x - i
+        for r in range(coefficients.shape[1]):
+            c = coefficients[i, r]
+            value = c[0] + u * (c[1] + u * (c[2] + u * c[3]))
+            stacked[n, r] = value
+            j = r % columns
+            f_df[n, r // columns] += value if j == 0 else value * chi[j - 1]
+    return stacked, f_df
 
 
 def _hermite_coefficients(samples: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -1,0 +1,21 @@
+"""`kernel`: numba's compiler for the small-array arithmetic of a controller tick.
+
+A tick works on arrays of a few dozen numbers: each numpy operation on them costs
+about a microsecond of dispatch and does nanoseconds of arithmetic, and a tick made
+of some three hundred of them missed its 1 ms budget. The loops that do that
+arithmetic are compiled instead, in the module whose math they are, and are the only
+implementation of it (the tests check them through their modules' functions).
+
+Compiled code is cached next to the sources (`__pycache__`), so a process pays the
+compilation (about a second per kernel) only the first time; numba falls back to a
+per-user cache directory where the package is not writable. Division by zero gives
+inf or NaN as in numpy, rather than an exception.
+"""
+
+import numba
+
+
+def kernel(function):
+    """`function` compiled in nopython mode: its arguments must be numpy arrays and
+    numbers, and it must not call Python."""
+    return numba.njit(cache=True, nogil=True, error_model="numpy")(function)
