@@ -76,3 +76,18 @@ def test_the_turn_to_the_tool_rotation_is_its_logarithm(z, alpha):
     np.testing.assert_allclose(a, log_rotation(R_end @ R_START.matrix().T), atol=1e-9)
     np.testing.assert_allclose(rotations_along(a, np.array([1.0]), R_START.matrix())[0], R_end,
                                atol=1e-12)
+
+
+@pytest.mark.parametrize("angle", [0.0, 1e-9, 0.3, 2.0, np.pi - 1e-7, np.pi])
+def test_log_rotation_matches_drake_up_to_the_half_turn(angle):
+    rng = np.random.default_rng(1)
+    for axis in [_unit(rng.normal(size=3)) for _ in range(4)] + [np.array([0.0, 0.0, 1.0])]:
+        R = RotationMatrix(AngleAxis(angle, axis)).matrix()
+        a = log_rotation(R)
+        drake = RotationMatrix(R).ToAngleAxis()
+        expected = drake.angle() * drake.axis()
+        if angle == np.pi:  # a half turn about k is one about -k too
+            expected = expected if expected @ a >= 0 else -expected
+        np.testing.assert_allclose(a, expected, atol=1e-12)
+        np.testing.assert_allclose(a, angle * axis if a @ axis >= 0 else -angle * axis,
+                                   atol=1e-7 if angle > 3 else 1e-12)
