@@ -11,7 +11,7 @@ The spheres' Jacobians come from the tool's spatial Jacobian, shifted to each ce
 c: a joint moves the whole subtree below it rigidly, so its column of c's
 translational Jacobian is ``v_T + w_T x (c - p_T)`` for the joints that move c (and 0
 for the others), as long as every joint that moves a link also moves the tool (an
-arm with the tool at its end). One Drake Jacobian and one vectorised expression then
+arm with the tool at its end). One Drake Jacobian and one compiled loop (`jit`) then
 give the Jacobians of all spheres, instead of one Drake call per link.
 """
 
@@ -26,7 +26,7 @@ from pydrake.multibody.tree import Frame, JacobianWrtVariable
 from pydrake.systems.framework import DiagramBuilder
 
 from ramo_drake.errors import RamoInputError
-from ramo_drake.rotations import skew
+from ramo_drake.jit import kernel
 from ramo_drake.scenario import LoadedScenario
 from ramo_drake.scene import add_robot
 
@@ -62,8 +62,9 @@ class RobotKinematics:
         # Per sphere: its link (index into `links`), centre in the link frame, radius,
         # and which of the q's move it.
         self._sphere_link = np.concatenate(
-            [np.full(len(link.radii), i) for i, link in enumerate(self.links)])
-        self._centers_B = np.concatenate([link.centers_B.T for link in self.links])
+            [np.full(len(link.radii), i) for i, link in enumerate(self.links)]).astype(np.intp)
+        self._centers_B = np.ascontiguousarray(
+            np.concatenate([link.centers_B.T for link in self.links]))
         self._radii = np.concatenate([link.radii for link in self.links])
         self._radii.setflags(write=False)
         self._moved_by = _moved_by(plant, [link.frame.body() for link in self.links],
@@ -105,13 +106,36 @@ class RobotKinematics:
         """Centres (n, 3) in W, radii (n,; read-only) and translational Jacobians
         (n, 3, nq)."""
         X_WB = np.array([link.frame.CalcPoseInWorld(self._context).GetAsMatrix34()
-                         for link in self.links])[self._sphere_link]
-        centers = (X_WB[:, :, :3] @ self._centers_B[:, :, None])[:, :, 0] + X_WB[:, :, 3]
-        J_WT = self.tool_jacobian()
-        # v_T + w x r = v_T - [r]x w with r = c - p_T, per joint column: (n, 3, nq).
-        J = J_WT[3:] - skew(centers - self.tool_pose().translation()) @ J_WT[:3]
-        J *= self._moved_by[:, None, :]
+                         for link in self.links])
+        centers, J = _sphere_kinematics(X_WB, self._sphere_link, self._centers_B,
+                                        self.tool_jacobian(), self.tool_pose().translation(),
+                                        self._moved_by)
         return centers, self._radii, J
+
+
+@kernel
+def _sphere_kinematics(X_WB: np.ndarray, link: np.ndarray, centers_B: np.ndarray,
+                       J_WT: np.ndarray, p_WT: np.ndarray, moved_by: np.ndarray
+                       ) -> typing.Tuple[np.ndarray, np.ndarray]:
+    """Centres c (n, 3) in W of the spheres at `centers_B` (n, 3) on the links
+    `link` (n,) with poses X_WB (links, 3, 4), and their translational Jacobians
+    (n, 3, nq): the tool's J_WT (6, nq) shifted to c, v_T + w_T x (c - p_WT), in the
+    columns of the joints that move c (`moved_by` (n, nq) 1.0) and 0 in the others."""
+    n, nq = link.shape[0], J_WT.shape[1]
+    centers = np.empty((n, 3))
+    J = np.zeros((n, 3, nq))
+    for i in range(n):
+        X, b = X_WB[link[i]], centers_B[i]
+        for k in range(3):
+            centers[i, k] = X[k, 0] * b[0] + X[k, 1] * b[1] + X[k, 2] * b[2] + X[k, 3]
+        rx, ry, rz = centers[i, 0] - p_WT[0], centers[i, 1] - p_WT[1], centers[i, 2] - p_WT[2]
+        for j in range(nq):
+            if moved_by[i, j] != 0.0:
+                wx, wy, wz = J_WT[0, j], J_WT[1, j], J_WT[2, j]
+                J[i, 0, j] = J_WT[3, j] + wy * rz - wz * ry
+                J[i, 1, j] = J_WT[4, j] + wz * rx - wx * rz
+                J[i, 2, j] = J_WT[5, j] + wx * ry - wy * rx
+    return centers, J
 
 
 def _moved_by(plant: MultibodyPlant, bodies, tool_body) -> np.ndarray:
