@@ -17,11 +17,13 @@ object's own points (`points_near_shape`) and the corridor of the last straight 
 from __future__ import annotations
 
 import dataclasses as dc
+import math
 
 import numpy as np
 from pykdtree.kdtree import KDTree
 
 from ramo_drake.errors import RamoInputError
+from ramo_drake.jit import kernel
 from ramo_drake.objects import (
     extents,
     BoxShape,
@@ -194,31 +196,64 @@ class CloudDistance:
         radii = np.asarray(radii, dtype=float)
         if radii.ndim == 0:
             radii = np.full(n, float(radii))
+        if radii.shape != (n,):
+            raise RamoInputError(f"CloudDistance.query radii: expected a scalar or {n} radii "
+                                 f"(one per centre), got shape {radii.shape}")
         if self._tree is None or n == 0:
             return np.full(n, np.inf), np.zeros((n, 3)), np.full((n, 3), np.nan)
-        # Squared distance to the cloud's bounding box: a lower bound of the squared
-        # distance to the cloud, and not finite exactly for a centre that is not.
-        gap = np.maximum(np.maximum(self._lower - centers, centers - self._upper), 0.0)
-        gap_squared = (gap * gap).sum(axis=1)
-        finite = np.isfinite(gap_squared)
-        search = finite & (gap_squared <= (max_distance + radii) ** 2)
-        if search.all():
-            return self._nearest(centers, radii)
-        d, grad, nearest = np.full(n, np.inf), np.zeros((n, 3)), np.full((n, 3), np.nan)
-        d[~finite] = np.nan  # a non-finite centre has no nearest point
-        if search.any():
-            d[search], grad[search], nearest[search] = self._nearest(centers[search],
-                                                                     radii[search])
-        return d, grad, nearest
+        searched = _searched(centers, radii, self._lower, self._upper, float(max_distance))
+        if len(searched) == 0:
+            nearest_index = np.zeros(0, dtype=np.uint32)  # as the k-d tree answers
+        else:
+            nearest_index = self.nearest_indices(
+                centers if len(searched) == n else centers[searched])[:, 0]
+        return _clearances(centers, radii, self._points, searched, nearest_index)
 
-    def _nearest(self, centers: np.ndarray, radii: np.ndarray
-                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """`query` for finite centres of a non-empty cloud."""
-        nearest = self._points[self.nearest_indices(centers)[:, 0]]
-        delta = centers - nearest
-        dist = np.sqrt((delta * delta).sum(axis=1))
-        grad = delta / np.maximum(dist, 1e-300)[:, None]  # exactly 0 where dist == 0
-        return dist - radii, grad, nearest
+
+@kernel
+def _searched(centers: np.ndarray, radii: np.ndarray, lower: np.ndarray, upper: np.ndarray,
+              max_distance: float) -> np.ndarray:
+    """Indices of the finite centres (n, 3) whose spheres may be within `max_distance`
+    of the cloud: by the distance to its bounding box [lower, upper], a lower bound of
+    the distance to the cloud."""
+    searched = np.empty(centers.shape[0], dtype=np.intp)
+    count = 0
+    for i in range(centers.shape[0]):
+        gap_squared = 0.0
+        for k in range(3):
+            gap = max(lower[k] - centers[i, k], centers[i, k] - upper[k], 0.0)
+            gap_squared += gap * gap
+        reach = max_distance + radii[i]
+        if math.isfinite(centers[i, 0] + centers[i, 1] + centers[i, 2]) and (
+                gap_squared <= reach * reach):
+            searched[count] = i
+            count += 1
+    return searched[:count]
+
+
+@kernel
+def _clearances(centers: np.ndarray, radii: np.ndarray, points: np.ndarray,
+                searched: np.ndarray, nearest_index: np.ndarray):
+    """`CloudDistance.query`'s answer, from the nearest points `nearest_index` of the
+    centres `searched`: d = |c - p| - r and grad = (c - p) / |c - p| (0 where they
+    coincide) there; d = +inf, grad = 0, no nearest point at the other centres (NaN d
+    at a non-finite one)."""
+    n = centers.shape[0]
+    d = np.full(n, np.inf)
+    grad = np.zeros((n, 3))
+    nearest = np.full((n, 3), np.nan)
+    for i in range(n):
+        if not math.isfinite(centers[i, 0] + centers[i, 1] + centers[i, 2]):
+            d[i] = np.nan
+    for a in range(searched.shape[0]):
+        i, p = searched[a], points[nearest_index[a]]
+        dx, dy, dz = centers[i, 0] - p[0], centers[i, 1] - p[1], centers[i, 2] - p[2]
+        distance = math.sqrt(dx * dx + dy * dy + dz * dz)
+        d[i] = distance - radii[i]
+        if distance > 0.0:
+            grad[i, 0], grad[i, 1], grad[i, 2] = dx / distance, dy / distance, dz / distance
+        nearest[i] = p
+    return d, grad, nearest
 
 
 def crowding(field: "CloudDistance", centers_W, reach, k: int = 96):

@@ -251,3 +251,9 @@ def test_spheres_beyond_max_distance_answer_infinity_without_changing_the_rest()
     # ...beyond it: +inf, no gradient, no nearest point (and truly farther than 0.1 m).
     assert d[1] > 0.1 and np.isposinf(d_cut[1]) and np.all(grad_cut[1] == 0)
     assert np.all(np.isnan(nearest_cut[1]))
+
+
+def test_query_refuses_radii_that_do_not_match_the_centres():
+    cloud = CloudDistance(np.zeros((3, 3)))
+    with pytest.raises(RamoInputError, match=r"radii: expected a scalar or 2 radii"):
+        cloud.query(np.zeros((2, 3)), [0.01, 0.02, 0.03])
