@@ -58,6 +58,7 @@ import scipy.sparse
 from pydrake.solvers import ClarabelSolver, MathematicalProgram
 
 from ramo_drake.errors import RamoInputError
+from ramo_drake.jit import kernel
 
 DEFAULT_REGULARIZATION = 1e-4
 # OSQP 1.x settings (the osqp module refuses unknown names). Polishing is off: it costs
@@ -143,16 +144,58 @@ def _nonnegative(value, n: int, what: str) -> np.ndarray:
     return array
 
 
-def _damper_rhs(sign: float, gain: np.ndarray, e: np.ndarray) -> np.ndarray:
-    """sign K e, with e = +inf (safe, far away) giving sign * inf, an inactive row, also
-    where K = 0 (0 * inf is not computed). A NaN or -inf e is a fault that stops the
-    solve before these numbers are used."""
-    if gain.all():
-        rhs = gain * e
-    else:  # K = 0 somewhere: 0 * inf would be NaN
-        rhs = np.full(e.shape, np.inf)
-        np.multiply(gain, e, out=rhs, where=e != np.inf)
-    return np.negative(rhs, out=rhs) if sign < 0 else rhs
+@kernel
+def _gather_and_check(A: np.ndarray, pattern: np.ndarray, Ax: np.ndarray, outside: np.ndarray,
+                      e_eq: np.ndarray, e_one_sided: np.ndarray) -> bool:
+    """A's values (flat) at `pattern` into Ax, OSQP's values in CSC order; and whether
+    this tick's numbers can be solved: J finite and 0 at `outside` (its group's other
+    columns), e of the equality rows finite, e of the inequality rows and limit
+    dampers never NaN or -inf (+inf: inactive)."""
+    fine = True
+    for i in range(pattern.shape[0]):
+        Ax[i] = A[pattern[i]]
+        fine &= math.isfinite(Ax[i])
+    for i in range(outside.shape[0]):
+        fine &= A[outside[i]] == 0.0
+    for i in range(e_eq.shape[0]):
+        fine &= math.isfinite(e_eq[i])
+    for i in range(e_one_sided.shape[0]):
+        fine &= e_one_sided[i] > -np.inf
+    return fine
+
+
+@kernel
+def _push_bounds(e_eq: np.ndarray, gain_eq: np.ndarray, e_in: np.ndarray, gain_in: np.ndarray,
+                 hard_in: np.ndarray, damper_gain: np.ndarray, e_lower: np.ndarray,
+                 e_upper: np.ndarray, lower: np.ndarray, upper: np.ndarray, l: np.ndarray,
+                 u: np.ndarray, l_osqp: np.ndarray, u_osqp: np.ndarray,
+                 infinity: float) -> None:
+    """The bounds l <= A x <= u of this tick's e, in the rows' order (equality rows,
+    inequality rows, then x):
+
+    - equality rows J v - slack = -K e;
+    - inequality rows J v (+ slack) >= -K e, hard ones >= min(-K e, 0) so that v = 0
+      is always feasible;
+    - v within its limits and its limit dampers' min(-K e_lower, 0) <= v <=
+      max(K e_upper, 0) (the slacks' bounds after them stay as they are).
+
+    e = +inf (safe, far away) makes a row inactive, also where K = 0 (0 * inf is not
+    computed). l_osqp and u_osqp are l and u clipped to OSQP's infinity."""
+    n_eq, n_in = e_eq.shape[0], e_in.shape[0]
+    for i in range(n_eq):
+        l[i] = u[i] = -gain_eq[i] * e_eq[i]
+    for i in range(n_in):
+        rhs = -np.inf if e_in[i] == np.inf else -gain_in[i] * e_in[i]
+        l[n_eq + i] = min(rhs, 0.0) if hard_in[i] else rhs
+    first = n_eq + n_in
+    for j in range(lower.shape[0]):
+        rhs_lower = -np.inf if e_lower[j] == np.inf else min(-damper_gain[j] * e_lower[j], 0.0)
+        rhs_upper = np.inf if e_upper[j] == np.inf else max(damper_gain[j] * e_upper[j], 0.0)
+        l[first + j] = max(lower[j], rhs_lower)
+        u[first + j] = min(upper[j], rhs_upper)
+    for i in range(l.shape[0]):
+        l_osqp[i] = min(max(l[i], -infinity), infinity)
+        u_osqp[i] = min(max(u[i], -infinity), infinity)
 
 
 def _nonnegative_finite(values: np.ndarray) -> bool:
@@ -346,13 +389,13 @@ class CompiledTask:
         # stored where the QP's coefficients are. OSQP's ``l <= A x <= u`` stacks the
         # equality rows, the inequality rows and the variable bounds; the blocks of A,
         # l, u and each group's J, e, K are views into single arrays, so `set_row` is
-        # one copy and `_push_rows` one vectorised pass over all rows.
+        # one copy and `_push_numbers` one compiled pass over all rows.
         nv, n_eq, n_in, nx = self.nv, self._n_eq, self._n_in, self._nx
         self._A = np.zeros((n_eq + n_in + nx, nx))
         self._l = np.zeros(n_eq + n_in + nx)
         self._u = np.zeros(n_eq + n_in + nx)
         self._A_eq, self._A_in = self._A[:n_eq], self._A[n_eq:n_eq + n_in]
-        self._b_eq = self._u[:n_eq]  # l = u there, copied in `_push_rows`
+        self._b_eq = self._u[:n_eq]  # l = u there (`_push_bounds`)
         self._lb_in, self._ub_in = self._l[n_eq:n_eq + n_in], self._u[n_eq:n_eq + n_in]
         self._ub_in[:] = np.inf
         self._A_eq[:, nv:nv + n_eq] = -np.eye(n_eq)
@@ -399,7 +442,9 @@ class CompiledTask:
         self._v_bounds = slice(n_eq + n_in, n_eq + n_in + nv)
         self._l[n_eq + n_in:], self._u[n_eq + n_in:] = -np.inf, np.inf
         self._l[n_eq + n_in + nv + n_eq:] = 0.0
-        self._set_box_bounds()
+        # l and u as OSQP takes them, with +-inf clipped to its infinity.
+        self._l_osqp, self._u_osqp = np.empty_like(self._l), np.empty_like(self._u)
+        self._push_numbers()
 
         # The fixed sparsity pattern of A: each row's J where its group's columns are;
         # slacks and bounds are identities. Column-major (CSC) order, as OSQP stores it.
@@ -415,6 +460,7 @@ class CompiledTask:
         cols, rows = np.nonzero(pattern.T)
         self._pattern = np.ravel_multi_index((rows, cols), self._A.shape)
         self._Ax = self._A.take(self._pattern)
+        self._A_flat = self._A.reshape(-1)  # a view
         indptr = np.concatenate([[0], np.cumsum(np.bincount(cols, minlength=nx))])
         A = scipy.sparse.csc_matrix((self._Ax, rows, indptr), shape=self._A.shape)
         self._osqp = osqp.OSQP()
@@ -423,8 +469,6 @@ class CompiledTask:
         # `update` and `solve` also keep a cache for derivatives and copy the solver's
         # information into a new namespace on every call, about 60 us a tick here.
         self._solver = self._osqp._solver
-        # l and u as OSQP takes them, with +-inf clipped to its infinity.
-        self._l_osqp, self._u_osqp = np.empty_like(self._l), np.empty_like(self._u)
 
         # The same program as a MathematicalProgram, from the same arrays: the
         # interior-point fallback solves it, and `prog` shows it. Its coefficients are
@@ -487,7 +531,7 @@ class CompiledTask:
                                         np.arange(self._nx + 1)), shape=(self._nx, self._nx))
 
     # ----- per-tick inputs (never raise on non-finite numbers) ----------------------
-    # Rows are stored as given and checked by `_faults` when solving, in one vectorised
+    # Rows are stored as given and checked by `_faults` when solving, in one compiled
     # pass over all of them instead of a check per call; the other setters (seldom
     # called) check their numbers at once.
     def set_row(self, name: str, J, e) -> None:
@@ -594,13 +638,10 @@ class CompiledTask:
             self._bad[key] = f"{what} is not finite and >= 0"
 
     def _rows_fine(self) -> bool:
-        """The quick check that no row is at fault, in a few reductions of this tick's
-        values of A (`_Ax`) and e: J and e of equality rows finite; e of inequality rows
-        and dampers may be +inf, never -inf or NaN (a minimum that is NaN or -inf); J is
-        0 outside its group's columns (NaN there is not)."""
-        return bool(np.isfinite(self._Ax).all() and np.isfinite(self._e_eq).all()
-                    and self._e_one_sided.min() > -np.inf
-                    and not self._A.take(self._outside).any())
+        """The quick check that no row is at fault (`_gather_and_check`), which also
+        gathers this tick's values of A into OSQP's order."""
+        return _gather_and_check(self._A_flat, self._pattern, self._Ax, self._outside,
+                                 self._e_eq, self._e_one_sided)
 
     def _faults(self) -> str:
         """Why this tick's numbers cannot be solved ("" when they can): the groups with
@@ -629,27 +670,17 @@ class CompiledTask:
         return TaskSolution(np.zeros(self.nv), np.zeros(self.num_slacks), False, status,
                             time.perf_counter() - start, math.inf, iterations)
 
-    def _push_rows(self) -> None:
-        """The right-hand sides of all rows from e and K."""
-        np.multiply(self._gain_eq, self._e_eq, out=self._b_eq)
-        np.negative(self._b_eq, out=self._b_eq)
-        self._l[:self._n_eq] = self._b_eq
-        np.copyto(self._lb_in, _damper_rhs(-1.0, self._gain_in, self._e_in))
-        np.minimum(self._lb_in, 0.0, out=self._lb_in, where=self._hard_in)
-
-    def _set_box_bounds(self) -> None:
-        """The bounds of v: its limits and its limit dampers'
-        ``min(-K e_lower, 0) <= v <= max(K e_upper, 0)`` (the slacks' are fixed)."""
-        lower = np.minimum(_damper_rhs(-1.0, self._damper_gain, self._damper_e_lower), 0.0)
-        upper = np.maximum(_damper_rhs(1.0, self._damper_gain, self._damper_e_upper), 0.0)
-        np.maximum(self._lower, lower, out=self._l[self._v_bounds])
-        np.minimum(self._upper, upper, out=self._u[self._v_bounds])
+    def _push_numbers(self) -> None:
+        """The bounds l and u from this tick's e and K and the limits (`_push_bounds`)."""
+        _push_bounds(self._e_eq, self._gain_eq, self._e_in, self._gain_in, self._hard_in,
+                     self._damper_gain, self._damper_e_lower, self._damper_e_upper,
+                     self._lower, self._upper, self._l, self._u, self._l_osqp, self._u_osqp,
+                     _OSQP_INFINITY)
 
     def _sync_prog(self) -> None:
         """Writes the current numbers into the MathematicalProgram (only for the
         fallback and `prog`: the ticks that OSQP solves never need it)."""
-        self._push_rows()
-        self._set_box_bounds()
+        self._push_numbers()
         n_rows = self._n_eq + self._n_in
         if self._eq is not None:
             self._eq.evaluator().UpdateCoefficients(self._A_eq, self._b_eq)
@@ -661,15 +692,8 @@ class CompiledTask:
 
     def _update_osqp(self) -> None:
         """This tick's changed numbers into OSQP's workspace (same sparsity)."""
-        if self._dirty_rows:
-            self._push_rows()
-        if self._dirty_box:
-            self._set_box_bounds()
         if self._dirty_rows or self._dirty_box:
-            np.minimum(np.maximum(self._l, -_OSQP_INFINITY, out=self._l_osqp), _OSQP_INFINITY,
-                       out=self._l_osqp)
-            np.minimum(np.maximum(self._u, -_OSQP_INFINITY, out=self._u_osqp), _OSQP_INFINITY,
-                       out=self._u_osqp)
+            self._push_numbers()
             self._solver.update_data_vec(q=None, l=self._l_osqp, u=self._u_osqp)
         if self._dirty_rows or self._dirty_cost:
             self._solver.update_data_mat(
@@ -690,8 +714,6 @@ class CompiledTask:
         start = time.perf_counter()
         if self._in_place:
             self._dirty_rows = self._dirty_box = True
-        if self._dirty_rows:
-            self._A.take(self._pattern, out=self._Ax)
         faults = self._faults()
         if faults:
             return self._stop(faults, start)
