@@ -37,6 +37,7 @@ from pydrake.systems.framework import BasicVector, Context, LeafSystem, State, V
 from ramo_drake.distance import (CloudDistance, Sphere, crowding, points_near_shape,
                                  shape_clearance, shape_seeds, signed_distance_to_shape,
                                  suction_tool_spheres)
+from ramo_drake.jit import kernel
 from ramo_drake.kinematics import RobotKinematics
 from ramo_drake.motion_model import MotionModel
 from ramo_drake.objects import ObjectType
@@ -53,7 +54,7 @@ CROWDING_SCALE = 0.03
 CLOUD_TOLERANCE = 5e-4
 # How far (m) or how much (rotation matrix entry, about 1 degree) the target may move
 # before its points are cut from the distance field again.
-TARGET_TOLERANCE = (1e-3, np.sin(np.radians(1.0)))
+TARGET_TOLERANCE = (1e-3, math.sin(math.radians(1.0)))
 # The path damper slows s exponentially towards 1; this close counts as the end.
 END_OF_PATH = 1e-3
 VARIABLES = ("qdot", "sdot", "chidot", "fdot", "alphadot")
@@ -123,6 +124,10 @@ class _Memory:
         # Drake copies abstract state values; this one is never mutated in place (each
         # tick makes a new one), so a copy may share everything, the k-d tree included.
         return self
+
+
+_FIELDS = {cls: frozenset(field.name for field in dc.fields(cls))
+           for cls in (ControllerStatus, _Memory)}
 
 
 class _Fault(Exception):
@@ -332,7 +337,7 @@ class ReactiveController(LeafSystem):
             new = _stopped(memory, str(fault))
         except Exception as error:  # noqa: BLE001 -- the arm stops; the loop goes on
             new = _stopped(memory, f"internal error: {type(error).__name__}: {error}")
-        new = dc.replace(new, status=dc.replace(new.status,
+        new = _replaced(new, status=_replaced(new.status,
                                                 tick_time_s=time.perf_counter() - start))
         state.get_mutable_abstract_state(self._memory).set_value(new)
 
@@ -343,7 +348,7 @@ class ReactiveController(LeafSystem):
         if command != memory.command:  # a new command starts its motion
             if command == "approach" and self.target_type_input.Eval(context) == "":
                 return _holding(memory, "waiting", "waiting for a target")
-            memory = dc.replace(memory, command=command)
+            memory = _replaced(memory, command=command)
             if command == "hold":
                 return _holding(memory, "hold", "holding")
             if command == "home":
@@ -376,7 +381,7 @@ class ReactiveController(LeafSystem):
                 if not np.all(np.isfinite(p_drop)):
                     raise _Fault(f"the drop point {p_drop} is not finite")
                 chi = model.condition_on_points(np.array([0.0, 1.0]), np.vstack([p, p_drop]))
-            return dc.replace(memory, phase="depart", s=0.0, tick=0, events={},
+            return _replaced(memory, phase="depart", s=0.0, tick=0, events={},
                               R_start=X_WT.rotation().matrix(), chi=chi, p_pick=p.copy(),
                               p_drop=p_drop, surface=None, held_type=held_type, X_TO=X_TO,
                               status=ControllerStatus(phase="depart"))
@@ -393,7 +398,7 @@ class ReactiveController(LeafSystem):
             raise _Fault(f"target out of reach: its grasp point is "
                          f"{np.linalg.norm(p_end - self._kin.shoulder):.2f} m from the "
                          f"shoulder, the arm reaches {self._kin.reach:.2f} m")
-        return dc.replace(memory, phase="approach", s=0.0, tick=0, events={},
+        return _replaced(memory, phase="approach", s=0.0, tick=0, events={},
                           R_start=X_WT.rotation().matrix(), held_type="",
                           chi=model.condition_on_endpoint(p_end, s=1.0),
                           features=np.array(features, dtype=float), alpha=0.0,
@@ -439,7 +444,7 @@ class ReactiveController(LeafSystem):
                 return memory
             if (xyzs.shape == memory.field_cloud.shape
                     and np.max(np.abs(xyzs - memory.field_cloud)) <= CLOUD_TOLERANCE):
-                return dc.replace(memory, seen_cloud=xyzs)  # NaN: rebuilt, and refused
+                return _replaced(memory, seen_cloud=xyzs)  # NaN: rebuilt, and refused
         if xyzs.shape[1] == 0:
             raise _Fault("the point cloud is empty: no view of the bin")
         points = xyzs.T
@@ -449,7 +454,7 @@ class ReactiveController(LeafSystem):
         if type_name in self._catalog.types and np.all(np.isfinite(X_WO)):
             points = points[~points_near_shape(points, X_WO, self._catalog.types[
                 type_name].shape, margin)]
-        return dc.replace(memory, field=CloudDistance(points), field_key=key,
+        return _replaced(memory, field=CloudDistance(points), field_key=key,
                           field_X_WO=X_WO, field_cloud=xyzs, seen_cloud=xyzs)
 
     # ------------------------------------------------------------------ geometry
@@ -541,12 +546,14 @@ class ReactiveController(LeafSystem):
         J, e_end = rows["endpoint"]
         J[:, sl["chidot"]] = W[1]
         if approach:
+            # The grasp point P(f) in W and dP/df; its point on the augmented surface
+            # P + m n = P - m z_end.
             surface = memory.surface
-            R_WO = X_WO.rotation().matrix()
+            p_grasp = X_WO.multiply(surface.point(memory.features))
+            dp_df = X_WO.rotation().matrix() @ surface.point_jacobian(memory.features)
             m = c.approach_margin
-            J[:, sl["fdot"]] = -R_WO @ (surface.point_jacobian(memory.features)
-                                         + m * surface.normal_jacobian(memory.features))
-            e_end[:] = f[1] - X_WO.multiply(augmented_point(surface, memory.features, m))
+            J[:, sl["fdot"]] = m * dz_df - dp_df
+            e_end[:] = f[1] - p_grasp + m * z_end
         else:
             e_end[:] = f[1] - memory.p_pick
             # The end at this pick's drop point, when one is given.
@@ -579,7 +586,6 @@ class ReactiveController(LeafSystem):
         # grasp pose (its crowding only where a point is near).
         grasp_centers = self._no_centers
         if approach:
-            p_grasp = X_WO.multiply(surface.point(memory.features))
             grasp_centers = p_grasp + self._tool_centers_T @ R_end.T
         min_clearance, d_grasp = self._clearance_rows(
             memory, rows, sl, (f[2:-1], df[2:-1], W[2:-1], R_path[1:]),
@@ -589,7 +595,6 @@ class ReactiveController(LeafSystem):
             if d_grasp.min() < c.grasp_clearance:
                 crowd, grad = crowding(memory.field, grasp_centers,
                                        self._tool_radii + c.grasp_clearance)
-                dp_df = R_WO @ surface.point_jacobian(memory.features)
                 J[:, sl["fdot"]] = (grad @ dp_df) / CROWDING_SCALE
                 e[:] = crowd / CROWDING_SCALE
             else:
@@ -630,7 +635,7 @@ class ReactiveController(LeafSystem):
             grasp_features=tuple(features.tolist()) if approach else (),
             solve_time_s=solution.solve_time_s, events=tuple(sorted(events.items())))
         qdot = v[sl["qdot"]]
-        return dc.replace(
+        return _replaced(
             memory, phase=phase, q=memory.q + dt * qdot, qdot=qdot, s=new_s,
             chi=memory.chi + dt * v[sl["chidot"]], features=features,
             alpha=memory.alpha + dt * float(v[sl["alphadot"]][0]), tick=memory.tick + 1,
@@ -660,12 +665,9 @@ class ReactiveController(LeafSystem):
             np.concatenate([centers.reshape(-1, 3), centers_arm, grasp_centers]),
             self._query_radii[distinct, len(grasp_centers) > 0],
             max_distance=c.damper_influence_distance)
-        grad = grad_all[:n_tools].reshape(centers.shape)[tool]  # (tools, spheres, 3)
         J, e = rows["tool_clearance"]
-        J[:, sl["sdot"]] = (grad @ df_ahead[:, :, None]).reshape(-1, 1)
-        J[:, sl["chidot"]] = (grad @ W_ahead).reshape(len(e), -1)
-        np.subtract(d_all[:n_tools].reshape(distinct, -1)[tool].reshape(-1), c.tool_clearance,
-                    out=e)  # +inf: no point near
+        _tool_damper_rows(grad_all, d_all, tool, len(self._tool_spheres), df_ahead, W_ahead,
+                          c.tool_clearance, J[:, sl["sdot"].start], J[:, sl["chidot"]], e)
         if memory.phase == "depart":  # the held item at each virtual tool's pose
             J, e = rows["held_clearance"]
             if memory.held_type:
@@ -674,16 +676,14 @@ class ReactiveController(LeafSystem):
                     field, R_ahead[:distinct] @ R_X, f_ahead[:distinct] + R_ahead[:distinct] @ p_X,
                     self._catalog.types[memory.held_type].shape,
                     self._held_seeds[memory.held_type])
-                grad_held = grad_held[tool, None, :]  # (tools, 1, 3)
-                J[:, sl["sdot"]] = (grad_held @ df_ahead[:, :, None])[:, 0]
-                J[:, sl["chidot"]] = (grad_held @ W_ahead)[:, 0]
-                np.subtract(d_held[tool], c.tool_clearance, out=e)
+                _tool_damper_rows(grad_held, d_held, tool, 1, df_ahead, W_ahead,
+                                  c.tool_clearance, J[:, sl["sdot"].start], J[:, sl["chidot"]], e)
             else:  # nothing on the cup: the rows stay inactive
                 J[:] = 0.0
                 e[:] = np.inf
         J, e = rows["robot_clearance"]
-        J[:, sl["qdot"]] = (grad_all[n_tools:n_robot, None, :] @ J_arm)[:, 0]
-        np.subtract(d_all[n_tools:n_robot], c.robot_clearance, out=e)
+        _arm_damper_rows(grad_all[n_tools:n_robot], d_all[n_tools:n_robot], J_arm,
+                         c.robot_clearance, J[:, sl["qdot"]], e)
         return float(d_all[:n_robot].min(initial=np.inf)), d_all[n_robot:]
 
     def _contact_step(self, context: Context, memory: _Memory) -> _Memory:
@@ -715,10 +715,10 @@ class ReactiveController(LeafSystem):
         done = gap <= c.contact_tolerance
         phase = "at_grasp" if done else "contact"
         events = {**memory.events, "contact": context.get_time()} if done else memory.events
-        status = dc.replace(memory.status, phase=phase, endpoint_distance=gap,
+        status = _replaced(memory.status, phase=phase, endpoint_distance=gap,
                             message="cup rim on the item" if done else "",
                             events=tuple(sorted(events.items())))
-        return dc.replace(memory, phase=phase, q=memory.q + c.period * qdot,
+        return _replaced(memory, phase=phase, q=memory.q + c.period * qdot,
                           qdot=np.zeros(self._nq) if done else qdot, tick=memory.tick + 1,
                           events=events, status=status)
 
@@ -729,10 +729,10 @@ class ReactiveController(LeafSystem):
         error = self._kin.home_q - memory.q
         q = memory.q + np.clip(error, -step, step)
         if np.max(np.abs(error)) <= np.radians(0.1):
-            return _holding(dc.replace(memory, q=self._kin.home_q.copy()), "home", "at home")
-        return dc.replace(memory, phase="homing", q=q, qdot=(q - memory.q) / self._config.period,
+            return _holding(_replaced(memory, q=self._kin.home_q.copy()), "home", "at home")
+        return _replaced(memory, phase="homing", q=q, qdot=(q - memory.q) / self._config.period,
                           tick=memory.tick + 1,
-                          status=dc.replace(memory.status, phase="homing", message=""))
+                          status=_replaced(memory.status, phase="homing", message=""))
 
     # ------------------------------------------------------------------ outputs
 
@@ -781,11 +781,29 @@ class ReactiveController(LeafSystem):
         value.set_value([(X, self._tool_spheres) for X in poses])
 
 
+def _replaced(instance, **changes):
+    """`dataclasses.replace` for the controller's frozen dataclasses, which have no
+    `__post_init__`: a shallow copy with `changes`. The tick makes a few new states and
+    statuses, and `dataclasses.replace` took 8 to 14 us for each (it goes through
+    `__init__`, which sets each of the some twenty fields by `object.__setattr__`)."""
+    if not _FIELDS[type(instance)].issuperset(changes):
+        unknown = sorted(changes.keys() - _FIELDS[type(instance)])
+        raise TypeError(f"{type(instance).__name__} has no fields {unknown}")
+    new = object.__new__(type(instance))
+    new.__dict__.update(instance.__dict__)
+    new.__dict__.update(changes)
+    return new
+
+
+@kernel
 def _within(X_WO: np.ndarray, X_WO_before: np.ndarray) -> bool:
     """Whether a pose (4, 4) is within TARGET_TOLERANCE of another (NaN: it is not)."""
-    change = np.abs(X_WO[:3] - X_WO_before[:3])
-    return bool(change[:, 3].max() <= TARGET_TOLERANCE[0]
-                and change[:, :3].max() <= TARGET_TOLERANCE[1])
+    for i in range(3):
+        for j in range(4):
+            limit = TARGET_TOLERANCE[0] if j == 3 else TARGET_TOLERANCE[1]
+            if not abs(X_WO[i, j] - X_WO_before[i, j]) <= limit:
+                return False
+    return True
 
 
 def _path_variable(s: float) -> float:
@@ -794,12 +812,43 @@ def _path_variable(s: float) -> float:
 
 
 def _holding(memory: _Memory, phase: str, message: str) -> _Memory:
-    status = dc.replace(memory.status, phase=phase, message=message)
-    return dc.replace(memory, phase=phase, qdot=np.zeros_like(memory.qdot), status=status,
+    status = _replaced(memory.status, phase=phase, message=message)
+    return _replaced(memory, phase=phase, qdot=np.zeros_like(memory.qdot), status=status,
                       tick=memory.tick + 1)
 
 
 def _stopped(memory: _Memory, message: str, solver_ok: bool = True) -> _Memory:
-    status = dc.replace(memory.status, phase="stopped", message=message, solver_ok=solver_ok)
-    return dc.replace(memory, phase="stopped", qdot=np.zeros_like(memory.qdot), status=status,
+    status = _replaced(memory.status, phase="stopped", message=message, solver_ok=solver_ok)
+    return _replaced(memory, phase="stopped", qdot=np.zeros_like(memory.qdot), status=status,
                       tick=memory.tick + 1)
+
+
+@kernel
+def _tool_damper_rows(grad: np.ndarray, d: np.ndarray, tool: np.ndarray, spheres: int,
+                      df_ds: np.ndarray, W: np.ndarray, clearance: float,
+                      J_s: np.ndarray, J_chi: np.ndarray, e: np.ndarray) -> None:
+    """Clearance rows d - clearance >= 0 of spheres that move with the trajectory:
+    sphere j of the virtual tool at look-ahead value i has the gradient `grad` (3,)
+    and distance `d` of entry tool[i] * spheres + j, and moves with s and chi as f
+    does there (df/ds (3,) and W (3, k) at s_i). Writes its row J_s (d/dsdot), J_chi
+    (d/dchidot, (k,)) and e, in row i * spheres + j."""
+    for i in range(tool.shape[0]):
+        for j in range(spheres):
+            row, entry = i * spheres + j, tool[i] * spheres + j
+            gx, gy, gz = grad[entry, 0], grad[entry, 1], grad[entry, 2]
+            J_s[row] = gx * df_ds[i, 0] + gy * df_ds[i, 1] + gz * df_ds[i, 2]
+            for k in range(W.shape[2]):
+                J_chi[row, k] = gx * W[i, 0, k] + gy * W[i, 1, k] + gz * W[i, 2, k]
+            e[row] = d[entry] - clearance
+
+
+@kernel
+def _arm_damper_rows(grad: np.ndarray, d: np.ndarray, J_arm: np.ndarray, clearance: float,
+                     J_q: np.ndarray, e: np.ndarray) -> None:
+    """Clearance rows d - clearance >= 0 of the arm's spheres: d(d)/dq = grad^T J
+    for sphere i's gradient grad[i] (3,) and translational Jacobian J_arm[i] (3, nq)."""
+    for i in range(grad.shape[0]):
+        for q in range(J_arm.shape[2]):
+            J_q[i, q] = (grad[i, 0] * J_arm[i, 0, q] + grad[i, 1] * J_arm[i, 1, q]
+                         + grad[i, 2] * J_arm[i, 2, q])
+        e[i] = d[i] - clearance
