@@ -675,7 +675,7 @@ class ReactiveController(LeafSystem):
                 d_held, grad_held = shape_clearance(
                     field, R_ahead[:distinct] @ R_X, f_ahead[:distinct] + R_ahead[:distinct] @ p_X,
                     self._catalog.types[memory.held_type].shape,
-                    self._held_seeds[memory.held_type])
+                    self._held_seeds[memory.held_type], max_distance=c.damper_influence_distance)
                 _tool_damper_rows(grad_held, d_held, tool, 1, df_ahead, W_ahead,
                                   c.tool_clearance, J[:, sl["sdot"].start], J[:, sl["chidot"]], e)
             else:  # nothing on the cup: the rows stay inactive

@@ -87,7 +87,8 @@ def shape_seeds(shape: ObjectShape, spacing: float = 0.04) -> np.ndarray:
 
 
 def shape_clearance(field: "CloudDistance", R_WO: np.ndarray, p_WO: np.ndarray,
-                    shape: ObjectShape, seeds_O: np.ndarray, k: int = 16):
+                    shape: ObjectShape, seeds_O: np.ndarray, k: int = 16,
+                    max_distance: float = np.inf):
     """Exact clearance of a primitive, at each of P poses, to the cloud.
 
     Spheres cannot model a flat item (an envelope's would reach into the floor it lies
@@ -97,25 +98,102 @@ def shape_clearance(field: "CloudDistance", R_WO: np.ndarray, p_WO: np.ndarray,
 
     Args:
         R_WO: (P, 3, 3) orientations; p_WO: (P, 3) positions of the primitive.
+        max_distance: points farther than this from every seed are no candidates; a
+            pose without any answers d = +inf (its item is then farther from the cloud
+            than max_distance less the seeds' spacing). A k-d tree search far from
+            the cloud visits many of its cells, and a damper that far out is inactive.
     Returns:
         d: (P,) clearances (+inf for an empty cloud).
         grad: (P, 3) d(d)/d(p_WO) in world (0 where there is no point).
     """
-    R_WO = np.asarray(R_WO, dtype=float).reshape(-1, 3, 3)
-    p_WO = np.asarray(p_WO, dtype=float).reshape(-1, 3)
+    R_WO = np.ascontiguousarray(R_WO, dtype=float).reshape(-1, 3, 3)
+    p_WO = np.ascontiguousarray(p_WO, dtype=float).reshape(-1, 3)
     poses = len(p_WO)
+    kind, parameters = _shape_code(shape)
     if field.num_points == 0 or poses == 0:
         return np.full(poses, np.inf), np.zeros((poses, 3))
-    seeds_W = p_WO[:, None, :] + np.einsum("pij,mj->pmi", R_WO, seeds_O)
-    near_W = field.points[field.nearest_indices(seeds_W.reshape(-1, 3), k)
-                          .reshape(poses, -1)]  # (P, m k, 3)
-    near_O = np.einsum("pji,pnj->pni", R_WO, near_W - p_WO[:, None, :])
-    sdf = signed_distance_to_shape(near_O.reshape(-1, 3), shape).reshape(poses, -1)
-    worst = np.argmin(sdf, axis=1)
-    d = sdf[np.arange(poses), worst]
-    grad_O = signed_distance_gradient(near_O[np.arange(poses), worst], shape)
-    # Moving the item by dp moves the point by -dp in its frame.
-    return d, -np.einsum("pij,pj->pi", R_WO, grad_O)
+    seeds_W = p_WO[:, None, :] + seeds_O @ R_WO.transpose(0, 2, 1)  # (P, m, 3)
+    near = field.nearest_indices(seeds_W.reshape(-1, 3), k, max_distance).reshape(poses, -1)
+    return _shape_clearances(field.points, near, R_WO, p_WO, kind, parameters)
+
+
+# How the compiled signed distances know a primitive: a code and its half-sizes.
+_SPHERE, _CYLINDER, _BOX = 0, 1, 2
+
+
+def _shape_code(shape: ObjectShape) -> tuple[int, np.ndarray]:
+    """(code, half-sizes) of a primitive: a sphere's radius; a cylinder's radius and
+    half height (axis z); a box's (or an envelope's) half edges along x, y, z."""
+    if isinstance(shape, SphereShape):
+        return _SPHERE, np.array([shape.diameter / 2])
+    if isinstance(shape, CylinderShape):
+        return _CYLINDER, np.array([shape.diameter / 2, shape.height / 2])
+    if isinstance(shape, BoxShape):
+        return _BOX, np.asarray(shape.size, dtype=float) / 2
+    if isinstance(shape, EnvelopeShape):
+        return _BOX, np.array([shape.length, shape.width, shape.thickness]) / 2
+    raise RamoInputError(f"signed_distance_to_shape: unknown shape primitive {shape!r}")
+
+
+@kernel
+def _signed_distance(kind: int, half: np.ndarray, x: float, y: float, z: float) -> float:
+    """The exact signed distance of the point (x, y, z) in the primitive's frame to it
+    (negative inside): |p| - r for a sphere; for a cylinder and a box, with q the
+    point's excess over the half-sizes along each of their axes, |max(q, 0)| +
+    min(max_i q_i, 0)."""
+    if kind == _SPHERE:
+        return math.sqrt(x * x + y * y + z * z) - half[0]
+    if kind == _CYLINDER:
+        q0, q1, q2 = math.sqrt(x * x + y * y) - half[0], abs(z) - half[1], -np.inf
+    else:
+        q0, q1, q2 = abs(x) - half[0], abs(y) - half[1], abs(z) - half[2]
+    o0, o1, o2 = max(q0, 0.0), max(q1, 0.0), max(q2, 0.0)
+    return math.sqrt(o0 * o0 + o1 * o1 + o2 * o2) + min(max(q0, q1, q2), 0.0)
+
+
+@kernel
+def _signed_distances(points: np.ndarray, kind: int, half: np.ndarray) -> np.ndarray:
+    d = np.empty(points.shape[0])
+    for i in range(points.shape[0]):
+        d[i] = _signed_distance(kind, half, points[i, 0], points[i, 1], points[i, 2])
+    return d
+
+
+@kernel
+def _shape_clearances(points: np.ndarray, near: np.ndarray, R_WO: np.ndarray,
+                      p_WO: np.ndarray, kind: int, half: np.ndarray, step: float = 1e-6):
+    """`shape_clearance` from its candidates near (P, c), indices into points (an
+    index past the end: none): per pose, the least signed distance of the candidates
+    in the primitive's frame, and its gradient with respect to p_WO in world, by
+    central differences of `step` (moving the item by dp moves a point by -dp)."""
+    poses = near.shape[0]
+    d, grad = np.full(poses, np.inf), np.zeros((poses, 3))
+    for pose in range(poses):
+        R, p = R_WO[pose], p_WO[pose]
+        wx = wy = wz = 0.0
+        for c in range(near.shape[1]):
+            index = near[pose, c]
+            if index >= points.shape[0]:
+                continue
+            dx, dy, dz = (points[index, 0] - p[0], points[index, 1] - p[1],
+                          points[index, 2] - p[2])
+            x = R[0, 0] * dx + R[1, 0] * dy + R[2, 0] * dz  # R^T (point - p)
+            y = R[0, 1] * dx + R[1, 1] * dy + R[2, 1] * dz
+            z = R[0, 2] * dx + R[1, 2] * dy + R[2, 2] * dz
+            value = _signed_distance(kind, half, x, y, z)
+            if value < d[pose]:
+                d[pose], wx, wy, wz = value, x, y, z
+        if d[pose] == np.inf:
+            continue
+        gx = (_signed_distance(kind, half, wx + step, wy, wz)
+              - _signed_distance(kind, half, wx - step, wy, wz)) / (2 * step)
+        gy = (_signed_distance(kind, half, wx, wy + step, wz)
+              - _signed_distance(kind, half, wx, wy - step, wz)) / (2 * step)
+        gz = (_signed_distance(kind, half, wx, wy, wz + step)
+              - _signed_distance(kind, half, wx, wy, wz - step)) / (2 * step)
+        for i in range(3):
+            grad[pose, i] = -(R[i, 0] * gx + R[i, 1] * gy + R[i, 2] * gz)
+    return d, grad
 
 
 def sphere_arrays(spheres: list[Sphere]) -> tuple[np.ndarray, np.ndarray]:
@@ -164,11 +242,15 @@ class CloudDistance:
         """The (finite) cloud points, (N, 3), read-only."""
         return self._points
 
-    def nearest_indices(self, centers_W: np.ndarray, k: int = 1) -> np.ndarray:
+    def nearest_indices(self, centers_W: np.ndarray, k: int = 1,
+                        max_distance: float = np.inf) -> np.ndarray:
         """Indices (n, k) of the k nearest cloud points (all of them if fewer) to each
-        of the finite centres (n, 3), nearest first; the cloud must not be empty."""
+        of the finite centres (n, 3), nearest first; `num_points` where there is no
+        further point within `max_distance`. The cloud must not be empty."""
         centers = np.ascontiguousarray(centers_W, dtype=np.float32).reshape(-1, 3)
-        _, indices = self._tree.query(centers, k=min(k, self.num_points))
+        bound = None if max_distance == np.inf else float(max_distance)
+        _, indices = self._tree.query(centers, k=min(k, self.num_points),
+                                      distance_upper_bound=bound)
         return indices.reshape(len(centers), -1)
 
     def query(self, centers_W, radii, max_distance: float = np.inf
@@ -178,10 +260,10 @@ class CloudDistance:
         Args:
             centers_W: (n, 3) sphere centres in world.
             radii: (n,) sphere radii (or a scalar).
-            max_distance: spheres surely farther than this from the cloud (by its
-                bounding box) answer d = +inf without a search: a k-d tree query far
-                from the cloud visits many of its cells, and a damper that far out
-                is inactive anyway.
+            max_distance: spheres farther than this from the cloud answer d = +inf,
+                without a search where its bounding box shows it: a k-d tree query
+                far from the cloud visits many of its cells, and a damper that far
+                out is inactive anyway.
 
         Returns:
             d: (n,) distance from each sphere's surface to its nearest cloud point,
@@ -201,23 +283,25 @@ class CloudDistance:
                                  f"(one per centre), got shape {radii.shape}")
         if self._tree is None or n == 0:
             return np.full(n, np.inf), np.zeros((n, 3)), np.full((n, 3), np.nan)
-        searched = _searched(centers, radii, self._lower, self._upper, float(max_distance))
+        searched, radius = _searched(centers, radii, self._lower, self._upper,
+                                     float(max_distance))
         if len(searched) == 0:
             nearest_index = np.zeros(0, dtype=np.uint32)  # as the k-d tree answers
         else:
             nearest_index = self.nearest_indices(
-                centers if len(searched) == n else centers[searched])[:, 0]
+                centers if len(searched) == n else centers[searched], 1,
+                max_distance + radius)[:, 0]
         return _clearances(centers, radii, self._points, searched, nearest_index)
 
 
 @kernel
 def _searched(centers: np.ndarray, radii: np.ndarray, lower: np.ndarray, upper: np.ndarray,
-              max_distance: float) -> np.ndarray:
+              max_distance: float) -> tuple[np.ndarray, float]:
     """Indices of the finite centres (n, 3) whose spheres may be within `max_distance`
-    of the cloud: by the distance to its bounding box [lower, upper], a lower bound of
-    the distance to the cloud."""
+    of the cloud, by the distance to its bounding box [lower, upper] (a lower bound of
+    the distance to the cloud); and the largest radius among them."""
     searched = np.empty(centers.shape[0], dtype=np.intp)
-    count = 0
+    count, radius = 0, 0.0
     for i in range(centers.shape[0]):
         gap_squared = 0.0
         for k in range(3):
@@ -228,14 +312,15 @@ def _searched(centers: np.ndarray, radii: np.ndarray, lower: np.ndarray, upper: 
                 gap_squared <= reach * reach):
             searched[count] = i
             count += 1
-    return searched[:count]
+            radius = max(radius, radii[i])
+    return searched[:count], radius
 
 
 @kernel
 def _clearances(centers: np.ndarray, radii: np.ndarray, points: np.ndarray,
                 searched: np.ndarray, nearest_index: np.ndarray):
     """`CloudDistance.query`'s answer, from the nearest points `nearest_index` of the
-    centres `searched`: d = |c - p| - r and grad = (c - p) / |c - p| (0 where they
+    centres `searched` (an index past the end: none near enough): d = |c - p| - r and grad = (c - p) / |c - p| (0 where they
     coincide) there; d = +inf, grad = 0, no nearest point at the other centres (NaN d
     at a non-finite one)."""
     n = centers.shape[0]
@@ -246,6 +331,8 @@ def _clearances(centers: np.ndarray, radii: np.ndarray, points: np.ndarray,
         if not math.isfinite(centers[i, 0] + centers[i, 1] + centers[i, 2]):
             d[i] = np.nan
     for a in range(searched.shape[0]):
+        if nearest_index[a] >= points.shape[0]:  # no point within the search's bound
+            continue
         i, p = searched[a], points[nearest_index[a]]
         dx, dy, dz = centers[i, 0] - p[0], centers[i, 1] - p[1], centers[i, 2] - p[2]
         distance = math.sqrt(dx * dx + dy * dy + dz * dz)
@@ -291,22 +378,9 @@ def exclude_points(points_W: np.ndarray, keep_mask: np.ndarray) -> np.ndarray:
 
 def signed_distance_to_shape(points_O: np.ndarray, shape: ObjectShape) -> np.ndarray:
     """Exact signed distance (N,) from points in the object frame to the primitive
-    (negative inside), vectorised. Box and envelope are boxes; the cylinder's axis is z."""
-    p = _as_points(points_O, "signed_distance_to_shape points_O")
-    if isinstance(shape, SphereShape):
-        return np.linalg.norm(p, axis=1) - shape.diameter / 2
-    if isinstance(shape, CylinderShape):
-        q = np.column_stack([np.hypot(p[:, 0], p[:, 1]) - shape.diameter / 2,
-                             np.abs(p[:, 2]) - shape.height / 2])
-    elif isinstance(shape, BoxShape):
-        q = np.abs(p) - np.asarray(shape.size, dtype=float) / 2
-    elif isinstance(shape, EnvelopeShape):
-        q = np.abs(p) - np.array([shape.length, shape.width, shape.thickness]) / 2
-    else:
-        raise RamoInputError(f"signed_distance_to_shape: unknown shape primitive {shape!r}")
-    outside = np.linalg.norm(np.maximum(q, 0.0), axis=1)
-    inside = np.minimum(q.max(axis=1), 0.0)
-    return outside + inside
+    (negative inside). Box and envelope are boxes; the cylinder's axis is z."""
+    p = np.ascontiguousarray(_as_points(points_O, "signed_distance_to_shape points_O"))
+    return _signed_distances(p, *_shape_code(shape))
 
 
 def signed_distance_gradient(points_O: np.ndarray, shape: ObjectShape,

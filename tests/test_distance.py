@@ -257,3 +257,18 @@ def test_query_refuses_radii_that_do_not_match_the_centres():
     cloud = CloudDistance(np.zeros((3, 3)))
     with pytest.raises(RamoInputError, match=r"radii: expected a scalar or 2 radii"):
         cloud.query(np.zeros((2, 3)), [0.01, 0.02, 0.03])
+
+
+def test_shape_clearance_beyond_max_distance_is_infinite_and_exact_within():
+    shape = EnvelopeShape()
+    rng = np.random.default_rng(5)
+    cloud = CloudDistance(np.column_stack([rng.uniform(-0.2, 0.2, (3000, 2)), np.zeros(3000)]))
+    seeds = shape_seeds(shape)
+    R = np.broadcast_to(np.eye(3), (3, 3, 3))
+    p = np.array([[0.0, 0.0, 0.03], [0.0, 0.0, 0.15], [0.0, 0.0, 0.5]])  # 2.5, 14.5, 49.5 cm up
+    d, grad = shape_clearance(cloud, R, p, shape, seeds)
+    d_cut, grad_cut = shape_clearance(cloud, R, p, shape, seeds, max_distance=0.2)
+    np.testing.assert_array_equal(d_cut[:2], d[:2])
+    np.testing.assert_array_equal(grad_cut[:2], grad[:2])
+    assert d[2] == pytest.approx(0.495, abs=1e-3) and np.isposinf(d_cut[2])
+    np.testing.assert_array_equal(grad_cut[2], 0.0)
