@@ -338,7 +338,7 @@ class ReactiveController(LeafSystem):
         except Exception as error:  # noqa: BLE001 -- the arm stops; the loop goes on
             new = _stopped(memory, f"internal error: {type(error).__name__}: {error}")
         new = _replaced(new, status=_replaced(new.status,
-                                                tick_time_s=time.perf_counter() - start))
+                                              tick_time_s=time.perf_counter() - start))
         state.get_mutable_abstract_state(self._memory).set_value(new)
 
     def _step(self, context: Context, memory: _Memory) -> _Memory:
@@ -382,9 +382,9 @@ class ReactiveController(LeafSystem):
                     raise _Fault(f"the drop point {p_drop} is not finite")
                 chi = model.condition_on_points(np.array([0.0, 1.0]), np.vstack([p, p_drop]))
             return _replaced(memory, phase="depart", s=0.0, tick=0, events={},
-                              R_start=X_WT.rotation().matrix(), chi=chi, p_pick=p.copy(),
-                              p_drop=p_drop, surface=None, held_type=held_type, X_TO=X_TO,
-                              status=ControllerStatus(phase="depart"))
+                             R_start=X_WT.rotation().matrix(), chi=chi, p_pick=p.copy(),
+                             p_drop=p_drop, surface=None, held_type=held_type, X_TO=X_TO,
+                             status=ControllerStatus(phase="depart"))
         object_type, X_WO = self._target(context)
         # The learned approaches enter the bin vertically: the grasp starts on the
         # surface facing up, at its top (a ball's cone of grasp directions points up).
@@ -399,10 +399,10 @@ class ReactiveController(LeafSystem):
                          f"{np.linalg.norm(p_end - self._kin.shoulder):.2f} m from the "
                          f"shoulder, the arm reaches {self._kin.reach:.2f} m")
         return _replaced(memory, phase="approach", s=0.0, tick=0, events={},
-                          R_start=X_WT.rotation().matrix(), held_type="",
-                          chi=model.condition_on_endpoint(p_end, s=1.0),
-                          features=np.array(features, dtype=float), alpha=0.0,
-                          surface=surface, status=ControllerStatus(phase="approach"))
+                         R_start=X_WT.rotation().matrix(), held_type="",
+                         chi=model.condition_on_endpoint(p_end, s=1.0),
+                         features=np.array(features, dtype=float), alpha=0.0,
+                         surface=surface, status=ControllerStatus(phase="approach"))
 
     # ------------------------------------------------------------------ inputs
 
@@ -455,7 +455,7 @@ class ReactiveController(LeafSystem):
             points = points[~points_near_shape(points, X_WO, self._catalog.types[
                 type_name].shape, margin)]
         return _replaced(memory, field=CloudDistance(points), field_key=key,
-                          field_X_WO=X_WO, field_cloud=xyzs, seen_cloud=xyzs)
+                         field_X_WO=X_WO, field_cloud=xyzs, seen_cloud=xyzs)
 
     # ------------------------------------------------------------------ geometry
 
@@ -716,11 +716,11 @@ class ReactiveController(LeafSystem):
         phase = "at_grasp" if done else "contact"
         events = {**memory.events, "contact": context.get_time()} if done else memory.events
         status = _replaced(memory.status, phase=phase, endpoint_distance=gap,
-                            message="cup rim on the item" if done else "",
-                            events=tuple(sorted(events.items())))
+                           message="cup rim on the item" if done else "",
+                           events=tuple(sorted(events.items())))
         return _replaced(memory, phase=phase, q=memory.q + c.period * qdot,
-                          qdot=np.zeros(self._nq) if done else qdot, tick=memory.tick + 1,
-                          events=events, status=status)
+                         qdot=np.zeros(self._nq) if done else qdot, tick=memory.tick + 1,
+                         events=events, status=status)
 
     def _home_step(self, memory: _Memory) -> _Memory:
         """Back to the home configuration (where the approaches start), in joint space
@@ -731,8 +731,8 @@ class ReactiveController(LeafSystem):
         if np.max(np.abs(error)) <= np.radians(0.1):
             return _holding(_replaced(memory, q=self._kin.home_q.copy()), "home", "at home")
         return _replaced(memory, phase="homing", q=q, qdot=(q - memory.q) / self._config.period,
-                          tick=memory.tick + 1,
-                          status=_replaced(memory.status, phase="homing", message=""))
+                         tick=memory.tick + 1,
+                         status=_replaced(memory.status, phase="homing", message=""))
 
     # ------------------------------------------------------------------ outputs
 
@@ -814,13 +814,13 @@ def _path_variable(s: float) -> float:
 def _holding(memory: _Memory, phase: str, message: str) -> _Memory:
     status = _replaced(memory.status, phase=phase, message=message)
     return _replaced(memory, phase=phase, qdot=np.zeros_like(memory.qdot), status=status,
-                      tick=memory.tick + 1)
+                     tick=memory.tick + 1)
 
 
 def _stopped(memory: _Memory, message: str, solver_ok: bool = True) -> _Memory:
     status = _replaced(memory.status, phase="stopped", message=message, solver_ok=solver_ok)
     return _replaced(memory, phase="stopped", qdot=np.zeros_like(memory.qdot), status=status,
-                      tick=memory.tick + 1)
+                     tick=memory.tick + 1)
 
 
 @kernel
