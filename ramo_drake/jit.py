@@ -6,10 +6,13 @@ of some three hundred of them missed its 1 ms budget. The loops that do that
 arithmetic are compiled instead, in the module whose math they are, and are the only
 implementation of it (the tests check them through their modules' functions).
 
-Compiled code is cached next to the sources (`__pycache__`), so a process pays the
-compilation (about a second per kernel) only the first time; numba falls back to a
-per-user cache directory where the package is not writable. Division by zero gives
-inf or NaN as in numpy, rather than an exception.
+Compiled code is cached next to the sources (`__pycache__`), so only the first run
+after an install or a change pays the compilation (about a second per kernel); numba
+falls back to a per-user cache directory where the package is not writable. A
+process loads each kernel from the cache at its first call: the first approach tick
+of a process takes about 0.15 s instead of 1 ms (with the arm at rest, as when the
+k-d tree of a new cloud is built). Division by zero gives inf or NaN as in numpy,
+rather than an exception.
 """
 
 import numba
