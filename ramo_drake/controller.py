@@ -44,6 +44,7 @@ from ramo_drake.objects import ObjectType
 from ramo_drake.primitives import GraspSurface, augmented_point, choose_surface, grasp_surfaces
 from ramo_drake.rotations import log_rotation, rotations_along, skew, tool_rotation, tool_turn
 from ramo_drake.scenario import ControllerConfig, LoadedScenario
+from ramo_drake.scene import container_interior
 from ramo_drake.task import CompiledTask, TaskSpec
 
 COMMANDS = ("hold", "approach", "depart", "home")
@@ -253,6 +254,7 @@ class ReactiveController(LeafSystem):
             memory_ticket)
         self.status_output = self.DeclareAbstractOutputPort(
             "status", lambda: Value(ControllerStatus()), self._calc_status, memory_ticket)
+        self._warm_up(loaded)
 
     @property
     def config(self) -> ControllerConfig:
@@ -261,6 +263,33 @@ class ReactiveController(LeafSystem):
     def task(self, motion: str) -> CompiledTask:
         """The compiled program of a motion ("approach" or "depart"), for inspection."""
         return self._tasks[motion]
+
+    def _warm_up(self, loaded: LoadedScenario) -> None:
+        """Two ticks of an approach and two of a depart, on a context of its own, to an
+        item on the bin's floor: they load the tick's compiled kernels (`ramo_drake.jit`,
+        about 0.1 s in a new process), which the first real tick would otherwise wait
+        for. Nothing of them stays but the kernels: their state is in that context, and
+        the programs start the first real tick from x = 0, as before any."""
+        X_WI, half = container_interior(loaded.scenario.workcell.bin)
+        u, v = np.meshgrid(np.linspace(-half[0], half[0], 12), np.linspace(-half[1], half[1], 8))
+        cloud = PointCloud(u.size)
+        cloud.mutable_xyzs()[:] = X_WI.multiply(np.vstack([u.ravel(), v.ravel(),
+                                                           np.zeros(u.size)]))
+        context = self.CreateDefaultContext()
+        self.robot_state_input.FixValue(context, np.concatenate([self._kin.home_q,
+                                                                 np.zeros(self._nq)]))
+        self.point_cloud_input.FixValue(context, cloud)
+        self.X_WO_input.FixValue(context, X_WI @ RigidTransform([0.0, 0.0, 0.05]))
+        self.target_type_input.FixValue(context, sorted(self._catalog.types)[0])
+        memory = _Memory(phase="idle", q=self._kin.home_q.copy(), qdot=np.zeros(self._nq))
+        try:
+            for command in ("approach", "approach", "depart", "depart"):
+                self.task_command_input.FixValue(context, command)
+                memory = self._step(context, memory)
+        except Exception:  # noqa: BLE001 -- a cell this item does not suit: the first
+            pass  # real ticks load the rest, and report what went wrong on `status`
+        for task in self._tasks.values():
+            task.reset_warm_start()
 
     # ------------------------------------------------------------------ the program
 

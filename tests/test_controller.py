@@ -424,3 +424,58 @@ def test_the_arm_holds_still_while_the_grasp_features_initialise():
     np.testing.assert_array_equal(q[2], home)
     assert features[0] != features[2]
     assert np.linalg.norm(q[3] - home) > 1e-5
+
+
+_FIRST_TICKS = """
+import json
+import numpy as np
+from pydrake.math import RigidTransform, RollPitchYaw
+from pydrake.perception import PointCloud
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import DiagramBuilder
+from ramo_drake import jit
+from ramo_drake.bench import bin_cloud
+from ramo_drake.controller import ReactiveController
+from ramo_drake.scenario import load_scenario
+from ramo_drake.scene import container_interior
+
+loaded = load_scenario()
+builder = DiagramBuilder()
+dut = builder.AddSystem(ReactiveController(loaded))
+builder.Connect(dut.desired_state_output, dut.robot_state_input)
+ports = [dut.point_cloud_input, dut.X_WO_input, dut.target_type_input, dut.task_command_input]
+for port in ports:
+    builder.ExportInput(port, port.get_name())
+simulator = Simulator(builder.Build())
+context = simulator.get_mutable_context()
+cloud = PointCloud(5000)
+cloud.mutable_xyzs()[:] = bin_cloud(loaded, 5000)
+X_WI, _ = container_interior(loaded.scenario.workcell.bin)
+X_WO = X_WI @ RigidTransform(RollPitchYaw(np.pi / 2, 0, 0.3), [0.08, 0.0, 0.033])
+diagram = simulator.get_system()
+for port, value in zip(ports, [cloud, X_WO, "can", "approach"]):
+    diagram.GetInputPort(port.get_name()).FixValue(context, value)
+built = jit.loaded_kernels()
+simulator.AdvanceTo(0.5)
+approach = dut.status_output.Eval(dut.GetMyContextFromRoot(context))
+diagram.GetInputPort("task_command").FixValue(context, "depart")
+simulator.AdvanceTo(1.0)
+depart = dut.status_output.Eval(dut.GetMyContextFromRoot(context))
+print(json.dumps({"built": built, "after": jit.loaded_kernels(),
+                  "phases": [approach.phase, depart.phase], "s": [approach.s, depart.s]}))
+"""
+
+
+def test_the_ticks_load_no_compiled_code_the_controller_has_not_loaded_when_built():
+    # In a new process (kernels load once per process): the controller loads its
+    # kernels when it is built, so that its first tick does not wait for them.
+    import json
+    import subprocess
+    import sys
+    result = subprocess.run([sys.executable, "-c", _FIRST_TICKS], capture_output=True,
+                            text=True)
+    assert result.returncode == 0, result.stderr
+    answer = json.loads(result.stdout.strip().splitlines()[-1])
+    assert answer["phases"] == ["approach", "depart"] and min(answer["s"]) > 0.05
+    assert any(answer["built"].values())
+    assert answer["after"] == answer["built"]
