@@ -56,7 +56,9 @@ class RobotKinematics:
         self.q_upper = plant.GetPositionUpperLimits()
         self.v_upper = plant.GetVelocityUpperLimits()
         self._context = plant.CreateDefaultContext()
-        self._J_WT: typing.Optional[np.ndarray] = None  # of the current positions
+        # Of the current positions (`set_positions` forgets them).
+        self._X_WT: typing.Optional[RigidTransform] = None
+        self._J_WT: typing.Optional[np.ndarray] = None
         self.links = _link_spheres(plant, scene_graph, [robot, tool])
         self.num_spheres = sum(len(link.radii) for link in self.links)
         # Per sphere: its link (index into `links`), centre in the link frame, radius,
@@ -87,10 +89,13 @@ class RobotKinematics:
 
     def set_positions(self, q: np.ndarray) -> None:
         self.plant.SetPositions(self._context, q)
-        self._J_WT = None
+        self._X_WT = self._J_WT = None
 
     def tool_pose(self) -> RigidTransform:
-        return self.tool_frame.CalcPoseInWorld(self._context)
+        """X_WT of the current positions, computed once per `set_positions`."""
+        if self._X_WT is None:
+            self._X_WT = self.tool_frame.CalcPoseInWorld(self._context)
+        return self._X_WT
 
     def tool_jacobian(self) -> np.ndarray:
         """(6, nq) spatial velocity Jacobian of T in W: rows [w; v]. Computed once per
