@@ -160,6 +160,30 @@ def _signed_distances(points: np.ndarray, kind: int, half: np.ndarray) -> np.nda
 
 
 @kernel
+def _signed_distance_gradient(kind: int, half: np.ndarray, x: float, y: float, z: float,
+                              step: float) -> tuple[float, float, float]:
+    """The gradient of `_signed_distance` at (x, y, z), by central differences of
+    `step` (exact for the primitives' piecewise-linear and spherical fields away from
+    their creases)."""
+    return ((_signed_distance(kind, half, x + step, y, z)
+             - _signed_distance(kind, half, x - step, y, z)) / (2 * step),
+            (_signed_distance(kind, half, x, y + step, z)
+             - _signed_distance(kind, half, x, y - step, z)) / (2 * step),
+            (_signed_distance(kind, half, x, y, z + step)
+             - _signed_distance(kind, half, x, y, z - step)) / (2 * step))
+
+
+@kernel
+def _signed_distance_gradients(points: np.ndarray, kind: int, half: np.ndarray,
+                               step: float) -> np.ndarray:
+    grad = np.empty((points.shape[0], 3))
+    for i in range(points.shape[0]):
+        grad[i, 0], grad[i, 1], grad[i, 2] = _signed_distance_gradient(
+            kind, half, points[i, 0], points[i, 1], points[i, 2], step)
+    return grad
+
+
+@kernel
 def _shape_clearances(points: np.ndarray, near: np.ndarray, R_WO: np.ndarray,
                       p_WO: np.ndarray, kind: int, half: np.ndarray, step: float = 1e-6):
     """`shape_clearance` from its candidates near (P, c), indices into points (an
@@ -185,12 +209,7 @@ def _shape_clearances(points: np.ndarray, near: np.ndarray, R_WO: np.ndarray,
                 d[pose], wx, wy, wz = value, x, y, z
         if d[pose] == np.inf:
             continue
-        gx = (_signed_distance(kind, half, wx + step, wy, wz)
-              - _signed_distance(kind, half, wx - step, wy, wz)) / (2 * step)
-        gy = (_signed_distance(kind, half, wx, wy + step, wz)
-              - _signed_distance(kind, half, wx, wy - step, wz)) / (2 * step)
-        gz = (_signed_distance(kind, half, wx, wy, wz + step)
-              - _signed_distance(kind, half, wx, wy, wz - step)) / (2 * step)
+        gx, gy, gz = _signed_distance_gradient(kind, half, wx, wy, wz, step)
         for i in range(3):
             grad[pose, i] = -(R[i, 0] * gx + R[i, 1] * gy + R[i, 2] * gz)
     return d, grad
@@ -388,11 +407,8 @@ def signed_distance_gradient(points_O: np.ndarray, shape: ObjectShape,
     """Gradient (N, 3) of `signed_distance_to_shape` at points (N, 3) in the object
     frame, by central differences (exact for the primitives' piecewise-linear and
     spherical fields away from their creases); 0 where the field is flat."""
-    p = _as_points(points_O, "signed_distance_gradient points_O")
-    offsets = step * np.vstack([np.eye(3), -np.eye(3)])
-    values = signed_distance_to_shape((p[:, None, :] + offsets).reshape(-1, 3),
-                                      shape).reshape(len(p), 6)
-    return (values[:, :3] - values[:, 3:]) / (2 * step)
+    p = np.ascontiguousarray(_as_points(points_O, "signed_distance_gradient points_O"))
+    return _signed_distance_gradients(p, *_shape_code(shape), float(step))
 
 
 def pose_arrays(X_WO) -> tuple[np.ndarray, np.ndarray]:
