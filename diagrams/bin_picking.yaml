@@ -29,13 +29,15 @@ clutter:
   settle_time: 2.0
 simulation_duration: 2.0  # (for task.command: hold)
 plant_config:
-  # 10 ms: one plant step per controller tick. The pile's contact costs about the
-  # same per step whatever the step, so this halves the plant's cost against 5 ms.
-  # The SAP-based "similar" approximation: at 10 ms, "lagged" let a held parcel be
-  # knocked off the cup within one step. A thin item gets a larger hydroelastic
-  # margin than the one below, so that it cannot pass through the floor when it
-  # lands (scene.landing_margin).
-  time_step: 0.01
+  # 2.5 ms: four plant steps per controller tick. An envelope released over the box
+  # lands at about 3.1 m/s; at 10 ms steps it moved 3 cm in one step, more than its
+  # own half thickness and a hydroelastic margin thinner than the box's 1 cm floor
+  # can catch, so it went into the floor and was thrown out of the box (the NaN runs
+  # of seeds 7100013 and 7100021). A thin item gets the margin that catches it
+  # (scene.landing_margin), and a time step too long for that is refused.
+  # The SAP-based "similar" approximation: "lagged" let a held parcel be knocked off
+  # the cup within one 10 ms step.
+  time_step: 0.0025
   contact_model: hydroelastic_with_fallback
   discrete_contact_approximation: similar
 scene_graph_config:

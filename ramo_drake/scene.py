@@ -38,9 +38,16 @@ HYDROELASTIC_MODULUS = 1e7  # Pa
 # Point contact (arm and tool against anything): N/m per geometry; two in contact
 # combine in series (half of this).
 POINT_CONTACT_STIFFNESS = 1e5
-# The fastest an item lands (m/s): after a fall of 0.3 m, more than from the bin's rim
-# to its floor or from the release point over the box to the box's floor.
-LANDING_SPEED = 2.5
+GRAVITY = 9.81  # m/s^2
+# An item lands at most this factor faster than a free fall from rest over the cell's
+# longest drop (see `landing_speed`): it may be let go while still moving.
+LANDING_SPEED_ALLOWANCE = 1.1
+# A clutter item starts this far above the rim or the items beneath it (m).
+CLUTTER_DROP_CLEARANCE = 0.01
+# An item's hydroelastic margin must stay below this share of the thinnest wall or
+# floor of the bin and the box: a margin as thick as the slab reaches through it, and
+# an item landing on it falls through (seen at 2 cm on the bin's 2 cm floor).
+MAX_MARGIN_SHARE_OF_SLAB = 0.75
 
 
 @dc.dataclass(frozen=True)
@@ -72,6 +79,7 @@ def AddBinPickingScene(loaded: LoadedScenario, builder: DiagramBuilder) -> Scene
 
     objects, object_types = {}, {}
     placements = list(scenario.objects) + clutter_drop_poses(loaded)
+    _check_landing(loaded, {placement.type for placement in placements})
     for placement in placements:
         object_type = loaded.catalog.types[placement.type]
         instance = plant.AddModelInstance(placement.name)
@@ -80,7 +88,8 @@ def AddBinPickingScene(loaded: LoadedScenario, builder: DiagramBuilder) -> Scene
         properties = _contact_properties(object_type.friction)
         AddCompliantHydroelasticProperties(scenario.item_mesh_resolution, HYDROELASTIC_MODULUS,
                                            properties)
-        margin = landing_margin(object_type.shape, scenario.plant_config.time_step)
+        margin = landing_margin(object_type.shape, scenario.plant_config.time_step,
+                                landing_speed(scenario))
         if margin > _default_margin(scenario):
             properties.AddProperty("hydroelastic", "margin", margin)
         plant.RegisterCollisionGeometry(body, RigidTransform(), shape, placement.name,
@@ -171,7 +180,7 @@ def clutter_drop_poses(loaded: LoadedScenario) -> typing.List[ObjectInstance]:
         floor = max([top for other_xy, other_radius, top in placed
                      if np.linalg.norm(xy - other_xy) < radius + other_radius],
                     default=2 * half[2])
-        z = floor + 0.01 + reach[2]
+        z = floor + CLUTTER_DROP_CLEARANCE + reach[2]
         placed.append((xy, radius, z + reach[2]))
         name = f"{type_name}_{i}"
         while name in taken:
@@ -197,11 +206,19 @@ def container_interior(config: ContainerConfig):
 
 
 def items_not_in_bin(loaded: LoadedScenario, poses: typing.Dict[str, RigidTransform],
-                     tolerance: float = 3e-3) -> typing.List[str]:
-    """The items (by name) that reach outside the bin's walls, through its floor or
-    above its rim by more than `tolerance` (contact is compliant: items pressed
-    against a wall sink into it by a millimetre or two)."""
-    X_WI, half = container_interior(loaded.scenario.workcell.bin)
+                     tolerance: float = 5e-3) -> typing.List[str]:
+    """The items (by name) that reach outside the bin (see `items_outside`)."""
+    return items_outside(loaded, loaded.scenario.workcell.bin, poses, tolerance)
+
+
+def items_outside(loaded: LoadedScenario, container: ContainerConfig,
+                  poses: typing.Dict[str, RigidTransform],
+                  tolerance: float = 5e-3) -> typing.List[str]:
+    """The items (by name) whose geometry reaches outside the container's walls,
+    through its floor or above its rim by more than `tolerance` (contact is compliant:
+    an item pressed against a wall sinks into it by a millimetre or two, and a tilted
+    envelope's corner, carrying its weight on a line, by up to 4 mm at 2.5 ms steps)."""
+    X_WI, half = container_interior(container)
     types = {obj.name: obj.type for obj in loaded.scenario.objects}
     types.update({obj.name: obj.type for obj in clutter_drop_poses(loaded)})
     outside = []
@@ -252,13 +269,44 @@ def _add_fixed_geometry(plant: MultibodyPlant, body: Body, X_BG: RigidTransform,
     plant.RegisterVisualGeometry(body, X_BG, shape, name, color.rgba)
 
 
-def landing_margin(shape, time_step: float) -> float:
-    """The hydroelastic margin (m) an item needs so that, landing at LANDING_SPEED, it
-    is caught by a contact constraint before it passes its own mid-plane within one
-    plant step: beyond that, hydroelastic pressure pushes it on through what it landed
-    on (a 1 cm envelope falling onto the floor at 10 ms steps). Drake's margin starts
-    the constraint that far out and adds no force at a distance; 0 when not needed."""
-    return max(0.0, LANDING_SPEED * time_step - float(extents(shape).min()) / 2)
+def landing_speed(scenario) -> float:
+    """The fastest an item lands in this cell (m/s): a free fall over the longest drop
+    it makes (from the release point above the box to the box's floor, or from just
+    above the bin's rim to its floor), with LANDING_SPEED_ALLOWANCE."""
+    workcell, drop_height = scenario.workcell, scenario.sequencer.drop_height
+    falls = [workcell.box.inner_size[2] + drop_height,
+             workcell.bin.inner_size[2] + CLUTTER_DROP_CLEARANCE]
+    return LANDING_SPEED_ALLOWANCE * float(np.sqrt(2 * GRAVITY * max(falls)))
+
+
+def landing_margin(shape, time_step: float, speed: float) -> float:
+    """The hydroelastic margin (m) an item needs so that, landing at `speed`, it is
+    caught by a contact constraint before it passes its own mid-plane within one plant
+    step: beyond that, hydroelastic pressure pushes it on through what it landed on (a
+    1 cm envelope falling onto the floor at 10 ms steps), and a thin item pressed into
+    a thin floor or wall gets forces of kilonewtons that throw it out of the box. Drake's
+    margin starts the constraint that far out and adds no force at a distance; 0 when
+    not needed."""
+    return max(0.0, speed * time_step - float(extents(shape).min()) / 2)
+
+
+def _check_landing(loaded: LoadedScenario, type_names: typing.Set[str]) -> None:
+    """Refuses a plant time step too long for the items to land without passing into
+    the cell's thinnest slab, naming the longest one that works."""
+    scenario = loaded.scenario
+    time_step, speed = scenario.plant_config.time_step, landing_speed(scenario)
+    if time_step <= 0:
+        return  # continuous plant: nothing is stepped over
+    slab = min(min(c.wall_thickness, c.floor_thickness)
+               for c in (scenario.workcell.bin, scenario.workcell.box))
+    for name in sorted(type_names):
+        shape = loaded.catalog.types[name].shape
+        if landing_margin(shape, time_step, speed) >= MAX_MARGIN_SHARE_OF_SLAB * slab:
+            longest = (MAX_MARGIN_SHARE_OF_SLAB * slab + float(extents(shape).min()) / 2) / speed
+            raise RamoInputError(
+                f"{loaded.source}: plant_config.time_step: {time_step:g} s is too long for "
+                f"a {name} landing at {speed:.2f} m/s: in one step it would pass into the "
+                f"cell's {100 * slab:g} cm slabs; expected at most {longest:.4g} s")
 
 
 def _default_margin(scenario) -> float:

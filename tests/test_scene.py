@@ -137,25 +137,87 @@ def test_joint_limits_are_the_published_ones(default_scenario):
     np.testing.assert_allclose(speed, [85, 85, 100, 75, 130, 135, 135], atol=1e-6)
 
 
-@pytest.mark.parametrize("landing_speed, lands", [(None, True), (0.0, False)])
-def test_a_dropped_envelope_lands_on_the_floor_at_10_ms_steps(default_scenario, monkeypatch,
-                                                              landing_speed, lands):
-    # A 1 cm envelope falling 0.3 m moves 2.4 cm in one 10 ms step: without the margin
-    # that scene.landing_margin gives it, it passes its mid-plane into the bin's floor
-    # and hydroelastic pressure pushes it through.
+def _with_time_step(loaded, time_step):
+    import copy
+    import dataclasses as dc
+
+    plant_config = copy.deepcopy(loaded.scenario.plant_config)
+    plant_config.time_step = time_step
+    return dc.replace(loaded, scenario=dc.replace(loaded.scenario, plant_config=plant_config))
+
+
+@pytest.mark.parametrize("old_physics, lands", [(False, True), (True, False)])
+def test_a_dropped_envelope_lands_on_the_bin_floor(default_scenario, monkeypatch, old_physics,
+                                                   lands):
+    # A 1 cm envelope falling 0.3 m moves 2.4 cm in one 10 ms step: without a margin
+    # (scene.landing_margin) it passes its mid-plane into the bin's floor and
+    # hydroelastic pressure pushes it through.
     import dataclasses as dc
 
     import ramo_drake.scene as scene_module
     from tests.helpers import placed
 
-    if landing_speed is not None:
-        monkeypatch.setattr(scene_module, "LANDING_SPEED", landing_speed)
-    scenario = default_scenario.scenario
-    assert scenario.plant_config.time_step == pytest.approx(0.01)
+    loaded = default_scenario
+    if old_physics:
+        monkeypatch.setattr(scene_module, "landing_speed", lambda scenario: 0.0)
+        loaded = _with_time_step(loaded, 0.01)
+    scenario = loaded.scenario
     floor_z = scenario.workcell.bin.floor_thickness
     x, y, _ = scenario.workcell.bin.X_WC.translation
-    loaded = dc.replace(default_scenario, scenario=dc.replace(
+    loaded = dc.replace(loaded, scenario=dc.replace(
         scenario, clutter=None, objects=[placed("envelope", "envelope", [x, y, floor_z + 0.3])]))
     run = simulate(loaded, 0.5)
     z = run.object_poses()["envelope"].translation()[2]
     assert (abs(z - (floor_z + 0.005)) < 0.002) == lands, z
+
+
+def test_a_time_step_too_long_for_a_thin_item_to_land_is_refused(default_scenario):
+    from ramo_drake.errors import RamoInputError
+    from ramo_drake.station import build_station
+
+    with pytest.raises(RamoInputError, match=r"plant_config.time_step: 0.01 s is too long "
+                                             r"for a envelope .* expected at most 0.003"):
+        build_station(_with_time_step(default_scenario, 0.01))
+
+
+def test_the_landing_speed_covers_the_fall_from_the_release_point_to_the_box_floor(
+        default_scenario):
+    from ramo_drake.scene import landing_speed
+
+    scenario = default_scenario.scenario
+    fall = scenario.workcell.box.inner_size[2] + scenario.sequencer.drop_height
+    assert landing_speed(scenario) > np.sqrt(2 * 9.81 * fall)
+
+
+@pytest.mark.parametrize("old_physics, stays", [(False, True), (True, False)])
+def test_an_envelope_released_over_the_box_comes_to_rest_in_it(default_scenario, monkeypatch,
+                                                               old_physics, stays):
+    # What ended runs in a NaN plant state: an envelope released at the drop height fell
+    # 0.49 m, landed at 3.1 m/s, faster than the margin of the old fixed landing speed
+    # (2.5 m/s) covers in one 10 ms step; pressed past its mid-plane into the box's 1 cm
+    # floor, it was thrown out at metres per second onto the wall's rim, and spun up.
+    import dataclasses as dc
+
+    import ramo_drake.scene as scene_module
+    from ramo_drake.scene import container_interior
+    from tests.helpers import placed
+
+    loaded = default_scenario
+    if old_physics:  # 10 ms steps, and the margin of a fixed 2.5 m/s landing speed
+        monkeypatch.setattr(scene_module, "landing_speed", lambda scenario: 2.5)
+        monkeypatch.setattr(scene_module, "_check_landing", lambda *args: None)
+        loaded = _with_time_step(loaded, 0.01)
+    scenario = loaded.scenario
+    X_WI, half = container_interior(scenario.workcell.box)
+    release_z = X_WI.translation()[2] + 2 * half[2] + scenario.sequencer.drop_height
+    x, y, _ = X_WI.translation()
+    loaded = dc.replace(loaded, scenario=dc.replace(
+        scenario, clutter=None,
+        objects=[placed("envelope", "envelope", [x, y, release_z])]))
+    run = simulate(loaded, 1.5)
+    context = run.plant_context
+    body = run.station.scene.objects["envelope"]
+    p_IO = X_WI.inverse().multiply(body.EvalPoseInWorld(context).translation())
+    speed = np.linalg.norm(body.EvalSpatialVelocityInWorld(context).translational())
+    in_box = bool(np.all(np.abs(p_IO[:2]) < half[:2]) and 0 < p_IO[2] < 0.01)
+    assert (in_box and speed < 0.01) == stays, (p_IO, speed)
