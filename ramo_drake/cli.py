@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from ramo_drake.errors import RamoInputError
+from ramo_drake.guard import EXIT_DIVERGED, Divergence, SimulationDiverged
 from ramo_drake.scenario import DEFAULT_SCENARIO, LoadedScenario, load_scenario, with_seed
 
 EXIT_USER_ERROR = 2
@@ -31,6 +32,9 @@ def main(argv: typing.Optional[typing.Sequence[str]] = None) -> int:
     except RamoInputError as e:
         print(f"ramo-drake: error: {e}", file=sys.stderr)
         return EXIT_USER_ERROR
+    except SimulationDiverged as e:
+        print(f"ramo-drake: stopped: {e}", file=sys.stderr)
+        return EXIT_DIVERGED
 
 
 def _make_parser() -> argparse.ArgumentParser:
@@ -50,8 +54,35 @@ def _make_parser() -> argparse.ArgumentParser:
                           help="no live viewer: run as fast as possible")
     simulate.add_argument("--report", type=Path, metavar="FILE.json",
                           help="write the run report (pick-and-place scenarios)")
+    simulate.add_argument("--quiet", action="store_true",
+                          help="no progress bar (shown with --no-live on a terminal)")
+    _add_set_argument(simulate)
     _add_record_argument(simulate, required=False)
     simulate.set_defaults(run=_simulate)
+
+    evaluate = commands.add_parser(
+        "evaluate", help="run a scenario on many seeds in parallel and sum up the reports; "
+                         "'evaluate compare DIR_A DIR_B' pairs two campaigns by seed")
+    evaluate.add_argument("compare", nargs="*", metavar="compare DIR_A DIR_B",
+                          help="compare two campaign directories instead of running one")
+    evaluate.add_argument("--scenario", type=Path, default=DEFAULT_SCENARIO, metavar="FILE.yaml")
+    evaluate.add_argument("--seeds", default="0:20", help="a range A:B or a list 3,7,11 "
+                                                          "(default 0:20)")
+    evaluate.add_argument("-o", "--output", type=Path, metavar="DIR",
+                          help="campaign directory (seed_N.json, summary.json, summary.md, "
+                               "plots); for compare, where its table and plot go")
+    evaluate.add_argument("--workers", type=int,
+                          help="runs at a time on this machine (default: the number of cores)")
+    evaluate.add_argument("--ray", metavar="ADDRESS",
+                          help="run the seeds as Ray tasks on this cluster ('auto' or host:port)")
+    _add_set_argument(evaluate)
+    evaluate.add_argument("--resume", action="store_true",
+                          help="run only the seeds without a complete report")
+    evaluate.add_argument("--force", action="store_true", help="run every seed again")
+    evaluate.add_argument("--timeout", type=float, metavar="S",
+                          help="a seed still running after S seconds is killed and recorded")
+    evaluate.add_argument("--quiet", action="store_true", help="no progress bar")
+    evaluate.set_defaults(run=_evaluate)
 
     teleop = commands.add_parser(
         "teleop", help="drive the tool from Meshcat and record it as a demonstration")
@@ -128,6 +159,12 @@ def _add_scenario_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, help="seed of the random clutter")
 
 
+def _add_set_argument(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
+                        help="change a scenario field by its dotted path, e.g. "
+                             "controller.nominal_sdot=0.5 (repeatable)")
+
+
 def _add_record_argument(parser: argparse.ArgumentParser, required: bool) -> None:
     parser.add_argument("--record-demo", type=Path, required=required, metavar="FILE.csv",
                         help="record the tool trajectory as a demonstration (CSV or NPZ; "
@@ -143,7 +180,9 @@ def _refuse_existing(*paths: typing.Optional[Path], hint: str = "") -> None:
 
 
 def _load(args) -> LoadedScenario:
-    loaded = load_scenario(args.scenario)
+    from ramo_drake.overrides import with_overrides
+
+    loaded = with_overrides(load_scenario(args.scenario), getattr(args, "set", []))
     return loaded if args.seed is None else with_seed(loaded, args.seed)
 
 
@@ -187,7 +226,7 @@ def _simulate(args) -> None:
         _save_demo(run, args.record_demo, f"recorded from simulation of {loaded.source}")
 
 
-def _pick_and_place(args, loaded, meshcat) -> None:
+def _pick_and_place(args, loaded, meshcat) -> typing.Optional[int]:
     import dataclasses as dc
 
     from ramo_drake.report import run_pick_and_place, write_report
@@ -196,8 +235,19 @@ def _pick_and_place(args, loaded, meshcat) -> None:
     if args.duration is not None:
         loaded = dc.replace(loaded, scenario=dc.replace(loaded.scenario, sequencer=dc.replace(
             loaded.scenario.sequencer, time_limit=args.duration)))
-    report, _ = run_pick_and_place(loaded, meshcat=meshcat, realtime=not args.no_live)
+    show = args.no_live and not args.quiet and sys.stderr.isatty()
+    with _RunProgress(loaded, show) as progress:
+        report, _ = run_pick_and_place(loaded, meshcat=meshcat, realtime=not args.no_live,
+                                       observer=progress.observe)
     summary = report["summary"]
+    if summary["diverged"]:
+        if args.report:
+            write_report(report, args.report)
+        diverged = summary["diverged"]
+        print(f"ramo-drake: stopped: {Divergence(**diverged).message()} (after "
+              f"{summary['picked']} of {summary['attempted']} picks"
+              f"{'; report: ' + str(args.report) if args.report else ''})", file=sys.stderr)
+        return EXIT_DIVERGED
     print(f"Picked {summary['picked']} of {summary['attempted']} attempted in "
           f"{summary['simulated_s']:.1f} s simulated ({summary['realtime_rate']:.2f} x real "
           f"time); robot contacts: {summary['robot_contacts']}; controller tick "
@@ -210,6 +260,82 @@ def _pick_and_place(args, loaded, meshcat) -> None:
     if args.replay:
         write_replay(meshcat, args.replay)
         print(f"Replay: {args.replay}")
+
+
+class _RunProgress:
+    """A progress bar of a pick-and-place run: simulated time and picks so far."""
+
+    def __init__(self, loaded: LoadedScenario, show: bool):
+        self._bar = None
+        self._next = 0.0
+        if show:
+            from tqdm import tqdm
+
+            self._bar = tqdm(total=loaded.scenario.sequencer.time_limit, unit="sim s",
+                             file=sys.stderr, dynamic_ncols=True,
+                             bar_format="{l_bar}{bar}| {n:.0f}/{total:.0f} sim s [{elapsed}"
+                                        "<{remaining}{postfix}]")
+
+    def observe(self, run, t: float) -> None:
+        if self._bar is None or t < self._next:
+            return
+        self._next = t + 1.0
+        sequencer = run.diagram.GetSubsystemByName("pick_sequencer")
+        records = sequencer.report_output.Eval(
+            sequencer.GetMyContextFromRoot(run.simulator.get_context()))
+        self._bar.set_postfix_str(f"{sum(r.success for r in records)} of {len(records)} "
+                                  f"in the box")
+        self._bar.update(t - self._bar.n)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        if self._bar is not None:
+            self._bar.close()
+
+
+def _evaluate(args) -> None:
+    from ramo_drake import evaluation
+
+    if args.compare:
+        if len(args.compare) != 3 or args.compare[0] != "compare":
+            raise RamoInputError(f"evaluate {' '.join(args.compare)}: expected "
+                                 f"'evaluate compare DIR_A DIR_B' or options only")
+        from ramo_drake.evaluation_plots import plot_comparison
+
+        _, a, b = args.compare
+        for directory in (a, b):
+            if not Path(directory).is_dir():
+                raise RamoInputError(f"{directory}: no such campaign directory")
+        result = evaluation.compare(Path(a), Path(b))
+        table = evaluation.compare_markdown(result)
+        if args.output:
+            import json
+
+            from ramo_drake.files import write_text_atomically
+
+            args.output.mkdir(parents=True, exist_ok=True)
+            write_text_atomically(args.output / "compare.json", json.dumps(result, indent=2))
+            write_text_atomically(args.output / "compare.md", table)
+            plot_comparison(result, args.output / "compare.png")
+        print(table)
+        return
+    if args.output is None:
+        raise RamoInputError("evaluate: -o DIR is required (where the seed reports go)")
+    seeds = evaluation.parse_seeds(args.seeds)
+    loaded = _load(argparse.Namespace(scenario=args.scenario, set=args.set, seed=None))
+    if loaded.scenario.clutter is None:
+        raise RamoInputError(f"{args.scenario}: has no clutter; a seed changes nothing")
+    if loaded.scenario.task.command != "pick_and_place":
+        raise RamoInputError(f"{args.scenario}: task.command: expected pick_and_place, got "
+                             f"'{loaded.scenario.task.command}'")
+    summary = evaluation.run_campaign(
+        args.scenario, seeds, args.output, workers=args.workers, assignments=args.set,
+        resume=args.resume, force=args.force, timeout=args.timeout, ray_address=args.ray,
+        quiet=args.quiet)
+    print(f"{args.output / 'summary.md'}:")
+    print(evaluation.summary_markdown(summary))
 
 
 def _teleop(args) -> None:

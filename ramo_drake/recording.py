@@ -117,7 +117,7 @@ def teleoperate(loaded: LoadedScenario, meshcat: Meshcat, max_duration: float,
         run.simulator.Initialize()
         time = run.simulator.get_context().get_time
         while time() < max_duration and meshcat.GetButtonClicks(STOP_BUTTON) == 0:
-            run.simulator.AdvanceTo(min(time() + 0.1, max_duration))
+            run.advance_to(min(time() + 0.1, max_duration))
     finally:
         meshcat.DeleteButton(STOP_BUTTON)
     return run

@@ -13,8 +13,10 @@ import numpy as np
 from pydrake.geometry import Meshcat
 
 from ramo_drake.files import write_text_atomically
+from ramo_drake.guard import SimulationDiverged
 from ramo_drake.scenario import LoadedScenario
 from ramo_drake.scene import Scene
+from ramo_drake.sequencer import PickRecord
 from ramo_drake.simulation import SimulationRun, build_simulation
 
 
@@ -74,8 +76,10 @@ def run_pick_and_place(loaded: LoadedScenario, *, meshcat: typing.Optional[Meshc
                        observer: typing.Optional[typing.Callable[[SimulationRun, float],
                                                                  None]] = None,
                        ) -> typing.Tuple[dict, SimulationRun]:
-    """Runs the application until the sequencer is done (or its time limit) and
-    returns the report (see `write_report`) and the run.
+    """Runs the application until the sequencer is done, its time limit, or the
+    plant's simulation diverges, and returns the report (see `write_report`) and the
+    run. A divergence ends the run at once; the report says when, on which body and
+    what was seen (summary.outcome "diverged", summary.diverged).
 
     `observer(run, t)`, if given, is called after every control tick at time t: to
     watch the run, or to change it (a fault injected into a Context)."""
@@ -95,58 +99,143 @@ def run_pick_and_place(loaded: LoadedScenario, *, meshcat: typing.Optional[Meshc
     plant_context = run.plant_context
     period = loaded.scenario.controller.period
     limit = loaded.scenario.sequencer.time_limit
-    contacts: typing.Dict[str, typing.Set] = {}
-    # The held item's contacts at the moment it is picked up (it may rest against a
-    # wall or another item): not caused by the robot, so not counted.
-    resting: typing.Dict[str, typing.Set] = {}
-    ticks: typing.List[float] = []
-    geometries: typing.Dict = {}  # what each geometry id stands for (unwanted_contacts)
+    contact_log = _ContactLog(scene, sequencer, gripper, context)
+    run.guard.after_step.append(contact_log.on_step)
+    ticks: typing.List[typing.Tuple[float, bool]] = []  # (tick time, whether a QP was solved)
     if meshcat is not None:
         meshcat.StartRecording(set_visualizations_while_recording=realtime)
     run.simulator.Initialize()
     start = time.perf_counter()
     tick = 0
+    diverged = None
     while True:
         tick += 1
-        run.simulator.AdvanceTo(tick * period)
+        try:
+            run.advance_to(tick * period)
+        except SimulationDiverged as e:
+            diverged = e.divergence
+            break
         if observer is not None:
             observer(run, tick * period)
         status = controller.status_output.Eval(contexts[controller])
-        ticks.append(status.tick_time_s)
-        target = sequencer.target_object_output.Eval(contexts[sequencer])
-        held = gripper.GetOutputPort("held_object").Eval(contexts[gripper])
-        if target:
-            results = scene.plant.get_contact_results_output_port().Eval(plant_context)
-            found = unwanted_contacts(scene, results, target, held, geometries)
-            if held and held not in resting:  # what it touched as it was picked up
-                resting[held] = {pair for pair in found if pair[0].startswith(held)}
-            contacts.setdefault(target, set()).update(found - resting.get(held, set()))
+        ticks.append((status.tick_time_s, status.solve_time_s > 0))
         if sequencer.done_output.Eval(contexts[sequencer])[0] > 0.5 or tick * period >= limit:
             break
     wall = time.perf_counter() - start
     if meshcat is not None:
         meshcat.StopRecording()
         meshcat.PublishRecording()
-    records = sequencer.report_output.Eval(contexts[sequencer])
+    records = list(sequencer.report_output.Eval(contexts[sequencer]))
+    done = sequencer.done_output.Eval(contexts[sequencer])[0] > 0.5
+    unfinished = sequencer.target_object_output.Eval(contexts[sequencer])
+    if unfinished:  # stopped by the time limit or a divergence in the middle of a pick
+        records.append(PickRecord(
+            object=unfinished, type=scene.object_types.get(unfinished, ""), success=False,
+            outcome="unfinished: " + ("the simulation diverged" if diverged else
+                                      "the time limit was reached"),
+            start_s=sequencer.pick_start(contexts[sequencer])))
+    settled = _settled_in_box(loaded, run) if not diverged else {}
     picks = []
-    for record in records:
+    for i, record in enumerate(records):
         pick = dc.asdict(record)
+        if record.success and not settled.get(record.object, False):
+            pick["success"] = False  # it came to rest outside the box, or is still moving
+            pick["outcome"] = "left the box after its release"
         pick["grasp_features"] = dict(zip(_feature_names(scene, loaded, record),
                                           record.grasp_features))
-        pick["robot_contacts"] = len(contacts.get(record.object, ()))
-        pick["contacts"] = sorted(f"{a}-{b}" for a, b in contacts.get(record.object, ()))
+        found = contact_log.contacts.get(i, {})
+        pick["contacts"] = sorted(f"{a}-{b}" for a, b in found)
+        pick["contact_phases"] = sorted(f"{phase}: {a}-{b}" for (a, b), phase in found.items())
+        held = record.object + "::"
+        pick["held_item_contacts"] = sum(1 for a, _ in found if a.startswith(held))
+        pick["arm_tool_contacts"] = len(found) - pick["held_item_contacts"]
+        pick["robot_contacts"] = len(found)
         picks.append({k: _json_number(v) for k, v in pick.items()})
-    tick_ms = 1e3 * np.asarray(ticks[1:] or [0.0])
+    attempted = {record.object for record in records}
+    end = "the simulation diverged" if diverged else (
+        "the time limit was reached" if not done else "the sequencer found no more to pick")
+    not_attempted = [{"object": name, "reason": end} for name in scene.objects
+                     if name not in attempted]
+    simulated = (tick - 1 if diverged else tick) * period
     summary = {
+        # "completed" (the sequencer finished), "time limit" or "diverged".
+        "outcome": "diverged" if diverged else "completed" if done else "time limit",
+        "diverged": dc.asdict(diverged) if diverged else None,
+        "items": len(scene.objects),
         "attempted": len(picks),
         "picked": sum(1 for p in picks if p["success"]),
+        "not_attempted": not_attempted,
         "robot_contacts": sum(p["robot_contacts"] for p in picks),
-        "simulated_s": tick * period,
-        "realtime_rate": tick * period / wall,
-        "tick_ms": {"median": float(np.median(tick_ms)),
-                    "p99": float(np.percentile(tick_ms, 99))},
+        "arm_tool_contacts": sum(p["arm_tool_contacts"] for p in picks),
+        "held_item_contacts": sum(p["held_item_contacts"] for p in picks),
+        "simulated_s": simulated,
+        "wall_s": wall,
+        "realtime_rate": simulated / wall,
+        # Controller ticks: all of them, and those that solved a QP (a motion's ticks).
+        "tick_ms": _tick_stats([t for t, _ in ticks[1:]]),
+        "qp_tick_ms": _tick_stats([t for t, qp in ticks[1:] if qp]),
     }
     return {"picks": picks, "summary": summary}, run
+
+
+# An item moving slower than this (m/s) at the end of a run is at rest.
+AT_REST_SPEED = 0.02
+
+
+class _ContactLog:
+    """The robot's unwanted contacts (see `unwanted_contacts`), read from the plant's
+    contact results after every plant step, in every phase of the sequence; each pick
+    gets those seen from its start to the start of the next one (its homing included),
+    with the phase each was first seen in."""
+
+    def __init__(self, scene: Scene, sequencer, gripper, root_context):
+        self._scene, self._sequencer, self._gripper = scene, sequencer, gripper
+        self._contexts = (sequencer.GetMyContextFromRoot(root_context),
+                          gripper.GetMyContextFromRoot(root_context))
+        self._plant_context = scene.plant.GetMyContextFromRoot(root_context)
+        self._geometries: typing.Dict = {}  # what each geometry id stands for
+        # The held item's contacts as it is picked up (it may rest against a wall or
+        # another item): not caused by the robot, so not counted.
+        self._resting: typing.Dict[str, typing.Set] = {}
+        # pick index -> {(geometry, other geometry): phase first seen in}
+        self.contacts: typing.Dict[int, typing.Dict[typing.Tuple[str, str], str]] = {}
+
+    def on_step(self, root_context) -> None:
+        sequencer_context, gripper_context = self._contexts
+        sequencer = self._sequencer
+        target = sequencer.target_object_output.Eval(sequencer_context)
+        picks = len(sequencer.report_output.Eval(sequencer_context))
+        if not target and picks == 0:
+            return  # before the first pick: the arm has not moved
+        held = self._gripper.GetOutputPort("held_object").Eval(gripper_context)
+        results = self._scene.plant.get_contact_results_output_port().Eval(self._plant_context)
+        found = unwanted_contacts(self._scene, results, target, held, self._geometries)
+        if held and held not in self._resting:
+            self._resting[held] = {pair for pair in found if pair[0].startswith(held)}
+        found -= self._resting.get(held, set())
+        if found:
+            pick = self.contacts.setdefault(picks if target else picks - 1, {})
+            phase = sequencer.phase(sequencer_context)
+            for pair in found:
+                pick.setdefault(pair, phase)
+
+
+def _settled_in_box(loaded: LoadedScenario, run: SimulationRun) -> typing.Dict[str, bool]:
+    """Whether each item lies wholly inside the box's interior and is at rest."""
+    from ramo_drake.scene import items_outside
+
+    poses = run.object_poses()
+    outside = set(items_outside(loaded, loaded.scenario.workcell.box, poses))
+    context = run.plant_context
+    return {name: name not in outside and np.linalg.norm(
+        body.EvalSpatialVelocityInWorld(context).translational()) < AT_REST_SPEED
+        for name, body in run.station.scene.objects.items()}
+
+
+def _tick_stats(ticks_s: typing.Sequence[float]) -> typing.Dict[str, float]:
+    ms = 1e3 * np.asarray(ticks_s or [0.0])
+    return {"median": float(np.median(ms)), "p99": float(np.percentile(ms, 99)),
+            "max": float(ms.max()), "count": len(ticks_s)}
 
 
 def write_report(report: dict, path: Path) -> None:

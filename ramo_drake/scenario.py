@@ -220,6 +220,22 @@ class SequencerConfig:
     period: float = 0.01
 
 
+@dc.dataclass
+class DivergenceConfig:
+    """When a simulation has left physics and is stopped (ramo_drake/guard.py): a free
+    body faster or spinning faster than any item moves in the cell, or outside it."""
+
+    # Bounds on every item's speed (m/s) and angular speed (rad/s). Items land at
+    # about 3 m/s and a rolling ball spins at up to about 100 rad/s.
+    max_speed: float = 10.0
+    max_angular_speed: float = 300.0
+    # The cell's bounds: this far beyond the floor slab's sides (m), and between these
+    # heights (m); the floor's top is z = 0.
+    cell_margin: float = 0.5
+    min_z: float = -0.1
+    max_z: float = 3.0
+
+
 TASK_COMMANDS = ("hold", "approach", "pick_and_place")
 
 
@@ -275,6 +291,8 @@ class Scenario:
     # Limits and waits of the pick-and-place sequence.
     sequencer: SequencerConfig = dc.field(default_factory=SequencerConfig)
     task: TaskConfig = dc.field(default_factory=TaskConfig)
+    # When a simulation is stopped as diverged.
+    divergence: DivergenceConfig = dc.field(default_factory=DivergenceConfig)
 
 
 @dc.dataclass
@@ -399,6 +417,16 @@ def check_scenario(scenario: Scenario, *, source: str, base_dir: Path) -> Loaded
             raise RamoInputError(f"{source}: sequencer.drop_offsets[{i}]: ({offset.x}, "
                                  f"{offset.y}) is outside the box (inner half size "
                                  f"{box_half.tolist()})")
+    divergence = scenario.divergence
+    for field in ("max_speed", "max_angular_speed", "cell_margin"):
+        value = getattr(divergence, field)
+        if not (np.isfinite(value) and value > 0):
+            raise RamoInputError(f"{source}: divergence.{field}: expected a positive number, "
+                                 f"got {value}")
+    if not (np.isfinite(divergence.min_z) and np.isfinite(divergence.max_z)
+            and divergence.min_z < 0 < divergence.max_z):
+        raise RamoInputError(f"{source}: divergence.min_z, max_z: expected min_z < 0 < max_z "
+                             f"(m), got {divergence.min_z}, {divergence.max_z}")
     if scenario.task.command not in TASK_COMMANDS:
         raise RamoInputError(f"{source}: task.command: unknown command "
                              f"'{scenario.task.command}'; expected one of {list(TASK_COMMANDS)}")

@@ -43,6 +43,8 @@ class PickRecord:
     first_motion_s: float = float("nan")
     min_clearance_m: float = float("inf")
     retries: int = 0
+    # When the pick began (its target chosen), in simulated time.
+    start_s: float = float("nan")
 
 
 @dc.dataclass(frozen=True)
@@ -247,7 +249,7 @@ class PickSequencer(LeafSystem):
             outcome=outcome, grasp_surface=plan.grasp[0], grasp_features=plan.grasp[1],
             approach_s=end_of_approach - plan.pick_start, depart_s=depart_s,
             first_motion_s=plan.first_motion - plan.pick_start,
-            min_clearance_m=plan.min_clearance, retries=plan.retries)
+            min_clearance_m=plan.min_clearance, retries=plan.retries, start_s=plan.pick_start)
         return dc.replace(plan, phase="homing", since=t, target="", retries=0,
                           depart_start=float("nan"), grasp_time=float("nan"),
                           records=plan.records + (record,),
@@ -280,6 +282,10 @@ class PickSequencer(LeafSystem):
 
     def _plan_of(self, context: Context) -> _Plan:
         return context.get_abstract_state(self._plan).get_value()
+
+    def pick_start(self, context: Context) -> float:
+        """When the pick in progress in `context` began (s)."""
+        return self._plan_of(context).pick_start
 
     def phase(self, context: Context) -> str:
         """The plan's phase in `context`: choose, locate, approach, seal, depart,

@@ -23,6 +23,7 @@ from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput, Ve
 
 from ramo_drake.demonstrations import Demonstration
 from ramo_drake.files import write_text_atomically
+from ramo_drake.guard import PlantGuard
 from ramo_drake.scenario import LoadedScenario, ObjectInstance, Scenario
 from ramo_drake.station import Station, build_station, checked_scenario
 
@@ -69,8 +70,15 @@ class SimulationRun:
     diagram: Diagram
     station: Station
     simulator: Simulator
+    # The simulator's monitor: stops a run whose plant diverges.
+    guard: PlantGuard
     # Logs X_WT when the run records the tool trajectory.
     tool_log: typing.Optional[VectorLogSink] = None
+
+    def advance_to(self, t: float) -> None:
+        """Advances the simulator to time t; raises `guard.SimulationDiverged` (with
+        what was seen) if the plant's simulation diverges on the way."""
+        self.guard.advance_to(self.simulator, t)
 
     @property
     def plant_context(self) -> Context:
@@ -114,7 +122,9 @@ def build_simulation(loaded: LoadedScenario, *, meshcat: typing.Optional[Meshcat
     diagram.set_name("ramo_simulation")
     simulator = Simulator(diagram)
     ApplySimulatorConfig(loaded.scenario.simulator_config, simulator)
-    return SimulationRun(diagram=diagram, station=station, simulator=simulator,
+    guard = PlantGuard(loaded, station.scene)
+    guard.install(simulator)
+    return SimulationRun(diagram=diagram, station=station, simulator=simulator, guard=guard,
                          tool_log=tool_log)
 
 
@@ -125,7 +135,7 @@ def simulate(loaded: LoadedScenario, duration: float, *, meshcat: typing.Optiona
 
     With `realtime`, the scenario's target real-time rate applies (for watching it
     live); otherwise it runs as fast as it can. With a `meshcat`, the run is recorded
-    there for `write_replay`.
+    there for `write_replay`. Raises `guard.SimulationDiverged` if the plant diverges.
     """
     run = build_simulation(loaded, meshcat=meshcat, commander=commander,
                            record_tool_period=record_tool_period)
@@ -134,10 +144,12 @@ def simulate(loaded: LoadedScenario, duration: float, *, meshcat: typing.Optiona
     run.simulator.Initialize()
     if meshcat is not None:
         meshcat.StartRecording(set_visualizations_while_recording=realtime)
-    run.simulator.AdvanceTo(run.simulator.get_context().get_time() + duration)
-    if meshcat is not None:
-        meshcat.StopRecording()
-        meshcat.PublishRecording()
+    try:
+        run.advance_to(run.simulator.get_context().get_time() + duration)
+    finally:
+        if meshcat is not None:
+            meshcat.StopRecording()
+            meshcat.PublishRecording()
     return run
 
 

@@ -47,6 +47,12 @@ def dump_typed_yaml(value, path: Path | str, *, overwrite: bool = False) -> None
     write_text_atomically(path, yaml_dump_typed(value), overwrite=overwrite)
 
 
+def check_raw(raw, schema: type, source: str) -> None:
+    """Raises RamoInputError, naming `source` and the dotted field, at the first value of
+    the raw YAML data `raw` that `schema` cannot hold."""
+    _check(raw, schema, "", source)
+
+
 def _check(raw, schema, where: str, path: Path) -> None:
     """Raises RamoInputError at the first value of `raw` that `schema` cannot hold."""
     origin = typing.get_origin(schema)
