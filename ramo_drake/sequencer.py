@@ -17,6 +17,8 @@ from pydrake.math import RigidTransform
 from pydrake.systems.framework import BasicVector, Context, LeafSystem, State
 
 from ramo_drake.controller import ControllerStatus
+from ramo_drake.objects import half_extent_along
+from ramo_drake.rotations import tool_turn
 from ramo_drake.scenario import SequencerConfig
 from ramo_drake.scene import Scene, container_interior
 
@@ -24,6 +26,10 @@ from ramo_drake.scene import Scene, container_interior
 # How much the path variable s must move to count as progress (see
 # SequencerConfig.stall_time).
 STALL_PROGRESS = 0.01
+# A released item falls this far clear of the box's inner walls at least (m): one that
+# meets the rim on its way down tumbles, and lands on a corner faster than its
+# hydroelastic margin catches.
+DROP_WALL_CLEARANCE = 0.02
 
 
 @dc.dataclass(frozen=True)
@@ -66,6 +72,8 @@ class _Plan:
     retries: int = 0
     min_clearance: float = float("inf")
     grasp: typing.Tuple[str, typing.Tuple[float, ...]] = ("", ())
+    # Where this pick's depart ends (drop_W), chosen as the depart starts.
+    drop: typing.Tuple[float, ...] = ()
     records: typing.Tuple[PickRecord, ...] = ()
     finished: typing.FrozenSet[str] = frozenset()
 
@@ -188,7 +196,8 @@ class PickSequencer(LeafSystem):
                 since = plan.sealed_since if np.isfinite(plan.sealed_since) else t
                 if t - since >= c.seal_time:
                     return dc.replace(plan, phase="depart", since=t, depart_start=t,
-                                      progress_time=t, progress_s=0.0)
+                                      progress_time=t, progress_s=0.0,
+                                      drop=self._drop_point(context, plan))
                 return dc.replace(plan, sealed_since=since) if since != plan.sealed_since \
                     else plan
             if t - plan.since >= c.seal_timeout:
@@ -250,7 +259,7 @@ class PickSequencer(LeafSystem):
             approach_s=end_of_approach - plan.pick_start, depart_s=depart_s,
             first_motion_s=plan.first_motion - plan.pick_start,
             min_clearance_m=plan.min_clearance, retries=plan.retries, start_s=plan.pick_start)
-        return dc.replace(plan, phase="homing", since=t, target="", retries=0,
+        return dc.replace(plan, phase="homing", since=t, target="", retries=0, drop=(),
                           depart_start=float("nan"), grasp_time=float("nan"),
                           records=plan.records + (record,),
                           finished=plan.finished | {plan.target}, grasp=("", ()))
@@ -271,6 +280,30 @@ class PickSequencer(LeafSystem):
                 if p_I[2] > best_z:
                     best, best_z = name, p_I[2]
         return best
+
+    def _drop_point(self, context: Context, plan: _Plan) -> typing.Tuple[float, ...]:
+        """Where the tool lets go of the held item over the box: this pick's drop
+        offset in turn, moved towards the box's centre as far as it takes for the item,
+        as the cup will hold it there (cup down, turned from its pick-up orientation as
+        the depart turns it), to hang DROP_WALL_CLEARANCE clear of the walls."""
+        p_nominal = self._drops[len(plan.records) % len(self._drops)]
+        X_WB = self.body_poses_input.Eval(context)
+        frame = self._scene.tool_frame
+        X_WT = X_WB[int(frame.body().index())] @ frame.GetFixedPoseInBodyFrame()
+        X_TO = X_WT.inverse() @ X_WB[self._bodies[plan.target]]
+        R_end, _ = tool_turn(np.array([0.0, 0.0, -1.0]), 0.0, X_WT.rotation().matrix())
+        R_WO = R_end @ X_TO.rotation().matrix()
+        p_TO_W = R_end @ X_TO.translation()  # the item's centre from the cup, at the drop
+        shape = self._shapes[plan.target]
+        X_WX, half = self._box  # the box's interior, its axes those of its walls
+        R_WX = X_WX.rotation().matrix()
+        reach = np.array([half_extent_along(shape, R_WO.T @ R_WX[:, k]) for k in range(2)])
+        room = np.maximum(half[:2] - reach - DROP_WALL_CLEARANCE, 0.0)
+        # The item's centre in the box frame as the nominal drop would place it, moved in.
+        wanted = X_WX.inverse().multiply(p_nominal + p_TO_W)
+        wanted[:2] = np.clip(wanted[:2], -room, room)
+        placed = X_WX.multiply(wanted) - p_TO_W
+        return (float(placed[0]), float(placed[1]), float(p_nominal[2]))
 
     def _in_box(self, context: Context, name: str) -> bool:
         X_WX, half = self._box
@@ -302,7 +335,9 @@ class PickSequencer(LeafSystem):
                               else 0.0])
 
     def _calc_drop(self, context: Context, output: BasicVector) -> None:
-        output.SetFromVector(self._drops[len(self._plan_of(context).records) % len(self._drops)])
+        plan = self._plan_of(context)
+        output.SetFromVector(plan.drop if plan.drop else
+                             self._drops[len(plan.records) % len(self._drops)])
 
     def _calc_target(self, context: Context, value: AbstractValue) -> None:
         value.set_value(self._plan_of(context).target)

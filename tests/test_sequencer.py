@@ -86,3 +86,49 @@ def test_a_motion_that_stops_making_progress_is_given_up_and_the_item_let_go(
     assert record.outcome == f"stalled in {stuck_in} at s = 0.30"
     assert dut.phase(context) == "homing"
     assert dut.suction_on_output.Eval(context)[0] == 0.0  # a held item is let go
+
+
+@pytest.mark.parametrize("yaw_deg, grip_offset", [(0, 0.0), (0, 0.08), (90, -0.08), (35, 0.06)])
+def test_a_held_item_is_let_go_where_it_hangs_clear_of_the_box_walls(default_scenario, yaw_deg,
+                                                                     grip_offset):
+    # An envelope held off its centre hung over the box's rim at the nominal drop
+    # offsets; meeting the rim as it fell, it tumbled and was thrown out of the box.
+    from pydrake.math import RigidTransform, RollPitchYaw
+
+    from ramo_drake.objects import half_extent_along
+    from ramo_drake.scene import container_interior
+    from ramo_drake.sequencer import DROP_WALL_CLEARANCE, _Plan
+
+    scenario = dc.replace(default_scenario.scenario, clutter=None, objects=[
+        placed("envelope", "envelope", [0.0, -0.52, 0.03])])
+    loaded = dc.replace(default_scenario, scenario=scenario)
+    station = build_station(loaded)
+    scene = station.scene
+    dut = PickSequencer(scene, loaded)
+    context = dut.CreateDefaultContext()
+    plant = scene.plant
+    plant_context = plant.CreateDefaultContext()
+    # The cup on the envelope's top face, grip_offset along its length from its centre.
+    X_WO = RigidTransform(RollPitchYaw(0, 0, np.radians(yaw_deg)), [0.0, -0.52, 0.03])
+    plant.SetFreeBodyPose(plant_context, scene.objects["envelope"], X_WO)
+    poses = list(plant.get_body_poses_output_port().Eval(plant_context))
+    X_WT = X_WO @ RigidTransform(RollPitchYaw(np.pi, 0, 0), [grip_offset, 0, 0.005])
+    frame = scene.tool_frame
+    poses[int(frame.body().index())] = X_WT @ frame.GetFixedPoseInBodyFrame().inverse()
+    dut.body_poses_input.FixValue(context, AbstractValue.Make(poses))
+    X_WX, half = container_interior(scenario.workcell.box)
+    for picks in range(4):  # each drop offset in turn
+        plan = _Plan(target="envelope", records=(None,) * picks)
+        p_drop = np.array(dut._drop_point(context, plan))
+        # The item as the cup holds it at the drop: cup down, yaw kept (R_start is a
+        # half turn about x, so the smallest turn to cup-down is none).
+        X_WO_drop = RigidTransform(X_WT.rotation(), p_drop) @ X_WT.inverse() @ X_WO
+        p = X_WX.inverse().multiply(X_WO_drop.translation())
+        R_OW = X_WO_drop.rotation().matrix().T
+        shape = loaded.catalog.types["envelope"].shape
+        for k in range(2):
+            reach = half_extent_along(shape, R_OW[:, k])
+            assert abs(p[k]) + reach <= half[k] - DROP_WALL_CLEARANCE + 1e-9, (picks, k, p)
+        nominal = dut._drops[picks]
+        assert p_drop[2] == pytest.approx(nominal[2])
+        assert np.linalg.norm(p_drop[:2] - X_WX.translation()[:2]) <= 0.12
