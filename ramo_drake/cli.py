@@ -240,26 +240,31 @@ def _pick_and_place(args, loaded, meshcat) -> typing.Optional[int]:
         report, _ = run_pick_and_place(loaded, meshcat=meshcat, realtime=not args.no_live,
                                        observer=progress.observe)
     summary = report["summary"]
+    if args.report:  # first: what was measured is kept, however the run ended
+        write_report(report, args.report)
+    if args.replay:
+        write_replay(meshcat, args.replay)
     if summary["diverged"]:
-        if args.report:
-            write_report(report, args.report)
-        diverged = summary["diverged"]
-        print(f"ramo-drake: stopped: {Divergence(**diverged).message()} (after "
+        print(f"ramo-drake: stopped: {Divergence(**summary['diverged']).message()} (after "
               f"{summary['picked']} of {summary['attempted']} picks"
               f"{'; report: ' + str(args.report) if args.report else ''})", file=sys.stderr)
         return EXIT_DIVERGED
+    if args.quiet:
+        return None
     print(f"Picked {summary['picked']} of {summary['attempted']} attempted in "
           f"{summary['simulated_s']:.1f} s simulated ({summary['realtime_rate']:.2f} x real "
-          f"time); robot contacts: {summary['robot_contacts']}; controller tick "
+          f"time); arm or tool contacts: {summary['arm_tool_contacts']}, held-item contacts: "
+          f"{summary['held_item_contacts']}; controller tick "
           f"{summary['tick_ms']['median']:.2f} ms median.")
     for pick in report["picks"]:
         print(f"  {pick['object']:12s} {pick['outcome']}")
+    for item in summary["not_attempted"]:
+        print(f"  {item['object']:12s} not attempted: {item['reason']}")
     if args.report:
-        write_report(report, args.report)
         print(f"Report: {args.report}")
     if args.replay:
-        write_replay(meshcat, args.replay)
         print(f"Replay: {args.replay}")
+    return None
 
 
 class _RunProgress:

@@ -2,12 +2,14 @@
 
 import shutil
 
+import numpy as np
+
 import pytest
 
 from ramo_drake.cli import main
 from ramo_drake.errors import RamoInputError
 from ramo_drake.objects import BoxShape, CylinderShape, EnvelopeShape, SphereShape
-from ramo_drake.scenario import MODELS_DIR, load_scenario, with_seed
+from ramo_drake.scenario import DEFAULT_SCENARIO, MODELS_DIR, load_scenario, with_seed
 
 
 def test_default_scenario_loads_with_every_primitive(default_scenario):
@@ -111,3 +113,23 @@ def test_relative_model_paths_resolve_next_to_the_scenario(scenario_file, tmp_pa
 def test_library_callers_get_the_same_errors(scenario_file):
     with pytest.raises(RamoInputError, match="clutter.seed"):
         load_scenario(scenario_file("  seed: 0", "  seed: []"))
+
+
+def test_the_dense_bin_settles_twelve_items_of_all_four_types_inside_the_bin():
+    from ramo_drake.scene import items_not_in_bin
+    from ramo_drake.simulation import settle
+
+    loaded = load_scenario(DEFAULT_SCENARIO.parent / "dense_bin.yaml")
+    assert loaded.scenario.sequencer.max_picks >= 12
+    snapshot = settle(loaded)
+    objects = snapshot.scenario.objects
+    assert len(objects) == 12
+    assert {o.type for o in objects} == {"can", "parcel", "envelope", "ball"}
+    poses = {o.name: o.X_WO.GetDeterministicValue() for o in objects}
+    # Settled: every item within the bin's footprint, none fallen out of it.
+    from ramo_drake.scene import container_interior
+    X_WI, half = container_interior(loaded.scenario.workcell.bin)
+    for name, X_WO in poses.items():
+        p = X_WI.inverse().multiply(X_WO.translation())
+        assert np.all(np.abs(p[:2]) < half[:2]) and 0 < p[2] < 2 * half[2], name
+    assert len(items_not_in_bin(snapshot, poses)) <= 2  # a few may lean over a wall
