@@ -346,6 +346,7 @@ def load_scenario(path: typing.Union[Path, str] = DEFAULT_SCENARIO) -> LoadedSce
 
 def check_scenario(scenario: Scenario, *, source: str, base_dir: Path) -> LoadedScenario:
     """Refuses a scenario that cannot run, naming the field; loads its catalog."""
+    _refuse_non_finite(scenario, "", source)
     package_map = make_package_map()
     for field in ("model", "tool_model"):
         resolve_model_path(getattr(scenario.robot, field), package_map, base_dir, source,
@@ -432,6 +433,31 @@ def check_scenario(scenario: Scenario, *, source: str, base_dir: Path) -> Loaded
                              f"'{scenario.task.command}'; expected one of {list(TASK_COMMANDS)}")
     return LoadedScenario(scenario=scenario, source=source, catalog=catalog,
                           package_map=package_map, base_dir=base_dir)
+
+
+def _refuse_non_finite(value, where: str, source: str) -> None:
+    """Refuses a NaN or infinite number anywhere in the scenario, Drake's own config
+    structs included (Drake would abort on some of them, e.g. a NaN time step)."""
+    if isinstance(value, float):
+        if not np.isfinite(value):
+            raise RamoInputError(f"{source}: {where}: expected a finite number, got {value}")
+        return
+    if isinstance(value, (list, tuple)):
+        for i, item in enumerate(value):
+            _refuse_non_finite(item, f"{where}[{i}]", source)
+        return
+    if isinstance(value, dict):
+        for key, item in value.items():
+            _refuse_non_finite(item, f"{where}.{key}" if where else str(key), source)
+        return
+    if dc.is_dataclass(value):
+        names = [f.name for f in dc.fields(value)]
+    elif hasattr(type(value), "__fields__"):  # Drake's bound config structs
+        names = [f.name for f in type(value).__fields__]
+    else:
+        return
+    for name in names:
+        _refuse_non_finite(getattr(value, name), f"{where}.{name}" if where else name, source)
 
 
 def _check_controller(config: ControllerConfig, package_map: PackageMap, base_dir: Path,

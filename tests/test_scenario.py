@@ -133,3 +133,17 @@ def test_the_dense_bin_settles_twelve_items_of_all_four_types_inside_the_bin():
         p = X_WI.inverse().multiply(X_WO.translation())
         assert np.all(np.abs(p[:2]) < half[:2]) and 0 < p[2] < 2 * half[2], name
     assert len(items_not_in_bin(snapshot, poses)) <= 2  # a few may lean over a wall
+
+
+@pytest.mark.parametrize("old, new, field", [
+    ("time_step: 0.0025", "time_step: .nan", "plant_config.time_step"),
+    ("target_realtime_rate: 1.0", "target_realtime_rate: .inf",
+     "simulator_config.target_realtime_rate"),
+    ("inner_size: [0.40, 0.30, 0.18]", "inner_size: [0.40, .nan, 0.18]",
+     "workcell.bin.inner_size[1]")])
+def test_a_non_finite_number_anywhere_is_refused_naming_the_field(capsys, scenario_file, old,
+                                                                  new, field):
+    # Drake's own structs included: a NaN time step made Drake abort with exit code 1.
+    path = scenario_file(old, new)
+    assert main(["simulate", "--scenario", str(path), "--no-live"]) == 2
+    assert f"{field}: expected a finite number" in capsys.readouterr().err
