@@ -96,7 +96,6 @@ def run_pick_and_place(loaded: LoadedScenario, *, meshcat: typing.Optional[Meshc
     contexts = {system: system.GetMyContextFromRoot(context)
                 for system in (sequencer, controller, gripper)}
     scene = run.station.scene
-    plant_context = run.plant_context
     period = loaded.scenario.controller.period
     limit = loaded.scenario.sequencer.time_limit
     contact_log = _ContactLog(scene, sequencer, gripper, context)

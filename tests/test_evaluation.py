@@ -1,7 +1,6 @@
 """Evaluation campaigns: seeds run in parallel processes (or Ray tasks), failures
 recorded, resumable, summed up with the right arithmetic, compared by seed."""
 
-import dataclasses as dc
 import json
 import sys
 
@@ -12,7 +11,7 @@ from ramo_drake.cli import main
 from ramo_drake.evaluation import compare, parse_seeds, run_campaign, summarize
 from ramo_drake.overrides import with_overrides
 from ramo_drake.report import run_pick_and_place
-from ramo_drake.scenario import DEFAULT_SCENARIO, load_scenario, with_seed
+from ramo_drake.scenario import DEFAULT_SCENARIO, with_seed
 from ramo_drake.statistics import mcnemar_exact, paired_bootstrap_interval, wilson_interval
 
 # One item in the bin: a whole pick in about 12 simulated seconds.

@@ -26,7 +26,7 @@ def one_can(default_scenario):
 def test_a_non_finite_state_is_named_with_its_body(one_can):
     run = build_simulation(one_can)
     run.simulator.Initialize()
-    plant, context = run.station.scene.plant, run.plant_context
+    context = run.plant_context
     assert run.guard.check(context) is None
     body = run.station.scene.objects["can"]
     # As a step that went wrong leaves it (Drake's SetPositions refuses NaN).
