@@ -60,6 +60,14 @@ TARGET_TOLERANCE = (1e-3, math.sin(math.radians(1.0)))
 END_OF_PATH = 1e-3
 VARIABLES = ("qdot", "sdot", "chidot", "fdot", "alphadot")
 LIMIT_DAMPERS = ("feature_limits", "chi_limits", "joint_limits", "path_end")
+# A depart ends with the cup pointing down over the box.
+DEPART_END_AXIS = np.array([0.0, 0.0, -1.0])
+
+
+def depart_end_turn(R_start: np.ndarray):
+    """R_end at the end of a depart that starts at tool rotation R_start (the smallest
+    turn to cup-down, no spin), and the turn a = log(R_end R_start^T) (`tool_turn`)."""
+    return tool_turn(DEPART_END_AXIS, 0.0, R_start)
 _EYE2 = np.eye(2)
 
 
@@ -493,8 +501,7 @@ class ReactiveController(LeafSystem):
         R_end's z axis and dz/dfeatures (3, 2); X_WO is the target's pose (unused when
         departing)."""
         if memory.phase == "depart":
-            z = np.array([0.0, 0.0, -1.0])  # cup down over the box
-            return (*tool_turn(z, 0.0, memory.R_start), z, np.zeros((3, 2)))
+            return (*depart_end_turn(memory.R_start), DEPART_END_AXIS, np.zeros((3, 2)))
         surface = memory.surface
         R_WO = X_WO.rotation().matrix()
         z = -R_WO @ surface.normal(memory.features)

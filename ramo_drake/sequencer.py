@@ -16,9 +16,8 @@ from pydrake.common.value import AbstractValue, Value
 from pydrake.math import RigidTransform
 from pydrake.systems.framework import BasicVector, Context, LeafSystem, State
 
-from ramo_drake.controller import ControllerStatus
+from ramo_drake.controller import ControllerStatus, depart_end_turn
 from ramo_drake.objects import half_extent_along
-from ramo_drake.rotations import tool_turn
 from ramo_drake.scenario import SequencerConfig
 from ramo_drake.scene import Scene, container_interior
 
@@ -291,7 +290,7 @@ class PickSequencer(LeafSystem):
         frame = self._scene.tool_frame
         X_WT = X_WB[int(frame.body().index())] @ frame.GetFixedPoseInBodyFrame()
         X_TO = X_WT.inverse() @ X_WB[self._bodies[plan.target]]
-        R_end, _ = tool_turn(np.array([0.0, 0.0, -1.0]), 0.0, X_WT.rotation().matrix())
+        R_end, _ = depart_end_turn(X_WT.rotation().matrix())
         R_WO = R_end @ X_TO.rotation().matrix()
         p_TO_W = R_end @ X_TO.translation()  # the item's centre from the cup, at the drop
         shape = self._shapes[plan.target]
