@@ -32,9 +32,10 @@ def AddPickAndPlace(builder: DiagramBuilder, station: Station, loaded: LoadedSce
                                 body_poses=diagram.GetOutputPort("body_poses"),
                                 applied_spatial_force=diagram.GetInputPort(
                                     "applied_spatial_force"))
-    sequencer = builder.AddSystem(PickSequencer(station.scene, loaded,
-                                                loaded.scenario.sequencer))
     controller, estimator = reactive.controller, reactive.pose_estimator
+    sequencer = builder.AddSystem(PickSequencer(station.scene, loaded,
+                                                loaded.scenario.sequencer,
+                                                depart_spin=controller.depart_spin))
     builder.Connect(controller.status_output, sequencer.controller_status_input)
     builder.Connect(diagram.GetOutputPort("robot_state"), sequencer.robot_state_input)
     builder.Connect(diagram.GetOutputPort("body_poses"), sequencer.body_poses_input)

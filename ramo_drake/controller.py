@@ -41,7 +41,8 @@ from ramo_drake.jit import kernel
 from ramo_drake.kinematics import RobotKinematics
 from ramo_drake.motion_model import MotionModel
 from ramo_drake.objects import ObjectType
-from ramo_drake.primitives import GraspSurface, augmented_point, choose_surface, grasp_surfaces
+from ramo_drake.grasp_choice import choose_clear_grasp
+from ramo_drake.primitives import GraspSurface, augmented_point, grasp_surfaces
 from ramo_drake.rotations import log_rotation, rotations_along, skew, tool_rotation, tool_turn
 from ramo_drake.scenario import ControllerConfig, LoadedScenario
 from ramo_drake.scene import container_interior
@@ -64,11 +65,107 @@ LIMIT_DAMPERS = ("feature_limits", "chi_limits", "joint_limits", "path_end")
 DEPART_END_AXIS = np.array([0.0, 0.0, -1.0])
 
 
-def depart_end_turn(R_start: np.ndarray):
+# The largest spin (rad) a depart gives the cup on its way to the box (see
+# `DepartSpin`): with the turn to cup-down, the path's rotation stays short of a half
+# turn, where its direction would be ambiguous.
+MAX_DEPART_SPIN = math.radians(150.0)
+
+
+def depart_end_turn(R_start: np.ndarray, spin: float = 0.0):
     """R_end at the end of a depart that starts at tool rotation R_start (the smallest
-    turn to cup-down, no spin), and the turn a = log(R_end R_start^T) (`tool_turn`)."""
-    return tool_turn(DEPART_END_AXIS, 0.0, R_start)
+    turn to cup-down, then `spin` about the cup's axis), and the turn
+    a = log(R_end R_start^T) (`tool_turn`)."""
+    return tool_turn(DEPART_END_AXIS, spin, R_start)
 _EYE2 = np.eye(2)
+
+
+@dc.dataclass(frozen=True)
+class SwingProgress:
+    """sigma(s) in [0, 1]: the share of a depart's swing about the first joint's axis
+    done at path value s, along the depart model's mean path. The depart's spin
+    (`DepartSpin`) follows it: turning the held item about the vertical from the start
+    swept a long one round inside the bin, into its walls, while it was still being
+    lifted out; with the swing, the last joint hardly turns."""
+
+    s: np.ndarray  # (n,) a grid of s over [0, 1]
+    sigma: np.ndarray  # (n,) sigma there, non-decreasing from 0 to 1
+    dsigma: np.ndarray  # (n,) d sigma / ds there
+
+    @classmethod
+    def of(cls, kin: RobotKinematics, model: MotionModel,
+           min_swing: float = math.radians(10.0)) -> "SwingProgress":
+        """From the model's mean path; sigma = s for a path that swings less than
+        `min_swing`."""
+        grid = np.linspace(0.0, 1.0, 201)
+        path = model.evaluate(grid, np.zeros(model.n_components))
+        swing = np.unwrap(np.arctan2(path[:, 1] - kin.shoulder[1],
+                                     path[:, 0] - kin.shoulder[0]))
+        total = swing[-1] - swing[0]
+        if abs(total) < min_swing:
+            return cls(grid, grid.copy(), np.ones_like(grid))
+        sigma = np.maximum.accumulate(np.clip((swing - swing[0]) / total, 0.0, 1.0))
+        sigma[-1] = 1.0
+        return cls(grid, sigma, np.gradient(sigma, grid))
+
+    def __call__(self, s):
+        """sigma and d sigma / ds at s (a number or an array)."""
+        return np.interp(s, self.s, self.sigma), np.interp(s, self.s, self.dsigma)
+
+
+def _spun_down(angle) -> np.ndarray:
+    """The rotation(s) by `angle` (rad, a number or (n,)) about DEPART_END_AXIS, the
+    vertical pointing down: (3, 3) or (n, 3, 3)."""
+    c, s = np.cos(angle), np.sin(angle)
+    R = np.zeros(np.shape(angle) + (3, 3))
+    # About -z: a rotation by -angle about z.
+    R[..., 0, 0], R[..., 0, 1], R[..., 1, 0], R[..., 1, 1] = c, s, -s, c
+    R[..., 2, 2] = 1.0
+    return R
+
+
+@dc.dataclass(frozen=True)
+class DepartSpin:
+    """The cup's spin over a depart, chosen for the arm's last joint.
+
+    A depart holds the cup's spin in the world (`depart_end_turn` without spin) while
+    the arm swings from the bin to the box, so the last joint turns by about the
+    swing, half a turn in the shipped cell: from a wrist already turned that way it
+    runs into its limit and the depart stalls. The cup is round, so the spin is free:
+    the depart ends spun by the amount that brings the last joint back towards the
+    middle of its range, within MAX_DEPART_SPIN.
+
+    `wrist_turn` (rad) is how far the last joint turns over a depart without spin (the
+    swing about the first joint's axis along the depart model's mean path, against the
+    last joint's share of the cup's spin, at home with the cup down); `sign` is +1 or
+    -1 as the last joint's axis is the cup's axis or its opposite, 0 where the last
+    joint does not spin the cup (then the depart gets no spin)."""
+
+    wrist_turn: float
+    sign: float
+
+    @classmethod
+    def of(cls, kin: RobotKinematics, depart: MotionModel) -> "DepartSpin":
+        kin.set_positions(kin.home_q)
+        J_w = kin.tool_jacobian()[:3]
+        cup_axis = kin.tool_pose().rotation().col(2)
+        first_axis, last_axis = J_w[:, 0], J_w[:, -1]
+        if abs(last_axis @ cup_axis) < 0.99 or abs(first_axis[2]) < 0.99:
+            return cls(0.0, 0.0)
+        path = depart.evaluate(np.linspace(0.0, 1.0, 50), np.zeros(depart.n_components))
+        swing = np.unwrap(np.arctan2(path[:, 1] - kin.shoulder[1],
+                                     path[:, 0] - kin.shoulder[0]))
+        # The cup's spin about world z: the first joint adds the swing (its axis is
+        # +-z), the last last_axis[2] per radian; holding it takes this turn.
+        return cls(float(-(swing[-1] - swing[0]) / last_axis[2]),
+                   float(np.sign(last_axis @ cup_axis)))
+
+    def spin(self, q_last: float) -> float:
+        """The spin for a depart that starts with the last joint at `q_last` (rad): it
+        turns the last joint by about wrist_turn + sign * spin, to end near 0."""
+        if self.sign == 0.0:
+            return 0.0
+        return float(np.clip(-self.sign * (q_last + self.wrist_turn),
+                             -MAX_DEPART_SPIN, MAX_DEPART_SPIN))
 
 
 @dc.dataclass(frozen=True)
@@ -94,6 +191,10 @@ class ControllerStatus:
     # Events of the current motion and when they happened (s): "end_reached" (the
     # tool at the end of the trajectory, aligned), "contact" (the rim on the item).
     events: typing.Tuple[typing.Tuple[str, float], ...] = ()
+    # Why the arm stopped, for a sequencer to act on: "" (it did not), "no_clear_grasp"
+    # (no allowable grasp point the tool can reach clear of the bin and the clutter),
+    # "out_of_reach", or "fault" (any other reason; `message` says which).
+    fault: str = ""
 
 
 @dc.dataclass(frozen=True)
@@ -107,6 +208,8 @@ class _Memory:
     s: float = 0.0
     chi: np.ndarray = dc.field(default_factory=lambda: np.zeros(0))
     features: np.ndarray = dc.field(default_factory=lambda: np.zeros(2))
+    # The features the preferred-point row pulls to: the grasp chosen at the start.
+    preferred: np.ndarray = dc.field(default_factory=lambda: np.zeros(2))
     alpha: float = 0.0
     surface: typing.Optional[GraspSurface] = None
     R_start: np.ndarray = dc.field(default_factory=lambda: np.eye(3))  # tool at s = 0
@@ -140,7 +243,12 @@ _FIELDS = {cls: frozenset(field.name for field in dc.fields(cls))
 
 
 class _Fault(Exception):
-    """A reason to stop the arm; reported on the status port, never raised out."""
+    """A reason to stop the arm; reported on the status port, never raised out. Its
+    `code` (`ControllerStatus.fault`) names the reasons a sequencer acts on."""
+
+    def __init__(self, message: str, code: str = "fault"):
+        super().__init__(message)
+        self.code = code
 
 
 class ReactiveController(LeafSystem):
@@ -226,6 +334,8 @@ class ReactiveController(LeafSystem):
         self._no_centers = np.zeros((0, 3))
         margin = np.radians(config.joint_limit_margin_deg)
         self._q_lower, self._q_upper = self._kin.q_lower + margin, self._kin.q_upper - margin
+        self._depart_spin = DepartSpin.of(self._kin, self._models["depart"])
+        self._swing = SwingProgress.of(self._kin, self._models["depart"])
 
         nq = self._nq
         self.robot_state_input = self.DeclareVectorInputPort("robot_state", 2 * nq)
@@ -267,6 +377,11 @@ class ReactiveController(LeafSystem):
     @property
     def config(self) -> ControllerConfig:
         return self._config
+
+    @property
+    def depart_spin(self) -> DepartSpin:
+        """How a depart spins the cup about its axis, for the arm's last joint."""
+        return self._depart_spin
 
     def task(self, motion: str) -> CompiledTask:
         """The compiled program of a motion ("approach" or "depart"), for inspection."""
@@ -371,7 +486,7 @@ class ReactiveController(LeafSystem):
         try:
             new = self._step(context, memory)
         except _Fault as fault:
-            new = _stopped(memory, str(fault))
+            new = _stopped(memory, str(fault), fault=fault.code)
         except Exception as error:  # noqa: BLE001 -- the arm stops; the loop goes on
             new = _stopped(memory, f"internal error: {type(error).__name__}: {error}")
         new = _replaced(new, status=_replaced(new.status,
@@ -420,25 +535,39 @@ class ReactiveController(LeafSystem):
                 chi = model.condition_on_points(np.array([0.0, 1.0]), np.vstack([p, p_drop]))
             return _replaced(memory, phase="depart", s=0.0, tick=0, events={},
                              R_start=X_WT.rotation().matrix(), chi=chi, p_pick=p.copy(),
+                             alpha=self._depart_spin.spin(memory.q[-1]),
                              p_drop=p_drop, surface=None, held_type=held_type, X_TO=X_TO,
                              status=ControllerStatus(phase="depart"))
         object_type, X_WO = self._target(context)
-        # The learned approaches enter the bin vertically: the grasp starts on the
-        # surface facing up, at its top (a ball's cone of grasp directions points up).
+        c = self._config
+        # The learned approaches enter the bin vertically: the grasp starts on a
+        # surface facing up, at its top (a ball's cone of grasp directions points up),
+        # where the tool is clear of the bin and the clutter (`grasp_choice`).
         up_O = X_WO.rotation().inverse().multiply(np.array([0.0, 0.0, 1.0]))
-        surfaces = grasp_surfaces(object_type.shape, self._config.cup_diameter,
-                                  sphere_direction_O=up_O)
-        surface, features = choose_surface(surfaces, X_WO,
-                                           X_WO.translation() + np.array([0.0, 0.0, 1.0]))
-        p_end = X_WO.multiply(augmented_point(surface, features, self._config.approach_margin))
+        surfaces = grasp_surfaces(object_type.shape, c.cup_diameter, sphere_direction_O=up_O)
+        memory = self._with_field(context, memory, self.target_type_input.Eval(context), X_WO)
+        choice = choose_clear_grasp(
+            surfaces, X_WO, X_WO.translation() + np.array([0.0, 0.0, 1.0]), memory.field,
+            self._tool_centers_T, self._tool_radii, margin=c.approach_margin,
+            pre_grasp_clearance=c.tool_clearance, grasp_clearance=c.grasp_clearance,
+            R_start=X_WT.rotation().matrix(), max_distance=c.damper_influence_distance)
+        if choice.clearance < c.min_grasp_clearance:
+            raise _Fault(f"no clear grasp: the tool would come within "
+                         f"{1000 * max(choice.clearance, -1.0):.0f} mm of the bin or the "
+                         f"clutter at every allowable grasp point tried (best: "
+                         f"{choice.surface.name})", code="no_clear_grasp")
+        surface, features = choice.surface, choice.features
+        p_end = X_WO.multiply(augmented_point(surface, features, c.approach_margin))
         if np.linalg.norm(p_end - self._kin.shoulder) > self._kin.reach:
             raise _Fault(f"target out of reach: its grasp point is "
                          f"{np.linalg.norm(p_end - self._kin.shoulder):.2f} m from the "
-                         f"shoulder, the arm reaches {self._kin.reach:.2f} m")
+                         f"shoulder, the arm reaches {self._kin.reach:.2f} m",
+                         code="out_of_reach")
         return _replaced(memory, phase="approach", s=0.0, tick=0, events={},
                          R_start=X_WT.rotation().matrix(), held_type="",
                          chi=model.condition_on_endpoint(p_end, s=1.0),
                          features=np.array(features, dtype=float), alpha=0.0,
+                         preferred=np.array(features, dtype=float),
                          surface=surface, status=ControllerStatus(phase="approach"))
 
     # ------------------------------------------------------------------ inputs
@@ -501,7 +630,10 @@ class ReactiveController(LeafSystem):
         R_end's z axis and dz/dfeatures (3, 2); X_WO is the target's pose (unused when
         departing)."""
         if memory.phase == "depart":
-            return (*depart_end_turn(memory.R_start), DEPART_END_AXIS, np.zeros((3, 2)))
+            # R_end with the spin; a, the turn to cup-down alone (the spin follows the
+            # swing, `_path_rotations`).
+            return (depart_end_turn(memory.R_start, memory.alpha)[0],
+                    depart_end_turn(memory.R_start)[1], DEPART_END_AXIS, np.zeros((3, 2)))
         surface = memory.surface
         R_WO = X_WO.rotation().matrix()
         z = -R_WO @ surface.normal(memory.features)
@@ -509,8 +641,13 @@ class ReactiveController(LeafSystem):
         return (*tool_turn(z, memory.alpha, memory.R_start), z, dz_df)
 
     def _path_rotations(self, memory: _Memory, a: np.ndarray, s_values: np.ndarray):
-        """R(s) = exp(s a) R_start at each of `s_values`: (n, 3, 3)."""
-        return rotations_along(a, s_values, memory.R_start)
+        """R(s) at each of `s_values`: (n, 3, 3). Approaching, exp(s a) R_start;
+        departing, the same turn to cup-down, spun about the vertical by the share
+        sigma(s) of the depart's spin (`SwingProgress`)."""
+        R = rotations_along(a, s_values, memory.R_start)
+        if memory.phase != "depart" or memory.alpha == 0.0:
+            return R
+        return _spun_down(self._swing(s_values)[0] * memory.alpha) @ R
 
     def _lookahead_s(self, s: float) -> np.ndarray:
         """The values of s at which the virtual tools are, ahead of s."""
@@ -566,14 +703,19 @@ class ReactiveController(LeafSystem):
         J[:, sl["chidot"]] = -W[0]
         e[:] = tracking_error
 
-        # 1b. Orientation tracking of R(s) = exp(s a) R_start; R_end turns with the
+        # 1b. Orientation tracking of R(s) (`_path_rotations`); R_end turns with the
         # surface normal (features) and with alpha about the cup axis. R(s) at the
         # look-ahead values orients the virtual tools.
         R_end, a, z_end, dz_df = self._end_orientation(memory, X_WO)
         R_path = self._path_rotations(memory, a, np.concatenate([[s], s_ahead]))
         J, e = rows["orientation"]
         J[:, sl["qdot"]] = J_WT[:3]
-        J[:, sl["sdot"]] = -a[:, None]
+        if approach or memory.alpha == 0.0:
+            J[:, sl["sdot"]] = -a[:, None]
+        else:  # dR/ds: the spin's rate about the vertical, then the turn, spun
+            sigma, dsigma = self._swing(s)
+            J[:, sl["sdot"]] = -(dsigma * memory.alpha * DEPART_END_AXIS
+                                 + _spun_down(sigma * memory.alpha) @ a)[:, None]
         J[:, sl["fdot"]] = -s * (skew(z_end) @ dz_df)  # z_end x dz/df
         J[:, sl["alphadot"]] = -s * z_end[:, None]
         e[:] = log_rotation(R_WT @ R_path[0].T)
@@ -607,7 +749,7 @@ class ReactiveController(LeafSystem):
             J, e = rows["preferred"]
             weight = surface.preferred_weight
             J[:, sl["fdot"]] = weight * _EYE2
-            e[:] = weight * (memory.features - surface.preferred)
+            e[:] = weight * (memory.features - memory.preferred)
             lower, upper = dampers["feature_limits"]
             np.subtract(memory.features, surface.lower, out=lower)  # inf: no limit
             np.subtract(surface.upper, memory.features, out=upper)
@@ -848,13 +990,16 @@ def _path_variable(s: float) -> float:
 
 
 def _holding(memory: _Memory, phase: str, message: str) -> _Memory:
-    status = _replaced(memory.status, phase=phase, message=message)
+    status = _replaced(memory.status, phase=phase, message=message,
+                       fault=memory.status.fault if phase == "stopped" else "")
     return _replaced(memory, phase=phase, qdot=np.zeros_like(memory.qdot), status=status,
                      tick=memory.tick + 1)
 
 
-def _stopped(memory: _Memory, message: str, solver_ok: bool = True) -> _Memory:
-    status = _replaced(memory.status, phase="stopped", message=message, solver_ok=solver_ok)
+def _stopped(memory: _Memory, message: str, solver_ok: bool = True,
+             fault: str = "fault") -> _Memory:
+    status = _replaced(memory.status, phase="stopped", message=message, solver_ok=solver_ok,
+                       fault=fault)
     return _replaced(memory, phase="stopped", qdot=np.zeros_like(memory.qdot), status=status,
                      tick=memory.tick + 1)
 

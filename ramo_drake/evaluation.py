@@ -299,7 +299,11 @@ def summarize(directory: Path, seeds: typing.Optional[typing.Sequence[int]] = No
         "failures": dict(collections.Counter(_outcome_kind(p["outcome"]) for p in picks
                                              if not _pick_succeeded(p)).most_common()),
         "not_attempted": sum(len(s.get("not_attempted", [])) for s in runs),
-        "arm_tool_contacts": sum(p.get("arm_tool_contacts", 0) for p in picks),
+        # The robot's contacts in picks, and in approaches put aside that never became
+        # one (their items not attempted).
+        "arm_tool_contacts": sum(p.get("arm_tool_contacts", 0) for p in picks) + sum(
+            entry.get("arm_tool_contacts", 0) for s in runs
+            for entry in s.get("not_attempted", [])),
         "held_item_contacts": sum(p.get("held_item_contacts", 0) for p in picks),
         "contacts_touched": dict(contacts.most_common(20)),
         "picks_per_simulated_hour": 3600 * picked / simulated if simulated else None,

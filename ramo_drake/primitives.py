@@ -415,6 +415,14 @@ def warm_start_features(surface: GraspSurface, p_OQ, f_ref=None) -> np.ndarray:
     return np.where(surface.preferred_weight > 0, surface.preferred, closest)
 
 
+def facing(surface: GraspSurface, f, p_O_from) -> float:
+    """cos of the angle between the surface's outward normal at features f and the
+    direction from its point P(f) to p_O_from (object frame); -1 at the point itself."""
+    to_from = np.asarray(p_O_from, dtype=float) - surface.point(f)
+    distance = np.linalg.norm(to_from)
+    return float(surface.normal(f) @ to_from / distance) if distance > _TINY else -1.0
+
+
 def choose_surface(surfaces: Sequence[GraspSurface], X_WO, p_W_from) -> tuple[GraspSurface, np.ndarray]:
     """The surface the tool coming from `p_W_from` should aim at, and warm-start features.
 
@@ -433,9 +441,7 @@ def choose_surface(surfaces: Sequence[GraspSurface], X_WO, p_W_from) -> tuple[Gr
     best, best_f, best_score = None, None, -np.inf
     for surface in surfaces:
         f0 = warm_start_features(surface, p_O_from)
-        to_from = p_O_from - surface.point(f0)
-        distance = np.linalg.norm(to_from)
-        score = (surface.normal(f0) @ to_from / distance) if distance > _TINY else -1.0
+        score = facing(surface, f0, p_O_from)
         if score > best_score:
             best, best_f, best_score = surface, f0, score
     return best, best_f

@@ -120,6 +120,10 @@ def run_pick_and_place(loaded: LoadedScenario, *, meshcat: typing.Optional[Meshc
         ticks.append((status.tick_time_s, status.solve_time_s > 0))
         if sequencer.done_output.Eval(contexts[sequencer])[0] > 0.5 or tick * period >= limit:
             break
+    # Simulated time of the sequence (a divergence: up to the last whole tick).
+    simulated = (tick - 1 if diverged else tick) * period
+    if diverged is None:  # the last items let go may still roll: wait for them to rest
+        diverged = _wait_for_rest(run, simulated)
     wall = time.perf_counter() - start
     if meshcat is not None:
         meshcat.StopRecording()
@@ -134,15 +138,19 @@ def run_pick_and_place(loaded: LoadedScenario, *, meshcat: typing.Optional[Meshc
                                       "the time limit was reached"),
             start_s=sequencer.pick_start(contexts[sequencer])))
     settled = _settled_in_box(loaded, run) if not diverged else {}
+    final = {name: X.translation() for name, X in run.object_poses().items()}
     picks = []
-    for i, record in enumerate(records):
+    for record in records:
         pick = dc.asdict(record)
+        # Where the item is at the end of the run (world, m): in the box, or where not.
+        pick["final_p_W"] = [round(float(x), 4) if math.isfinite(x) else None
+                             for x in final[record.object]]
         if record.success and not settled.get(record.object, False):
             pick["success"] = False  # it came to rest outside the box, or is still moving
             pick["outcome"] = "left the box after its release"
         pick["grasp_features"] = dict(zip(_feature_names(scene, loaded, record),
                                           record.grasp_features))
-        found = contact_log.contacts.get(i, {})
+        found = contact_log.contacts.get(record.object, {})
         pick["contacts"] = sorted(f"{a}-{b}" for a, b in found)
         pick["contact_phases"] = sorted(f"{phase}: {a}-{b}" for (a, b), phase in found.items())
         held = record.object + "::"
@@ -153,9 +161,16 @@ def run_pick_and_place(loaded: LoadedScenario, *, meshcat: typing.Optional[Meshc
     attempted = {record.object for record in records}
     end = "the simulation diverged" if diverged else (
         "the time limit was reached" if not done else "the sequencer found no more to pick")
-    not_attempted = [{"object": name, "reason": end} for name in scene.objects
-                     if name not in attempted]
-    simulated = (tick - 1 if diverged else tick) * period
+    skipped = dict(sequencer.skipped_output.Eval(contexts[sequencer]))
+    not_attempted = [{"object": name, "reason": skipped.get(name, end)}
+                     for name in scene.objects if name not in attempted]
+    for entry in not_attempted:  # an approach put aside may have touched something
+        found = contact_log.contacts.get(entry["object"], {})
+        if found:
+            entry["contact_phases"] = sorted(f"{phase}: {a}-{b}"
+                                             for (a, b), phase in found.items())
+            entry["arm_tool_contacts"] = sum(1 for a, _ in found
+                                             if not a.startswith(entry["object"] + "::"))
     summary = {
         # "completed" (the sequencer finished), "time limit" or "diverged".
         "outcome": "diverged" if diverged else "completed" if done else "time limit",
@@ -164,8 +179,10 @@ def run_pick_and_place(loaded: LoadedScenario, *, meshcat: typing.Optional[Meshc
         "attempted": len(picks),
         "picked": sum(1 for p in picks if p["success"]),
         "not_attempted": not_attempted,
-        "robot_contacts": sum(p["robot_contacts"] for p in picks),
-        "arm_tool_contacts": sum(p["arm_tool_contacts"] for p in picks),
+        "robot_contacts": sum(p["robot_contacts"] for p in picks) + sum(
+            entry.get("arm_tool_contacts", 0) for entry in not_attempted),
+        "arm_tool_contacts": sum(p["arm_tool_contacts"] for p in picks) + sum(
+            entry.get("arm_tool_contacts", 0) for entry in not_attempted),
         "held_item_contacts": sum(p["held_item_contacts"] for p in picks),
         "simulated_s": simulated,
         "wall_s": wall,
@@ -179,13 +196,35 @@ def run_pick_and_place(loaded: LoadedScenario, *, meshcat: typing.Optional[Meshc
 
 # An item moving slower than this (m/s) at the end of a run is at rest.
 AT_REST_SPEED = 0.02
+# After the sequence, the items are given up to this long (simulated s) to come to
+# rest before the report judges where they are: the last item let go lands 0.8 s
+# (`sequencer.release_time`) before the sequence ends, and a can may still roll.
+MAX_REST_WAIT = 3.0
+
+
+def _wait_for_rest(run: SimulationRun, t: float):
+    """Advances the simulation until every item is at rest, or MAX_REST_WAIT; returns
+    the divergence met on the way, if any."""
+    bodies = list(run.station.scene.objects.values())
+    end = t + MAX_REST_WAIT
+    while t < end - 1e-9:
+        if all(np.linalg.norm(body.EvalSpatialVelocityInWorld(run.plant_context)
+                              .translational()) < AT_REST_SPEED for body in bodies):
+            return None
+        t = min(end, t + 0.1)
+        try:
+            run.advance_to(t)
+        except SimulationDiverged as e:
+            return e.divergence
+    return None
 
 
 class _ContactLog:
     """The robot's unwanted contacts (see `unwanted_contacts`), read from the plant's
     contact results after every plant step, in every phase of the sequence; each pick
-    gets those seen from its start to the start of the next one (its homing included),
-    with the phase each was first seen in."""
+    gets those seen from its start to the start of the next one (its homing included,
+    where its item is still its target: the cup leaving the item it let go of is not
+    counted), with the phase each was first seen in."""
 
     def __init__(self, scene: Scene, sequencer, gripper, root_context):
         self._scene, self._sequencer, self._gripper = scene, sequencer, gripper
@@ -196,15 +235,17 @@ class _ContactLog:
         # The held item's contacts as it is picked up (it may rest against a wall or
         # another item): not caused by the robot, so not counted.
         self._resting: typing.Dict[str, typing.Set] = {}
-        # pick index -> {(geometry, other geometry): phase first seen in}
-        self.contacts: typing.Dict[int, typing.Dict[typing.Tuple[str, str], str]] = {}
+        # item -> {(geometry, other geometry): phase first seen in}; an item has one
+        # pick record at most, and its approaches put aside before it count with it.
+        self.contacts: typing.Dict[str, typing.Dict[typing.Tuple[str, str], str]] = {}
 
     def on_step(self, root_context) -> None:
         sequencer_context, gripper_context = self._contexts
         sequencer = self._sequencer
-        target = sequencer.target_object_output.Eval(sequencer_context)
-        picks = len(sequencer.report_output.Eval(sequencer_context))
-        if not target and picks == 0:
+        # The pick in progress, or the last one while the arm goes home after it: its
+        # item is still the target (the cup leaving the item it let go of is expected).
+        target = sequencer.attributed_item(sequencer_context)
+        if not target:
             return  # before the first pick: the arm has not moved
         held = self._gripper.GetOutputPort("held_object").Eval(gripper_context)
         results = self._scene.plant.get_contact_results_output_port().Eval(self._plant_context)
@@ -213,7 +254,7 @@ class _ContactLog:
             self._resting[held] = {pair for pair in found if pair[0].startswith(held)}
         found -= self._resting.get(held, set())
         if found:
-            pick = self.contacts.setdefault(picks if target else picks - 1, {})
+            pick = self.contacts.setdefault(target, {})
             phase = sequencer.phase(sequencer_context)
             for pair in found:
                 pick.setdefault(pair, phase)

@@ -139,6 +139,9 @@ class ControllerConfig:
     # ...and by the tool at the grasp pose (lip on the surface), with this weight.
     grasp_clearance: float = 0.005
     grasp_clearance_weight: float = 10.0
+    # An approach starts only towards a grasp whose tool, at the pre-grasp and the grasp
+    # pose, is at least this clear of the cloud (m; `ramo_drake.grasp_choice`).
+    min_grasp_clearance: float = 0.002
     # Where the virtual tools sit ahead of the current s.
     lookahead: typing.List[float] = dc.field(default_factory=lambda: [0.04, 0.12, 0.25, 0.45])
     # Cloud points within this distance of the target's primitive are the target (the
@@ -205,6 +208,9 @@ class SequencerConfig:
     release_time: float = 0.8
     # A failed seal is retried this many times before the item is skipped.
     max_retries: int = 1
+    # An approach that stalls puts its item aside this many times (it is tried again
+    # once another pick has changed the bin) before the stall fails the pick.
+    max_put_asides: int = 1
     # An approach or a depart whose path variable s has not grown by 0.01 in this long
     # (s) is given up as stalled (e.g. a held item caught under clutter); the cup lets
     # go of a held item, and the next target is taken.

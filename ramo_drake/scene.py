@@ -214,11 +214,16 @@ def items_not_in_bin(loaded: LoadedScenario, poses: typing.Dict[str, RigidTransf
 def items_outside(loaded: LoadedScenario, container: ContainerConfig,
                   poses: typing.Dict[str, RigidTransform],
                   tolerance: float = 5e-3) -> typing.List[str]:
-    """The items (by name) whose geometry reaches outside the container's walls,
-    through its floor or above its rim by more than `tolerance` (contact is compliant:
-    an item pressed against a wall sinks into it by a millimetre or two, and a tilted
-    envelope's corner, carrying its weight on a line, by up to 4 mm at 2.5 ms steps)."""
+    """The items (by name) not inside the container: its centre outside the interior,
+    its geometry reaching through a wall or the floor (beyond their outer faces, so
+    over a wall's rim too), or above the rim by more than `tolerance`.
+
+    An item inside presses into a wall or the floor it leans on by a few millimetres
+    (contact is compliant: a tilted envelope's corner, carrying its weight and what
+    lies on it on a line, by 8 mm was seen), so the interior's own faces are too
+    strict a test; nothing inside reaches beyond the walls' outer faces."""
     X_WI, half = container_interior(container)
+    wall, floor = container.wall_thickness, container.floor_thickness
     types = {obj.name: obj.type for obj in loaded.scenario.objects}
     types.update({obj.name: obj.type for obj in clutter_drop_poses(loaded)})
     outside = []
@@ -227,8 +232,9 @@ def items_outside(loaded: LoadedScenario, container: ContainerConfig,
         X_IO = X_WI.inverse() @ X_WO
         p_IO, R_OI = X_IO.translation(), X_IO.rotation().matrix().T
         reach = np.array([half_extent_along(shape, R_OI[:, k]) for k in range(3)])
-        inside = (np.all(np.abs(p_IO[:2]) + reach[:2] <= half[:2] + tolerance)
-                  and p_IO[2] - reach[2] >= -tolerance
+        inside = (np.all(np.abs(p_IO[:2]) <= half[:2]) and 0.0 <= p_IO[2] <= 2 * half[2]
+                  and np.all(np.abs(p_IO[:2]) + reach[:2] <= half[:2] + wall)
+                  and p_IO[2] - reach[2] >= -floor
                   and p_IO[2] + reach[2] <= 2 * half[2] + tolerance)
         if not inside:
             outside.append(name)

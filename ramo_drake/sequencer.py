@@ -16,7 +16,7 @@ from pydrake.common.value import AbstractValue, Value
 from pydrake.math import RigidTransform
 from pydrake.systems.framework import BasicVector, Context, LeafSystem, State
 
-from ramo_drake.controller import ControllerStatus, depart_end_turn
+from ramo_drake.controller import ControllerStatus, DepartSpin, depart_end_turn
 from ramo_drake.objects import half_extent_along
 from ramo_drake.scenario import SequencerConfig
 from ramo_drake.scene import Scene, container_interior
@@ -29,6 +29,9 @@ STALL_PROGRESS = 0.01
 # meets the rim on its way down tumbles, and lands on a corner faster than its
 # hydroelastic margin catches.
 DROP_WALL_CLEARANCE = 0.02
+# The controller's faults at the start of an approach that put its target aside (it is
+# tried again once another pick has changed the bin) instead of failing the pick.
+DEFERRING_FAULTS = ("no_clear_grasp", "out_of_reach")
 
 
 @dc.dataclass(frozen=True)
@@ -47,6 +50,7 @@ class PickRecord:
     # From the approach command to the first motion of the arm.
     first_motion_s: float = float("nan")
     min_clearance_m: float = float("inf")
+    # Seals retried, and earlier approaches of this item that stalled (it was put aside).
     retries: int = 0
     # When the pick began (its target chosen), in simulated time.
     start_s: float = float("nan")
@@ -75,6 +79,14 @@ class _Plan:
     drop: typing.Tuple[float, ...] = ()
     records: typing.Tuple[PickRecord, ...] = ()
     finished: typing.FrozenSet[str] = frozenset()
+    # Items put aside: their approach was not started (the controller's fault is one
+    # of DEFERRING_FAULTS) or stalled for the first time. Per item: the reason, how
+    # many picks had been recorded then, and how many of its approaches have stalled.
+    # Each is tried again once another pick has changed the bin.
+    deferred: typing.Tuple[typing.Tuple[str, str, int, int], ...] = ()
+    # The item of the pick in progress, or of the last one while the arm goes home:
+    # what the robot's contacts are attributed to.
+    last_target: str = ""
 
     def __deepcopy__(self, memo):
         return self  # immutable: Drake's copies of the state may share it
@@ -99,18 +111,24 @@ class PickSequencer(LeafSystem):
         - drop_W
         - target_object
         - report
+        - skipped
         - done
 
     ``task_command`` and ``target_object`` (str) go to the reactive controller and
     the pose estimator, ``suction_on`` (1-vector) to the suction gripper, ``drop_W``
     (3-vector) to the controller: where this pick's depart ends, the scenario's
     `drop_offsets` in turn;
-    ``report`` is the tuple of `PickRecord`s so far and ``done`` (1-vector) is 1 once
-    the bin is empty or a limit is reached.
+    ``report`` is the tuple of `PickRecord`s so far, ``skipped`` the (item, reason)
+    pairs of the items put aside and not attempted since (no clear grasp, out of
+    reach), and ``done`` (1-vector) is 1 once the bin is empty or a limit is reached.
     """
 
-    def __init__(self, scene: Scene, loaded, config: SequencerConfig = SequencerConfig()):
+    def __init__(self, scene: Scene, loaded, config: SequencerConfig = SequencerConfig(),
+                 depart_spin: DepartSpin = DepartSpin(0.0, 0.0)):
         super().__init__()
+        # How the controller spins the cup over a depart (its `depart_spin`): where the
+        # held item will hang over the box.
+        self._depart_spin = depart_spin
         self.set_name("pick_sequencer")
         self._config = config
         self._scene = scene
@@ -146,6 +164,8 @@ class PickSequencer(LeafSystem):
             "target_object", lambda: Value(""), self._calc_target, plan)
         self.report_output = self.DeclareAbstractOutputPort(
             "report", lambda: AbstractValue.Make(()), self._calc_report, plan)
+        self.skipped_output = self.DeclareAbstractOutputPort(
+            "skipped", lambda: AbstractValue.Make(()), self._calc_skipped, plan)
         self.done_output = self.DeclareVectorOutputPort("done", 1, self._calc_done, plan)
 
     # ------------------------------------------------------------------ the plan
@@ -172,7 +192,8 @@ class PickSequencer(LeafSystem):
             if not target:
                 return dc.replace(plan, phase="finished", since=t)
             return dc.replace(plan, phase="locate", target=target, since=t, pick_start=t,
-                              first_motion=float("nan"), min_clearance=float("inf"))
+                              first_motion=float("nan"), min_clearance=float("inf"),
+                              last_target=target)
         if plan.phase == "locate":  # until the pose estimator reports the new target
             if self.estimated_object_input.Eval(context) == plan.target:
                 return dc.replace(plan, phase="approach", since=t, progress_time=t,
@@ -180,11 +201,16 @@ class PickSequencer(LeafSystem):
             return plan
         if plan.phase == "approach":
             plan = self._watch_motion(context, plan, status, t)
+            if status.phase == "stopped" and status.fault in DEFERRING_FAULTS:
+                return self._defer(plan, t, status.message)
             if status.phase == "stopped":
                 return self._record(plan, t, False, status.message or "controller stopped")
             plan = self._watch_progress(plan, status, t)
             if t - plan.progress_time > c.stall_time:
-                return self._record(plan, t, False, f"stalled in approach at s = {status.s:.2f}")
+                outcome = f"stalled in approach at s = {status.s:.2f}"
+                if self._stalls(plan, plan.target) < c.max_put_asides:
+                    return self._defer(plan, t, outcome, stalled=True)
+                return self._record(plan, t, False, outcome)
             if status.phase == "at_grasp":
                 return dc.replace(plan, phase="seal", since=t, sealed_since=float("nan"),
                                   grasp_time=t,
@@ -257,20 +283,44 @@ class PickSequencer(LeafSystem):
             outcome=outcome, grasp_surface=plan.grasp[0], grasp_features=plan.grasp[1],
             approach_s=end_of_approach - plan.pick_start, depart_s=depart_s,
             first_motion_s=plan.first_motion - plan.pick_start,
-            min_clearance_m=plan.min_clearance, retries=plan.retries, start_s=plan.pick_start)
+            min_clearance_m=plan.min_clearance,
+            retries=plan.retries + self._stalls(plan, plan.target), start_s=plan.pick_start)
         return dc.replace(plan, phase="homing", since=t, target="", retries=0, drop=(),
                           depart_start=float("nan"), grasp_time=float("nan"),
                           records=plan.records + (record,),
                           finished=plan.finished | {plan.target}, grasp=("", ()))
 
+    def _defer(self, plan: _Plan, t: float, reason: str, stalled: bool = False) -> _Plan:
+        """Puts the target aside without a record; the arm goes home (the cup off) and
+        the next target is chosen."""
+        stalls = self._stalls(plan, plan.target) + int(stalled)
+        deferred = tuple(entry for entry in plan.deferred if entry[0] != plan.target)
+        return dc.replace(plan, phase="homing", since=t, target="", retries=0,
+                          grasp_time=float("nan"), grasp=("", ()),
+                          deferred=deferred + ((plan.target, reason, len(plan.records),
+                                                stalls),))
+
+    @staticmethod
+    def _stalls(plan: _Plan, name: str) -> int:
+        return next((stalls for other, _, _, stalls in plan.deferred if other == name), 0)
+
     def _choose(self, context: Context, plan: _Plan) -> str:
         """The scenario's task.target first, if named; then the highest item still in
-        the bin, not yet attempted."""
+        the bin, not yet attempted, and not put aside since the last pick. When only
+        items put aside since are left, those whose approach stalled are tried once
+        more (a second stall fails the pick); an approach that was not started would
+        not start in the same bin."""
+        waiting = {name for name, _, picks, _ in plan.deferred if picks == len(plan.records)}
+        stalled = {name for name, _, _, stalls in plan.deferred if stalls > 0}
+        return (self._highest(context, plan.finished | waiting)
+                or self._highest(context, plan.finished | (waiting - stalled)))
+
+    def _highest(self, context: Context, excluded: typing.AbstractSet[str]) -> str:
         X_WB = self.body_poses_input.Eval(context)
         X_WI, half = self._bin
         best, best_z = "", -np.inf
         for name, index in self._bodies.items():
-            if name in plan.finished:
+            if name in excluded:
                 continue
             p_I = X_WI.inverse().multiply(X_WB[index].translation())
             if np.all(np.abs(p_I[:2]) <= half[:2]) and -0.01 <= p_I[2] <= 2 * half[2]:
@@ -283,14 +333,16 @@ class PickSequencer(LeafSystem):
     def _drop_point(self, context: Context, plan: _Plan) -> typing.Tuple[float, ...]:
         """Where the tool lets go of the held item over the box: this pick's drop
         offset in turn, moved towards the box's centre as far as it takes for the item,
-        as the cup will hold it there (cup down, turned from its pick-up orientation as
-        the depart turns it), to hang DROP_WALL_CLEARANCE clear of the walls."""
+        as the cup will hold it there (cup down, turned from its pick-up orientation and
+        spun as the depart will turn it, `controller.DepartSpin`), to hang
+        DROP_WALL_CLEARANCE clear of the walls."""
         p_nominal = self._drops[len(plan.records) % len(self._drops)]
         X_WB = self.body_poses_input.Eval(context)
         frame = self._scene.tool_frame
         X_WT = X_WB[int(frame.body().index())] @ frame.GetFixedPoseInBodyFrame()
         X_TO = X_WT.inverse() @ X_WB[self._bodies[plan.target]]
-        R_end, _ = depart_end_turn(X_WT.rotation().matrix())
+        spin = self._depart_spin.spin(self.robot_state_input.Eval(context)[self._nq - 1])
+        R_end, _ = depart_end_turn(X_WT.rotation().matrix(), spin)
         R_WO = R_end @ X_TO.rotation().matrix()
         p_TO_W = R_end @ X_TO.translation()  # the item's centre from the cup, at the drop
         shape = self._shapes[plan.target]
@@ -314,6 +366,11 @@ class PickSequencer(LeafSystem):
 
     def _plan_of(self, context: Context) -> _Plan:
         return context.get_abstract_state(self._plan).get_value()
+
+    def attributed_item(self, context: Context) -> str:
+        """The item of the pick in progress, or of the last one while the arm goes home
+        after it ("" before the first)."""
+        return self._plan_of(context).last_target
 
     def pick_start(self, context: Context) -> float:
         """When the pick in progress in `context` began (s)."""
@@ -343,6 +400,11 @@ class PickSequencer(LeafSystem):
 
     def _calc_report(self, context: Context, value: AbstractValue) -> None:
         value.set_value(self._plan_of(context).records)
+
+    def _calc_skipped(self, context: Context, value: AbstractValue) -> None:
+        plan = self._plan_of(context)
+        value.set_value(tuple((name, reason) for name, reason, _, _ in plan.deferred
+                              if name not in plan.finished and name != plan.target))
 
     def _calc_done(self, context: Context, output: BasicVector) -> None:
         output.SetFromVector([1.0 if self._plan_of(context).phase == "finished" else 0.0])

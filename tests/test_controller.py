@@ -209,13 +209,14 @@ def test_walls_not_sensed_the_approach_never_touches_a_wall():
     assert trace.contacts == []
 
 
-@pytest.mark.parametrize("case, expected", [
-    ("out_of_reach", "target out of reach"),
-    ("unknown_type", "unknown object type 'teapot'"),
-    ("empty_cloud", "the point cloud is empty"),
-    ("nan_points", "non-finite points"),
+@pytest.mark.parametrize("case, expected, fault", [
+    ("out_of_reach", "target out of reach", "out_of_reach"),
+    ("unknown_type", "unknown object type 'teapot'", "fault"),
+    ("empty_cloud", "the point cloud is empty", "fault"),
+    ("nan_points", "non-finite points", "fault"),
+    ("no_clear_grasp", "no clear grasp", "no_clear_grasp"),
 ])
-def test_bad_situations_stop_the_arm_with_a_clear_status(tmp_path, case, expected):
+def test_bad_situations_stop_the_arm_with_a_clear_status(tmp_path, case, expected, fault):
     from pydrake.common.value import AbstractValue
     from pydrake.perception import PointCloud
     from pydrake.systems.analysis import Simulator
@@ -245,6 +246,12 @@ def test_bad_situations_stop_the_arm_with_a_clear_status(tmp_path, case, expecte
         cloud = PointCloud(0)
     if case == "nan_points":
         cloud.mutable_xyzs()[:, :5] = np.nan
+    if case == "no_clear_grasp":  # a lid of points 2 cm over the lying can
+        u, v = np.meshgrid(np.linspace(-0.15, 0.15, 61), np.linspace(-0.15, 0.15, 61))
+        lid = np.vstack([u.ravel(), v.ravel(), np.full(u.size, 0.02)]) + X_WO.translation()[
+            :, None] + np.array([[0.0], [0.0], [0.033]])
+        cloud = PointCloud(lid.shape[1])
+        cloud.mutable_xyzs()[:] = lid
     for port, value in [(controller.point_cloud_input, cloud), (controller.X_WO_input, X_WO),
                         (controller.target_type_input, type_name),
                         (controller.task_command_input, "approach")]:
@@ -258,6 +265,7 @@ def test_bad_situations_stop_the_arm_with_a_clear_status(tmp_path, case, expecte
     simulator.AdvanceTo(0.5)
     status = controller.status_output.Eval(controller.GetMyContextFromRoot(context))
     assert status.phase == "stopped" and expected in status.message, status
+    assert status.fault == fault
     desired = controller.desired_state_output.Eval(controller.GetMyContextFromRoot(context))
     assert np.all(np.isfinite(desired)) and np.allclose(desired[7:], 0.0)
     q = plant.GetPositions(plant.GetMyContextFromRoot(context), station.scene.robot)
@@ -312,14 +320,15 @@ def test_depart_starts_at_the_pick_up_point_moves_away_from_the_wall_first_and_e
     context = controller.GetMyContextFromRoot(simulator.get_context())
     plant = station.scene.plant
     tool = station.scene.tool_frame
-    path, phases = [], []
+    path, phases, wrist = [], [], []
     for tick in range(1, 1401):
         simulator.AdvanceTo(tick * 0.01)
         status = controller.status_output.Eval(context)
         phases.append(status.phase)
+        plant_context = plant.GetMyContextFromRoot(simulator.get_context())
         if status.phase in ("depart", "departed"):
-            path.append(tool.CalcPoseInWorld(plant.GetMyContextFromRoot(
-                simulator.get_context())).translation())
+            path.append(tool.CalcPoseInWorld(plant_context).translation())
+            wrist.append(plant.GetPositions(plant_context, station.scene.robot)[-1])
         if status.phase in ("departed", "stopped"):
             break
     assert status.phase == "departed", status
@@ -327,6 +336,12 @@ def test_depart_starts_at_the_pick_up_point_moves_away_from_the_wall_first_and_e
     assert np.linalg.norm(path[-1] - drop) < 0.01, path[-1]
     # It first moves away from the near (-y) wall, towards the bin's centre.
     assert path[min(60, len(path) - 1), 1] > path[0, 1] + 0.01
+    # The swing to the box would turn the last joint by half a turn (to about 180 deg
+    # from here) with the cup's spin held in the world; the depart spins the cup so
+    # that it stays well inside its range (+-175 deg).
+    wrist = np.degrees(wrist)
+    assert abs(wrist[0]) < 10.0
+    assert abs(wrist[-1]) < 90.0 and np.abs(wrist).max() < 150.0, (wrist[0], wrist[-1])
 
 
 def test_the_distance_field_is_rebuilt_only_when_the_cloud_really_moves():
@@ -479,3 +494,23 @@ def test_the_ticks_load_no_compiled_code_the_controller_has_not_loaded_when_buil
     assert answer["phases"] == ["approach", "depart"] and min(answer["s"]) > 0.05
     assert any(answer["built"].values())
     assert answer["after"] == answer["built"]
+
+
+def test_the_depart_spin_brings_the_last_joint_back_towards_the_middle_of_its_range():
+    from ramo_drake.controller import MAX_DEPART_SPIN, DepartSpin
+    from ramo_drake.kinematics import RobotKinematics
+    from ramo_drake.motion_model import MotionModel
+
+    loaded = load_scenario(DEFAULT_SCENARIO)
+    kin = RobotKinematics(loaded)
+    depart = MotionModel.load(loaded.resolve(loaded.scenario.controller.depart_model, "depart"))
+    rule = DepartSpin.of(kin, depart)
+    # The shipped cell: the arm swings half a turn from the bin to the box, and the last
+    # joint spins the cup.
+    assert 150.0 < abs(np.degrees(rule.wrist_turn)) < 210.0 and abs(rule.sign) == 1.0
+    for q_last in np.radians([-170.0, -90.0, 0.0, 30.0, 120.0, 170.0]):
+        spin = rule.spin(q_last)
+        assert abs(spin) <= MAX_DEPART_SPIN + 1e-12
+        without, with_spin = q_last + rule.wrist_turn, q_last + rule.wrist_turn + rule.sign * spin
+        assert abs(with_spin) <= max(abs(without) - MAX_DEPART_SPIN, 0.0) + 1e-9
+    assert DepartSpin(0.0, 0.0).spin(1.0) == 0.0  # a last joint that does not spin the cup

@@ -127,3 +127,43 @@ def test_an_item_slipping_off_during_the_depart_is_lost_and_the_next_is_picked()
     assert first["object"] == "envelope" and first["outcome"] == "lost during depart", first
     assert not first["success"]
     assert second["object"] != "envelope" and second["success"], second
+
+
+CASES = DEFAULT_SCENARIO.parent / "cases"
+
+
+def _first_pick(path, target):
+    """The scene of a `ramo-drake settle` snapshot, one pick of `target`."""
+    loaded = _with_picks(path, 1)
+    task = dc.replace(loaded.scenario.task, target=target)
+    return dc.replace(loaded, scenario=dc.replace(loaded.scenario, task=task))
+
+
+def test_a_can_leaning_into_a_corner_of_the_bin_is_taken_by_its_side():
+    # Seed 230 of the default scenario: can_3 leans 38 degrees into the bin's +x, -y
+    # corner, its bottom cap facing the corner. Aimed at that cap (the surface facing
+    # up most squarely), the tube crossed both walls and the approach stalled at s =
+    # 0.34; its side is as far from vertical and clear.
+    loaded = _first_pick(CASES / "seed_230_settled.yaml", "can_3")
+    report, run = run_pick_and_place(loaded)
+    (pick,) = report["picks"]
+    assert pick["grasp_surface"] == "side", pick
+    assert pick["success"], pick
+    assert pick["arm_tool_contacts"] == 0, pick["contacts"]
+
+
+def test_a_depart_that_swings_the_wrist_past_its_limit_spins_the_cup_instead():
+    # Seed 221: can_1 taken by its side with the last joint at +27 degrees; holding the
+    # cup's spin over the half-turn swing to the box took that joint to its limit (173
+    # degrees, with the margin) at s = 0.89, and the depart stalled there.
+    loaded = _first_pick(CASES / "seed_221_settled.yaml", "can_1")
+    wrist = []
+
+    def watch(run, t):
+        plant = run.station.scene.plant
+        wrist.append(plant.GetPositions(run.plant_context, run.station.scene.robot)[-1])
+
+    report, run = run_pick_and_place(loaded, observer=watch)
+    (pick,) = report["picks"]
+    assert pick["success"], pick
+    assert np.degrees(np.abs(wrist)).max() < 160.0

@@ -1,6 +1,8 @@
 """The bin-picking scene: it builds, the clutter settles in the bin, the arm holds still,
 and the arm's kinematics are those of the KUKA LBR iiwa 14."""
 
+import dataclasses as dc
+
 import numpy as np
 import pytest
 from pydrake.systems.framework import Diagram
@@ -9,7 +11,7 @@ from pydrake.math import RigidTransform
 
 from ramo_drake.objects import SphereShape
 from ramo_drake.scene import items_not_in_bin
-from ramo_drake.scenario import with_seed
+from ramo_drake.scenario import DEFAULT_SCENARIO, load_scenario, with_seed
 from ramo_drake.simulation import build_simulation, settle, simulate
 from ramo_drake.station import build_station
 
@@ -221,3 +223,28 @@ def test_an_envelope_released_over_the_box_comes_to_rest_in_it(default_scenario,
     speed = np.linalg.norm(body.EvalSpatialVelocityInWorld(context).translational())
     in_box = bool(np.all(np.abs(p_IO[:2]) < half[:2]) and 0 < p_IO[2] < 0.01)
     assert (in_box and speed < 0.01) == stays, (p_IO, speed)
+
+
+def test_an_item_is_in_the_box_when_inside_its_walls_even_pressed_into_one():
+    from pydrake.math import RollPitchYaw
+
+    from helpers import placed
+    from ramo_drake.scene import container_interior, items_outside
+
+    loaded = load_scenario(DEFAULT_SCENARIO)
+    loaded = dc.replace(loaded, scenario=dc.replace(
+        loaded.scenario, clutter=None, objects=[placed("envelope", "envelope", [0, 0, 0])]))
+    box = loaded.scenario.workcell.box
+    X_WI, half = container_interior(box)
+    tilted = RollPitchYaw(0.0, np.radians(20.0), np.pi / 2)  # long side along the box's y
+
+    def pose(y_excess):  # the envelope leaning on the -y wall, its corner that far into it
+        reach_y = 0.11 * np.cos(np.radians(20.0)) + 0.005 * np.sin(np.radians(20.0))
+        return X_WI @ RigidTransform(tilted, [0.05, -(half[1] - reach_y + y_excess), 0.04])
+
+    assert items_outside(loaded, box, {"envelope": pose(0.008)}) == []  # pressed in
+    assert items_outside(loaded, box, {"envelope": pose(0.03)}) == ["envelope"]  # over it
+    on_the_rim = X_WI @ RigidTransform([0.0, half[1], 2 * half[2] + 0.006])
+    assert items_outside(loaded, box, {"envelope": on_the_rim}) == ["envelope"]
+    beside = X_WI @ RigidTransform([0.0, half[1] + 0.08, 0.0])
+    assert items_outside(loaded, box, {"envelope": beside}) == ["envelope"]

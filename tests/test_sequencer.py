@@ -44,13 +44,14 @@ def test_target_is_the_named_item_or_the_highest_left_in_the_bin(default_scenari
     assert dut.suction_on_output.Eval(context)[0] == 0.0
 
 
-@pytest.mark.parametrize("stuck_in", ["approach", "depart"])
+@pytest.mark.parametrize("stuck_in, put_asides", [("approach", 0), ("approach", 1),
+                                                  ("depart", 1)])
 def test_a_motion_that_stops_making_progress_is_given_up_and_the_item_let_go(
-        default_scenario, stuck_in):
+        default_scenario, stuck_in, put_asides):
     scenario = dc.replace(default_scenario.scenario, objects=ITEMS, clutter=None)
     loaded = dc.replace(default_scenario, scenario=scenario)
     station = build_station(loaded)
-    config = loaded.scenario.sequencer
+    config = dc.replace(loaded.scenario.sequencer, max_put_asides=put_asides)
     dut = PickSequencer(station.scene, loaded, config)
     context = dut.CreateDefaultContext()
     plant = station.scene.plant
@@ -81,20 +82,28 @@ def test_a_motion_that_stops_making_progress_is_given_up_and_the_item_let_go(
     assert dut.phase(context) == stuck_in
     assert dut.report_output.Eval(context) == ()
     simulator.AdvanceTo(t + config.stall_time + 0.1)
+    assert dut.phase(context) == "homing"
+    assert dut.suction_on_output.Eval(context)[0] == 0.0  # a held item is let go
+    if stuck_in == "approach" and put_asides:  # put aside, to be tried again later
+        assert dut.report_output.Eval(context) == ()
+        assert dut.skipped_output.Eval(context) == (("high_can",
+                                                     "stalled in approach at s = 0.30"),)
+        return
     record, = dut.report_output.Eval(context)
     assert record.object == "high_can" and not record.success
     assert record.outcome == f"stalled in {stuck_in} at s = 0.30"
-    assert dut.phase(context) == "homing"
-    assert dut.suction_on_output.Eval(context)[0] == 0.0  # a held item is let go
 
 
-@pytest.mark.parametrize("yaw_deg, grip_offset", [(0, 0.0), (0, 0.08), (90, -0.08), (35, 0.06)])
+@pytest.mark.parametrize("yaw_deg, grip_offset, wrist", [
+    (0, 0.0, None), (0, 0.08, None), (90, -0.08, None), (35, 0.06, None), (0, 0.08, -2.0),
+    (35, 0.06, 0.5)])
 def test_a_held_item_is_let_go_where_it_hangs_clear_of_the_box_walls(default_scenario, yaw_deg,
-                                                                     grip_offset):
+                                                                     grip_offset, wrist):
     # An envelope held off its centre hung over the box's rim at the nominal drop
     # offsets; meeting the rim as it fell, it tumbled and was thrown out of the box.
-    from pydrake.math import RigidTransform, RollPitchYaw
+    from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
 
+    from ramo_drake.controller import DepartSpin, depart_end_turn
     from ramo_drake.objects import half_extent_along
     from ramo_drake.scene import container_interior
     from ramo_drake.sequencer import DROP_WALL_CLEARANCE, _Plan
@@ -104,8 +113,14 @@ def test_a_held_item_is_let_go_where_it_hangs_clear_of_the_box_walls(default_sce
     loaded = dc.replace(default_scenario, scenario=scenario)
     station = build_station(loaded)
     scene = station.scene
-    dut = PickSequencer(scene, loaded)
+    # Without a depart spin, or with one that turns the cup by up to 150 degrees for a
+    # last joint at `wrist` (rad).
+    spin = DepartSpin(0.0, 0.0) if wrist is None else DepartSpin(np.pi, 1.0)
+    dut = PickSequencer(scene, loaded, depart_spin=spin)
     context = dut.CreateDefaultContext()
+    q = np.zeros(14)
+    q[6] = wrist or 0.0
+    dut.robot_state_input.FixValue(context, q)
     plant = scene.plant
     plant_context = plant.CreateDefaultContext()
     # The cup on the envelope's top face, grip_offset along its length from its centre.
@@ -120,9 +135,10 @@ def test_a_held_item_is_let_go_where_it_hangs_clear_of_the_box_walls(default_sce
     for picks in range(4):  # each drop offset in turn
         plan = _Plan(target="envelope", records=(None,) * picks)
         p_drop = np.array(dut._drop_point(context, plan))
-        # The item as the cup holds it at the drop: cup down, yaw kept (R_start is a
-        # half turn about x, so the smallest turn to cup-down is none).
-        X_WO_drop = RigidTransform(X_WT.rotation(), p_drop) @ X_WT.inverse() @ X_WO
+        # The item as the cup holds it at the drop: cup down (R_start is a half turn
+        # about x, so the smallest turn to cup-down is none), spun as the depart will.
+        R_end, _ = depart_end_turn(X_WT.rotation().matrix(), spin.spin(q[6]))
+        X_WO_drop = RigidTransform(RotationMatrix(R_end), p_drop) @ X_WT.inverse() @ X_WO
         p = X_WX.inverse().multiply(X_WO_drop.translation())
         R_OW = X_WO_drop.rotation().matrix().T
         shape = loaded.catalog.types["envelope"].shape
@@ -132,3 +148,87 @@ def test_a_held_item_is_let_go_where_it_hangs_clear_of_the_box_walls(default_sce
         nominal = dut._drops[picks]
         assert p_drop[2] == pytest.approx(nominal[2])
         assert np.linalg.norm(p_drop[:2] - X_WX.translation()[:2]) <= 0.12
+
+
+def test_an_item_without_a_clear_grasp_is_put_aside_tried_again_after_a_pick_and_reported(
+        default_scenario):
+    dut, context, config, run = _driven_sequencer(default_scenario)
+    blocked = "the tool would come within -3 mm of the bin or the clutter"
+
+    # The highest item first; its approach does not start: put aside, no record.
+    run(ControllerStatus(phase="hold"), "", config.start_after + 0.05)
+    assert dut.target_object_output.Eval(context) == "high_can"
+    run(ControllerStatus(phase="stopped", message=blocked, fault="no_clear_grasp"), "high_can")
+    assert dut.report_output.Eval(context) == ()
+    assert dut.skipped_output.Eval(context) == (("high_can", blocked),)
+    run(ControllerStatus(phase="home"), "")
+    # Nothing has been picked since: the other item in the bin is next...
+    assert dut.target_object_output.Eval(context) == "low_can"
+    # ...and fails in an ordinary way (a record: the bin may have changed).
+    run(ControllerStatus(phase="stopped", message="QP failed", fault="fault"), "low_can")
+    record, = dut.report_output.Eval(context)
+    assert record.object == "low_can" and record.outcome == "QP failed"
+    run(ControllerStatus(phase="home"), "")
+    # Then the item put aside is tried again; put aside again, with nothing else left to
+    # pick, the sequence ends and reports it as not attempted, with the reason.
+    assert dut.target_object_output.Eval(context) == "high_can"
+    run(ControllerStatus(phase="stopped", message=blocked, fault="no_clear_grasp"), "high_can")
+    run(ControllerStatus(phase="home"), "")
+    assert dut.done_output.Eval(context)[0] == 1.0
+    assert dut.skipped_output.Eval(context) == (("high_can", blocked),)
+    assert len(dut.report_output.Eval(context)) == 1
+
+
+def test_an_approach_that_stalls_is_tried_once_more_when_nothing_else_is_left(default_scenario):
+    dut, context, config, run = _driven_sequencer(default_scenario)
+
+    def stall(name):  # an approach that gets to s = 0.4 and stops there
+        run(ControllerStatus(phase="approach", s=0.4), name, 0.5)
+        run(ControllerStatus(phase="approach", s=0.4), name, config.stall_time + 0.1)
+        assert dut.phase(context) == "homing"
+        run(ControllerStatus(phase="home"), "")
+
+    run(ControllerStatus(phase="hold"), "", config.start_after + 0.05)
+    assert dut.target_object_output.Eval(context) == "high_can"
+    stall("high_can")  # put aside
+    assert dut.target_object_output.Eval(context) == "low_can"
+    run(ControllerStatus(phase="stopped", message="no clear grasp", fault="no_clear_grasp"),
+        "low_can")  # put aside too: nothing but items put aside since is left
+    run(ControllerStatus(phase="home"), "")
+    assert dut.target_object_output.Eval(context) == "high_can"  # the stalled one again
+    stall("high_can")  # its second stall fails the pick
+    record, = dut.report_output.Eval(context)
+    assert (record.object, record.outcome, record.retries) == (
+        "high_can", "stalled in approach at s = 0.40", 1)
+    # A pick has been recorded since low_can was put aside: it is tried again.
+    assert dut.target_object_output.Eval(context) == "low_can"
+    run(ControllerStatus(phase="stopped", message="no clear grasp", fault="no_clear_grasp"),
+        "low_can")
+    run(ControllerStatus(phase="home"), "")
+    assert dut.done_output.Eval(context)[0] == 1.0
+    assert dut.skipped_output.Eval(context) == (("low_can", "no clear grasp"),)
+
+
+def _driven_sequencer(default_scenario):
+    """A sequencer over ITEMS at rest, and run(status, estimated, duration): advances it
+    with the controller status and the estimated object given."""
+    scenario = dc.replace(default_scenario.scenario, objects=ITEMS, clutter=None)
+    loaded = dc.replace(default_scenario, scenario=scenario)
+    station = build_station(loaded)
+    config = loaded.scenario.sequencer
+    dut = PickSequencer(station.scene, loaded, config)
+    context = dut.CreateDefaultContext()
+    plant = station.scene.plant
+    poses = plant.get_body_poses_output_port().Eval(plant.CreateDefaultContext())
+    dut.body_poses_input.FixValue(context, AbstractValue.Make(poses))
+    dut.robot_state_input.FixValue(context, np.zeros(14))
+    dut.seal_input.FixValue(context, [0.0])
+    dut.held_object_input.FixValue(context, AbstractValue.Make(""))
+    simulator = Simulator(dut, context)
+
+    def run(status, estimated, duration=0.05):
+        dut.controller_status_input.FixValue(context, AbstractValue.Make(status))
+        dut.estimated_object_input.FixValue(context, AbstractValue.Make(estimated))
+        simulator.AdvanceTo(context.get_time() + duration)
+
+    return dut, context, config, run

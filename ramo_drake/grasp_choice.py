@@ -1,0 +1,137 @@
+"""Which allowable surface, and which point on it, an approach aims at: one the tool
+can reach clear of the bin and the clutter.
+
+The approach's grasp point slides during the motion (the controller's grasp-clearance
+and preferred-point rows), but only a few centimetres, and only on the surface it
+started on. A grasp chosen by its facing alone can be one the tool cannot take: the
+top cap of a can leaning into a corner of the bin, whose normal points the tube into
+both walls, while its side, as far from vertical, is free. The approach then stalls
+against the arm's hard clearance rows until the sequencer's watchdog gives it up.
+
+So the choice looks at the tool itself: for candidate points on every surface that
+faces the approach, it places the tool's spheres at the pre-grasp pose (the end of
+the approach, `margin` out along the normal) and at the grasp pose (lip on the
+surface), and measures their clearance to the cloud without the target's own points.
+The first surface in the facing order (`primitives.choose_surface`'s rule) with a
+candidate clear enough wins, at its clear candidate nearest to the warm start;
+where nothing is clear enough the approach is not started (the sequencer tries other
+items first, and this one again once the bin has changed).
+"""
+
+import dataclasses as dc
+import itertools
+import math
+import typing
+
+import numpy as np
+
+from ramo_drake.primitives import GraspSurface, facing, warm_start_features
+from ramo_drake.rotations import tool_rotation
+
+# Surfaces other than the best-facing one are candidates while their normal is within
+# this angle of the direction to the tool (the demonstrations enter the bin from above).
+MAX_ALTERNATIVE_ANGLE_DEG = 60.0
+# Candidate features per bounded feature (its limits and centre, and the warm start),
+# and the turns of an unbounded one (a can side's theta) about its warm start.
+THETA_TURNS_DEG = (-60.0, -30.0, 0.0, 30.0, 60.0)
+
+
+@dc.dataclass(frozen=True)
+class GraspChoice:
+    """The chosen surface, features, and the tool's clearance there (m): the smaller
+    of its clearances at the pre-grasp and at the grasp pose."""
+
+    surface: GraspSurface
+    features: np.ndarray
+    clearance: float
+    facing: float  # cos of the angle between the normal and the direction to the tool
+
+
+def candidate_features(surface: GraspSurface, f0: np.ndarray) -> np.ndarray:
+    """(m, nf) features to try on `surface`, the warm start `f0` first, then the rest
+    in order of distance from it."""
+    axes = []
+    for i in range(surface.num_features):
+        lower, upper = surface.lower[i], surface.upper[i]
+        if np.isfinite(lower) and np.isfinite(upper):
+            axes.append(sorted({float(f0[i]), float(lower), float(upper),
+                                float((lower + upper) / 2)}))
+        else:
+            axes.append([float(f0[i]) + math.radians(turn) for turn in THETA_TURNS_DEG])
+    grid = np.array(list(itertools.product(*axes)), dtype=float).reshape(-1, len(f0))
+    order = np.argsort(np.linalg.norm(grid - f0, axis=1), kind="stable")
+    return grid[order]
+
+
+def choose_clear_grasp(surfaces: typing.Sequence[GraspSurface], X_WO, p_W_from: np.ndarray,
+                       field, tool_centers_T: np.ndarray, tool_radii: np.ndarray, *,
+                       margin: float, pre_grasp_clearance: float, grasp_clearance: float,
+                       R_start: np.ndarray, max_distance: float) -> GraspChoice:
+    """The grasp an approach from `p_W_from` should aim at (module docstring).
+
+    Args:
+        surfaces: the target's allowable surfaces (`primitives.grasp_surfaces`).
+        X_WO: the target's pose.
+        p_W_from: where the tool comes from (world).
+        field: the cloud's distance field without the target (`distance.CloudDistance`).
+        tool_centers_T, tool_radii: the tool's spheres, centres (n, 3) in the tool frame.
+        margin: the approach's margin m: the pre-grasp is m out along the normal.
+        pre_grasp_clearance, grasp_clearance: the clearance the tool needs at the
+            pre-grasp and at the grasp pose (m).
+        R_start: the tool's orientation now (the spin about the cup's axis follows it).
+        max_distance: clearances beyond this count as this (no search that far).
+
+    Returns:
+        the first clear enough candidate in the facing order; if none is, the clearest
+        (its `clearance` then below what is needed: the caller decides).
+    """
+    R_WO = X_WO.rotation().matrix()
+    p_WO = X_WO.translation()
+    p_O_from = R_WO.T @ (np.asarray(p_W_from, dtype=float) - p_WO)
+    ranked = []
+    for surface in surfaces:
+        f0 = warm_start_features(surface, p_O_from)
+        ranked.append((facing(surface, f0, p_O_from), surface, f0))
+    ranked.sort(key=lambda entry: -entry[0])
+    min_facing = min(ranked[0][0], math.cos(math.radians(MAX_ALTERNATIVE_ANGLE_DEG)))
+    clearest: typing.Optional[GraspChoice] = None
+    for _, surface, f0 in ranked:
+        candidates = candidate_features(surface, f0)
+        scores = np.array([facing(surface, f, p_O_from) for f in candidates])
+        candidates, scores = candidates[scores >= min_facing], scores[scores >= min_facing]
+        if len(candidates) == 0:
+            continue
+        pre, grasp = _tool_clearances(surface, candidates, R_WO, p_WO, field, tool_centers_T,
+                                      tool_radii, margin, R_start, max_distance)
+        clear = (pre >= pre_grasp_clearance) & (grasp >= grasp_clearance)
+        clearance = np.minimum(pre, grasp)
+        if clear.any():
+            i = int(np.argmax(clear))  # the first clear one: nearest the warm start
+            return GraspChoice(surface, candidates[i], float(clearance[i]), float(scores[i]))
+        i = int(np.argmax(clearance))
+        if clearest is None or clearance[i] > clearest.clearance:
+            clearest = GraspChoice(surface, candidates[i], float(clearance[i]),
+                                   float(scores[i]))
+    if clearest is None:  # nothing faces the tool: the best-facing warm start
+        _, surface, f0 = ranked[0]
+        return GraspChoice(surface, f0, -np.inf, ranked[0][0])
+    return clearest
+
+
+def _tool_clearances(surface, candidates, R_WO, p_WO, field, tool_centers_T, tool_radii,
+                     margin, R_start, max_distance):
+    """Per candidate, the tool spheres' smallest clearance at the pre-grasp pose and at
+    the grasp pose: one query for all."""
+    centers = []
+    for f in candidates:
+        n_W = R_WO @ surface.normal(f)
+        p_W = R_WO @ surface.point(f) + p_WO
+        R_WT = tool_rotation(-n_W, 0.0, R_start)
+        spheres_W = tool_centers_T @ R_WT.T
+        centers.append(p_W + margin * n_W + spheres_W)
+        centers.append(p_W + spheres_W)
+    n = len(tool_radii)
+    d, _, _ = field.query(np.concatenate(centers), np.tile(tool_radii, 2 * len(candidates)),
+                          max_distance=max_distance)
+    d = np.minimum(d, max_distance).reshape(len(candidates), 2, n).min(axis=2)
+    return d[:, 0], d[:, 1]

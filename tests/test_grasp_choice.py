@@ -1,0 +1,114 @@
+"""The grasp an approach aims at: clear of the bin and the clutter (grasp_choice)."""
+
+import math
+
+import numpy as np
+import pytest
+from pydrake.math import RigidTransform, RotationMatrix
+
+from ramo_drake.distance import CloudDistance, suction_tool_spheres
+from ramo_drake.grasp_choice import candidate_features, choose_clear_grasp
+from ramo_drake.objects import CylinderShape
+from ramo_drake.primitives import choose_surface, grasp_surfaces
+from ramo_drake.rotations import tool_rotation
+
+CUP = 0.035
+MARGIN = 0.03
+CAN = CylinderShape(diameter=0.066, height=0.12)
+SPHERES = suction_tool_spheres()
+CENTERS_T = np.array([sphere.center for sphere in SPHERES])
+RADII = np.array([sphere.radius for sphere in SPHERES])
+ABOVE = np.array([0.0, 0.0, 1.0])
+
+
+def corner_walls(spacing=0.005):
+    """The inner faces of two bin walls meeting at (0.2, -0.67), 0.2 m high."""
+    a = np.arange(0.0, 0.3, spacing)
+    z = np.arange(0.0, 0.2 + 1e-9, spacing)
+    A, Z = np.meshgrid(a, z)
+    x_wall = np.stack([np.full(A.size, 0.2), -0.67 + A.ravel(), Z.ravel()], axis=1)
+    y_wall = np.stack([0.2 - A.ravel(), np.full(A.size, -0.67), Z.ravel()], axis=1)
+    return np.vstack([x_wall, y_wall])
+
+
+def leaning_can(tilt_deg=38.0):
+    """A can leaning into the corner: its top cap's normal points the tool's tube at
+    both walls."""
+    towards = np.array([1.0, -1.0, 0.0]) / math.sqrt(2)
+    tilt = math.radians(tilt_deg)
+    axis = math.sin(tilt) * towards + math.cos(tilt) * np.array([0.0, 0.0, 1.0])
+    R = tool_rotation(axis, 0.0, np.eye(3))  # some rotation taking z to the axis
+    return RigidTransform(RotationMatrix(R), [0.12, -0.60, 0.09])
+
+
+def tool_clearance(points, surface, f, X_WO):
+    """The tool spheres' clearance to the points, at the pre-grasp and the grasp pose,
+    by brute force."""
+    R_WO, p_WO = X_WO.rotation().matrix(), X_WO.translation()
+    n = R_WO @ surface.normal(f)
+    p = R_WO @ surface.point(f) + p_WO
+    R = tool_rotation(-n, 0.0, np.eye(3))
+    worst = np.inf
+    for offset in (MARGIN, 0.0):
+        centers = p + offset * n + CENTERS_T @ R.T
+        d = np.linalg.norm(points[None, :, :] - centers[:, None, :], axis=2).min(axis=1)
+        worst = min(worst, float((d - RADII).min()))
+    return worst
+
+
+def choose(points, X_WO, min_needed=0.01):
+    return choose_clear_grasp(grasp_surfaces(CAN, CUP, sphere_direction_O=X_WO.rotation()
+                                             .inverse().multiply(ABOVE)),
+                              X_WO, X_WO.translation() + ABOVE, CloudDistance(points),
+                              CENTERS_T, RADII, margin=MARGIN, pre_grasp_clearance=min_needed,
+                              grasp_clearance=0.005, R_start=np.eye(3), max_distance=0.2)
+
+
+def test_a_clear_bin_keeps_the_best_facing_surface_at_its_preferred_point():
+    X_WO = leaning_can()
+    floor = np.array([[x, y, 0.0] for x in np.linspace(-0.2, 0.2, 20)
+                      for y in np.linspace(-0.8, -0.4, 20)])
+    choice = choose(floor, X_WO)
+    surfaces = grasp_surfaces(CAN, CUP)
+    surface, f = choose_surface(surfaces, X_WO, X_WO.translation() + ABOVE)
+    assert choice.surface.name == surface.name == "top"
+    np.testing.assert_allclose(choice.features, f)
+    assert choice.clearance >= 0.01
+
+
+def test_a_can_leaning_into_a_corner_is_taken_where_the_tool_clears_both_walls():
+    X_WO, walls = leaning_can(), corner_walls()
+    surfaces = grasp_surfaces(CAN, CUP)
+    # The facing rule alone aims at the top cap, where the tube would cross the walls.
+    top, f_top = choose_surface(surfaces, X_WO, X_WO.translation() + ABOVE)
+    assert top.name == "top" and tool_clearance(walls, top, f_top, X_WO) < 0.0
+    choice = choose(walls, X_WO)
+    assert choice.clearance >= 0.01
+    assert tool_clearance(walls, choice.surface, choice.features, X_WO) == pytest.approx(
+        choice.clearance, abs=1e-6)
+    assert choice.facing >= math.cos(math.radians(60.0))  # still from above
+
+
+def test_no_clear_grasp_is_reported_by_a_clearance_below_what_is_needed():
+    X_WO = RigidTransform([0.0, -0.5, 0.06])
+    # A lid of points 2 cm over the can: no pre-grasp pose is clear.
+    u = np.linspace(-0.15, 0.15, 61)
+    U, V = np.meshgrid(u, u)
+    lid = np.stack([U.ravel(), -0.5 + V.ravel(), np.full(U.size, 0.14)], axis=1)
+    choice = choose(lid, X_WO)
+    assert choice.clearance < 0.0
+    assert tool_clearance(lid, choice.surface, choice.features, X_WO) == pytest.approx(
+        choice.clearance, abs=1e-6)
+
+
+def test_candidates_start_at_the_warm_start_and_stay_within_the_limits():
+    by_name = {s.name: s for s in grasp_surfaces(CAN, CUP)}
+    top, side = by_name["top"], by_name["side"]
+    f0 = top.preferred
+    candidates = candidate_features(top, f0)
+    np.testing.assert_array_equal(candidates[0], f0)
+    assert np.all(candidates >= top.lower - 1e-12) and np.all(candidates <= top.upper + 1e-12)
+    assert len(candidates) == 9
+    candidates = candidate_features(side, np.array([0.3, 0.0]))
+    np.testing.assert_allclose(candidates[0], [0.3, 0.0])
+    assert np.ptp(candidates[:, 0]) == pytest.approx(math.radians(120.0))
