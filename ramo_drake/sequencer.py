@@ -208,6 +208,8 @@ class PickSequencer(LeafSystem):
             plan = self._watch_progress(plan, status, t)
             if t - plan.progress_time > c.stall_time:
                 outcome = f"stalled in approach at s = {status.s:.2f}"
+                # Where it was aiming (the record's grasp is otherwise set at the grasp).
+                plan = dc.replace(plan, grasp=(status.grasp_surface, status.grasp_features))
                 if self._stalls(plan, plan.target) < c.max_put_asides:
                     return self._defer(plan, t, outcome, stalled=True)
                 return self._record(plan, t, False, outcome)

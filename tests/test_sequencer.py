@@ -65,8 +65,8 @@ def test_a_motion_that_stops_making_progress_is_given_up_and_the_item_let_go(
 
     def status(s):
         phase = "at_grasp" if held and dut.phase(context) == "approach" else stuck_in
-        dut.controller_status_input.FixValue(
-            context, AbstractValue.Make(ControllerStatus(phase=phase, s=s)))
+        dut.controller_status_input.FixValue(context, AbstractValue.Make(ControllerStatus(
+            phase=phase, s=s, grasp_surface="side", grasp_features=(0.1, 0.0))))
 
     simulator = Simulator(dut, context)
     t = config.start_after
@@ -92,6 +92,7 @@ def test_a_motion_that_stops_making_progress_is_given_up_and_the_item_let_go(
     record, = dut.report_output.Eval(context)
     assert record.object == "high_can" and not record.success
     assert record.outcome == f"stalled in {stuck_in} at s = 0.30"
+    assert record.grasp_surface == "side"  # where the approach was aiming
 
 
 @pytest.mark.parametrize("yaw_deg, grip_offset, wrist", [
