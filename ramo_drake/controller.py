@@ -79,6 +79,13 @@ def depart_end_turn(R_start: np.ndarray, spin: float = 0.0):
 _EYE2 = np.eye(2)
 
 
+def mean_swing(kin: RobotKinematics, model: MotionModel, s: np.ndarray) -> np.ndarray:
+    """The bearing (rad, unwrapped) of the model's mean path f(s, 0) about the first
+    joint's axis (vertical through the shoulder), at each of `s`."""
+    path = model.evaluate(s, np.zeros(model.n_components))
+    return np.unwrap(np.arctan2(path[:, 1] - kin.shoulder[1], path[:, 0] - kin.shoulder[0]))
+
+
 @dc.dataclass(frozen=True)
 class SwingProgress:
     """sigma(s) in [0, 1]: the share of a depart's swing about the first joint's axis
@@ -97,9 +104,7 @@ class SwingProgress:
         """From the model's mean path; sigma = s for a path that swings less than
         `min_swing`."""
         grid = np.linspace(0.0, 1.0, 201)
-        path = model.evaluate(grid, np.zeros(model.n_components))
-        swing = np.unwrap(np.arctan2(path[:, 1] - kin.shoulder[1],
-                                     path[:, 0] - kin.shoulder[0]))
+        swing = mean_swing(kin, model, grid)
         total = swing[-1] - swing[0]
         if abs(total) < min_swing:
             return cls(grid, grid.copy(), np.ones_like(grid))
@@ -151,9 +156,7 @@ class DepartSpin:
         first_axis, last_axis = J_w[:, 0], J_w[:, -1]
         if abs(last_axis @ cup_axis) < 0.99 or abs(first_axis[2]) < 0.99:
             return cls(0.0, 0.0)
-        path = depart.evaluate(np.linspace(0.0, 1.0, 50), np.zeros(depart.n_components))
-        swing = np.unwrap(np.arctan2(path[:, 1] - kin.shoulder[1],
-                                     path[:, 0] - kin.shoulder[0]))
+        swing = mean_swing(kin, depart, np.linspace(0.0, 1.0, 50))
         # The cup's spin about world z: the first joint adds the swing (its axis is
         # +-z), the last last_axis[2] per radian; holding it takes this turn.
         return cls(float(-(swing[-1] - swing[0]) / last_axis[2]),

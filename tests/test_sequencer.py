@@ -48,16 +48,9 @@ def test_target_is_the_named_item_or_the_highest_left_in_the_bin(default_scenari
                                                   ("depart", 1)])
 def test_a_motion_that_stops_making_progress_is_given_up_and_the_item_let_go(
         default_scenario, stuck_in, put_asides):
-    scenario = dc.replace(default_scenario.scenario, objects=ITEMS, clutter=None)
-    loaded = dc.replace(default_scenario, scenario=scenario)
-    station = build_station(loaded)
-    config = dc.replace(loaded.scenario.sequencer, max_put_asides=put_asides)
-    dut = PickSequencer(station.scene, loaded, config)
-    context = dut.CreateDefaultContext()
-    plant = station.scene.plant
-    poses = plant.get_body_poses_output_port().Eval(plant.CreateDefaultContext())
-    dut.body_poses_input.FixValue(context, AbstractValue.Make(poses))
-    dut.robot_state_input.FixValue(context, np.zeros(14))
+    dut, context, config, _, simulator = _driven_sequencer(
+        default_scenario, dc.replace(default_scenario.scenario.sequencer,
+                                     max_put_asides=put_asides))
     dut.seal_input.FixValue(context, [1.0])
     dut.estimated_object_input.FixValue(context, AbstractValue.Make("high_can"))
     held = "high_can" if stuck_in == "depart" else ""
@@ -68,7 +61,6 @@ def test_a_motion_that_stops_making_progress_is_given_up_and_the_item_let_go(
         dut.controller_status_input.FixValue(context, AbstractValue.Make(ControllerStatus(
             phase=phase, s=s, grasp_surface="side", grasp_features=(0.1, 0.0))))
 
-    simulator = Simulator(dut, context)
     t = config.start_after
     # The status shows the previous motion's end until the new motion starts; then
     # progress for a second (s grows), then none: given up stall_time after the last
@@ -153,7 +145,7 @@ def test_a_held_item_is_let_go_where_it_hangs_clear_of_the_box_walls(default_sce
 
 def test_an_item_without_a_clear_grasp_is_put_aside_tried_again_after_a_pick_and_reported(
         default_scenario):
-    dut, context, config, run = _driven_sequencer(default_scenario)
+    dut, context, config, run, _ = _driven_sequencer(default_scenario)
     blocked = "the tool would come within -3 mm of the bin or the clutter"
 
     # The highest item first; its approach does not start: put aside, no record.
@@ -181,7 +173,7 @@ def test_an_item_without_a_clear_grasp_is_put_aside_tried_again_after_a_pick_and
 
 
 def test_an_approach_that_stalls_is_tried_once_more_when_nothing_else_is_left(default_scenario):
-    dut, context, config, run = _driven_sequencer(default_scenario)
+    dut, context, config, run, _ = _driven_sequencer(default_scenario)
 
     def stall(name):  # an approach that gets to s = 0.4 and stops there
         run(ControllerStatus(phase="approach", s=0.4), name, 0.5)
@@ -210,13 +202,14 @@ def test_an_approach_that_stalls_is_tried_once_more_when_nothing_else_is_left(de
     assert dut.skipped_output.Eval(context) == (("low_can", "no clear grasp"),)
 
 
-def _driven_sequencer(default_scenario):
-    """A sequencer over ITEMS at rest, and run(status, estimated, duration): advances it
-    with the controller status and the estimated object given."""
+def _driven_sequencer(default_scenario, config=None):
+    """A sequencer over ITEMS at rest (with `config`, or the scenario's), its context,
+    config, run(status, estimated, duration) that advances it with the controller
+    status and the estimated object given, and its simulator."""
     scenario = dc.replace(default_scenario.scenario, objects=ITEMS, clutter=None)
     loaded = dc.replace(default_scenario, scenario=scenario)
     station = build_station(loaded)
-    config = loaded.scenario.sequencer
+    config = config or loaded.scenario.sequencer
     dut = PickSequencer(station.scene, loaded, config)
     context = dut.CreateDefaultContext()
     plant = station.scene.plant
@@ -232,4 +225,4 @@ def _driven_sequencer(default_scenario):
         dut.estimated_object_input.FixValue(context, AbstractValue.Make(estimated))
         simulator.AdvanceTo(context.get_time() + duration)
 
-    return dut, context, config, run
+    return dut, context, config, run, simulator
