@@ -45,6 +45,7 @@ def AddPickAndPlace(builder: DiagramBuilder, station: Station, loaded: LoadedSce
     builder.Connect(sequencer.task_command_output, controller.task_command_input)
     builder.Connect(sequencer.drop_output, controller.drop_input)
     builder.Connect(sequencer.target_object_output, estimator.GetInputPort("target_object"))
+    builder.Connect(gripper.GetOutputPort("held_object"), estimator.GetInputPort("held_object"))
     builder.Connect(sequencer.suction_on_output, gripper.GetInputPort("suction_on"))
     source = reactive.point_cloud_source
     if source.HasInputPort("held_object"):  # cameras: the held item is not clutter

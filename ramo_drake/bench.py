@@ -88,3 +88,96 @@ def benchmark_controller(loaded: LoadedScenario, n_points: int = 50_000,
             "qp_rows": task.num_rows,
             "solve_share": float(np.sum(solves[1:]) / np.sum(samples[1:])),
             "final_phase": status.phase, "final_s": status.s}
+
+
+def benchmark_pose_estimation(loaded: LoadedScenario, *, refreshes: int = 30,
+                              noise_levels: typing.Sequence[float] = (0.0, 0.002, 0.005)
+                              ) -> dict:
+    """Times the pose estimator (mode "fit") on the scenario's settled clutter seen by its
+    depth+label cameras, and measures its error against the plant's poses, at each
+    depth noise level (m).
+
+    ``refresh_ms``: one whole refresh (segmenting both images, every seen item
+    tracked); ``track_ms_per_item``: following one item from its last pose
+    (Gauss-Newton and its quality); ``fit_ms_per_item``: fitting one from scratch (once
+    per item, or when it is lost). Errors are over every item and refresh after each
+    item's first fit (the partly hidden ones included), modulo the primitives'
+    symmetries.
+    """
+    import dataclasses as dc
+
+    from ramo_drake.objects import drake_shape
+    from ramo_drake.perception import snapshot_cameras
+    from ramo_drake.pose_estimation import (ObjectPoseEstimator, fit_primitive,
+                                            rotation_error_deg, thinned_by_camera,
+                                            visible_fraction)
+    from ramo_drake.pose_tracking import refine_pose
+    from ramo_drake.simulation import settle
+
+    loaded = settle(loaded)
+    snapshot = snapshot_cameras(loaded)
+    scene = snapshot.station.scene
+    cameras = [c for c in loaded.scenario.cameras if c.depth and c.label]
+    config = dc.replace(loaded.scenario.pose_estimation, mode="fit")
+    out = {"items": len(scene.objects), "cameras": len(cameras), "refreshes": refreshes,
+           "by_depth_noise_m": {}}
+    for noise in noise_levels:
+        perception = dc.replace(loaded.scenario.perception, depth_noise_std=noise,
+                                dropout_probability=0.0)
+        noisy = dc.replace(loaded, scenario=dc.replace(loaded.scenario, perception=perception))
+        dut = ObjectPoseEstimator(scene, noisy, cameras, config)
+        context = dut.CreateDefaultContext()
+        for camera, depth, label in zip(cameras, dut.depth_image_inputs,
+                                        dut.label_image_inputs):
+            depth.FixValue(context, snapshot.depth_images[camera.name])
+            label.FixValue(context, snapshot.label_images[camera.name])
+        dut.body_poses_input.FixValue(context, snapshot.body_poses)
+        simulator = Simulator(dut, context)
+        simulator.Initialize()
+        simulator.AdvanceTo(len(scene.objects) * config.period + 1e-9)  # all fitted once
+        refresh_s, track_s, fit_s, position_mm, rotation_deg = [], [], [], [], []
+        for _ in range(refreshes):
+            start = time.perf_counter()
+            simulator.AdvanceTo(context.get_time() + config.period)
+            refresh_s.append(time.perf_counter() - start)
+            for name, tracked in dut.tracked_poses(context).items():
+                X_true = snapshot.body_poses[int(scene.objects[name].index())]
+                shape = loaded.catalog.types[scene.object_types[name]].shape
+                position_mm.append(1e3 * np.linalg.norm(tracked.X_WO.translation()
+                                                        - X_true.translation()))
+                rotation_deg.append(rotation_error_deg(shape, tracked.X_WO.rotation(),
+                                                       X_true.rotation()))
+        rng = np.random.default_rng(0)
+        for observation in dut.observe(context, rng):
+            tracked = dut.tracked_poses(context).get(observation.name)
+            if tracked is None:
+                continue
+            points, camera_p = thinned_by_camera(observation.points_W, observation.camera,
+                                                 dut._cameras, config.voxel_size)
+            stride = int(np.ceil(points.shape[1] / config.max_tracking_points))
+            shape_G = drake_shape(observation.shape)
+            for _ in range(5):
+                start = time.perf_counter()
+                refined = refine_pose(points[:, ::stride], camera_p[:, ::stride], shape_G,
+                                      tracked.X_WO, inlier_tolerance=config.inlier_tolerance)
+                visible_fraction(refined.X_WO, observation.shape, points, dut._cameras,
+                                 config.coverage_tolerance)
+                track_s.append(time.perf_counter() - start)
+            start = time.perf_counter()
+            fit_primitive(observation.points_W, observation.camera, observation.shape,
+                          dut._cameras, voxel_size=config.voxel_size,
+                          inlier_tolerance=config.inlier_tolerance,
+                          coverage_tolerance=config.coverage_tolerance)
+            fit_s.append(time.perf_counter() - start)
+        out["by_depth_noise_m"][f"{noise:g}"] = {
+            "refresh_ms": _percentiles(refresh_s),
+            "track_ms_per_item": _percentiles(track_s),
+            "fit_ms_per_item": _percentiles(fit_s),
+            "position_error_mm": {"median": float(np.median(position_mm)),
+                                  "p95": float(np.percentile(position_mm, 95)),
+                                  "max": float(np.max(position_mm))},
+            "rotation_error_deg": {"median": float(np.median(rotation_deg)),
+                                   "p95": float(np.percentile(rotation_deg, 95)),
+                                   "max": float(np.max(rotation_deg))},
+        }
+    return out

@@ -392,9 +392,11 @@ def _bench(args) -> None:
 
     loaded = load_scenario(args.scenario)
     if args.name == "perception":
+        from ramo_drake.bench import benchmark_pose_estimation
         from ramo_drake.perception import benchmark_perception
 
         result = benchmark_perception(loaded)
+        result["pose_estimation"] = benchmark_pose_estimation(loaded)
     else:
         from ramo_drake.bench import benchmark_controller
 

@@ -29,6 +29,7 @@ import time
 import typing
 
 import numpy as np
+from pydrake.common.eigen_geometry import AngleAxis
 from pydrake.common.value import AbstractValue, Value
 from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.perception import PointCloud
@@ -222,6 +223,8 @@ class _Memory:
     # While departing: the held item's catalog type ("": none) and its pose on the cup.
     held_type: str = ""
     X_TO: RigidTransform = dc.field(default_factory=RigidTransform)
+    # The target pose the approach and the contact follow (`_followed`); None before.
+    X_WO_followed: typing.Optional[RigidTransform] = None
     # The task monitors' events of this motion: name -> time fired.
     events: typing.Dict[str, float] = dc.field(default_factory=dict)
     tick: int = 0
@@ -567,7 +570,7 @@ class ReactiveController(LeafSystem):
                          f"shoulder, the arm reaches {self._kin.reach:.2f} m",
                          code="out_of_reach")
         return _replaced(memory, phase="approach", s=0.0, tick=0, events={},
-                         R_start=X_WT.rotation().matrix(), held_type="",
+                         R_start=X_WT.rotation().matrix(), held_type="", X_WO_followed=X_WO,
                          chi=model.condition_on_endpoint(p_end, s=1.0),
                          features=np.array(features, dtype=float), alpha=0.0,
                          preferred=np.array(features, dtype=float),
@@ -579,6 +582,28 @@ class ReactiveController(LeafSystem):
         type_name = self.target_type_input.Eval(context)
         X_WO = self.X_WO_input.Eval(context)
         return self._check_target(type_name, X_WO), X_WO
+
+    def _followed(self, memory: _Memory, X_WO: RigidTransform) -> RigidTransform:
+        """The target pose this tick's rows use: the estimate X_WO, approached from the
+        one followed last tick at no more than `max_target_speed` and
+        `max_target_turn_rate_deg`. A jump of the estimate (an item pushed, a pose
+        re-fitted) then re-conditions chi and the grasp over several ticks, at speeds
+        the arm can follow, instead of moving f(s, chi) away from the tool at once."""
+        previous = memory.X_WO_followed
+        if previous is None:
+            return X_WO
+        c = self._config
+        p0, p1 = previous.translation(), X_WO.translation()
+        distance = float(np.linalg.norm(p1 - p0))
+        step = c.max_target_speed * c.period
+        p = p1 if distance <= step else p0 + (p1 - p0) * (step / distance)
+        turn = (X_WO.rotation() @ previous.rotation().inverse()).ToAngleAxis()
+        max_turn = np.radians(c.max_target_turn_rate_deg) * c.period
+        if turn.angle() <= max_turn:
+            R = X_WO.rotation()
+        else:
+            R = RotationMatrix(AngleAxis(max_turn, turn.axis())) @ previous.rotation()
+        return RigidTransform(R, p)
 
     def _check_target(self, type_name: str, X_WO: RigidTransform) -> ObjectType:
         if type_name not in self._catalog.types:
@@ -681,6 +706,7 @@ class ReactiveController(LeafSystem):
         memory = self._with_field(context, memory, type_name, X_WO)
         if approach:
             self._check_target(type_name, X_WO)
+            X_WO = self._followed(memory, X_WO)
 
         self._kin.set_positions(memory.q)
         X_WT = self._kin.tool_pose()
@@ -819,6 +845,7 @@ class ReactiveController(LeafSystem):
         return _replaced(
             memory, phase=phase, q=memory.q + dt * qdot, qdot=qdot, s=new_s,
             chi=memory.chi + dt * v[sl["chidot"]], features=features,
+            X_WO_followed=X_WO if approach else memory.X_WO_followed,
             alpha=memory.alpha + dt * float(v[sl["alphadot"]][0]), tick=memory.tick + 1,
             events=events, status=status)
 
@@ -873,6 +900,7 @@ class ReactiveController(LeafSystem):
         approach's rows), until the cup's rim touches the item."""
         c = self._config
         object_type, X_WO = self._target(context)
+        X_WO = self._followed(memory, X_WO)
         surface = memory.surface
         self._kin.set_positions(memory.q)
         X_WT = self._kin.tool_pose()
@@ -901,7 +929,7 @@ class ReactiveController(LeafSystem):
                            events=tuple(sorted(events.items())))
         return _replaced(memory, phase=phase, q=memory.q + c.period * qdot,
                          qdot=np.zeros(self._nq) if done else qdot, tick=memory.tick + 1,
-                         events=events, status=status)
+                         events=events, status=status, X_WO_followed=X_WO)
 
     def _home_step(self, memory: _Memory) -> _Memory:
         """Back to the home configuration (where the approaches start), in joint space
@@ -936,6 +964,8 @@ class ReactiveController(LeafSystem):
         if memory.surface is not None and memory.phase in ("approach", "contact", "at_grasp"):
             try:
                 _, X_WO = self._target(context)
+                if memory.X_WO_followed is not None:
+                    X_WO = memory.X_WO_followed
                 surface = memory.surface
                 n_W = X_WO.rotation().matrix() @ surface.normal(memory.features)
                 R = tool_rotation(-n_W, memory.alpha, memory.R_start)

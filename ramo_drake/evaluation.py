@@ -314,6 +314,7 @@ def summarize(directory: Path, seeds: typing.Optional[typing.Sequence[int]] = No
         "min_clearance_m": median_p90([p.get("min_clearance_m") for p in picks]),
         "tick_ms": _over_runs(runs, "tick_ms"),
         "qp_tick_ms": _over_runs(runs, "qp_tick_ms"),
+        "pose_refresh_ms": _over_runs(runs, "pose_refresh_ms"),
         "realtime_rate": median_p90([s.get("realtime_rate") for s in runs]),
     }
 
@@ -357,6 +358,7 @@ def _fmt(stats: dict, unit: str = "") -> str:
 
 def summary_markdown(summary: dict) -> str:
     """The summary's tables as Markdown."""
+    refresh = summary.get("pose_refresh_ms") or {"median": None}  # older summaries: none
     lines = [f"# Evaluation of {len(summary['seeds'])} seeds", "",
              "| measure | value |", "| --- | --- |",
              f"| runs | {', '.join(f'{k}: {v}' for k, v in summary['runs'].items())} |",
@@ -375,6 +377,8 @@ def summary_markdown(summary: dict) -> str:
              f"max {summary['qp_tick_ms']['max'] or 0:.3g} ms |",
              f"| controller tick, all ticks | {_fmt(summary['tick_ms'], ' ms')}, "
              f"max {summary['tick_ms']['max'] or 0:.3g} ms |",
+             f"| pose estimator refresh | {_fmt(refresh, ' ms')}, "
+             f"max {refresh.get('max') or 0:.3g} ms |",
              f"| real-time rate | {_fmt(summary['realtime_rate'])} |", ""]
     for title, key in (("By object type", "by_type"), ("By grasp surface", "by_surface")):
         lines += [f"## {title}", "", "| | in the box / attempted | outcomes |",

@@ -17,6 +17,7 @@ pose and geometric properties of the object were known".
 """
 
 import dataclasses as dc
+import time
 import typing
 
 import numpy as np
@@ -29,8 +30,10 @@ from pydrake.systems.sensors import CameraConfig, ImageDepth32F, ImageLabel16I
 from ramo_drake.errors import RamoInputError
 from ramo_drake.objects import (BoxShape, CylinderShape, ObjectShape,
                                 SphereShape, drake_shape, half_extent_along)
-from ramo_drake.perception import (CameraRays, signed_distance, surface_samples,
+from ramo_drake.perception import (CameraRays, surface_samples,
                                    voxel_downsample, work_volume, PerceptionConfig)
+from ramo_drake.pose_tracking import (TrackedPose, TrackingLimits, distance_and_normal,
+                                      orthonormal, refine_pose, track)
 
 MODES = ("fit", "ground_truth")
 STRATEGIES = ("highest", "most_exposed")
@@ -59,6 +62,19 @@ class PoseEstimationConfig:
     inlier_tolerance: float = 0.003
     # A camera-facing surface sample counts as seen with a point within this (m).
     coverage_tolerance: float = 0.006
+    # Tracking ("fit"): an item fitted before is followed from its last pose by
+    # Gauss-Newton steps on at most this many of its points (`pose_tracking`); when
+    # fewer than `min_tracked_inliers` of them lie near the result (1.5 cm), it is
+    # fitted anew.
+    max_tracking_points: int = 800
+    min_tracked_inliers: float = 0.5
+    # A new estimate farther than these from the last good one (m, deg per refresh),
+    # or of lower quality than `min_quality`, is held back (the last good pose stays the
+    # output, the reason on pose_status) until it has persisted for `max_held` refreshes.
+    max_jump: float = 0.02
+    max_jump_deg: float = 15.0
+    min_quality: float = 0.2
+    max_held: int = 3
     # Ground-truth noise: position (m, per axis) and rotation angle (deg), seeded.
     position_noise_std: float = 0.0
     orientation_noise_std_deg: float = 0.0
@@ -74,7 +90,8 @@ def check_pose_estimation_config(config: PoseEstimationConfig,
     if config.strategy not in STRATEGIES:
         raise RamoInputError(f"{where}.strategy: unknown strategy '{config.strategy}'; "
                              f"expected one of {list(STRATEGIES)}")
-    for field in ("period", "voxel_size", "inlier_tolerance", "coverage_tolerance"):
+    for field in ("period", "voxel_size", "inlier_tolerance", "coverage_tolerance",
+                  "max_jump", "max_jump_deg"):
         value = getattr(config, field)
         if not (np.isfinite(value) and value > 0):
             raise RamoInputError(f"{where}.{field}: expected a positive number, got {value}")
@@ -82,8 +99,14 @@ def check_pose_estimation_config(config: PoseEstimationConfig,
         value = getattr(config, field)
         if not (np.isfinite(value) and value >= 0):
             raise RamoInputError(f"{where}.{field}: expected 0 or more, got {value}")
-    if config.min_points < 1:
-        raise RamoInputError(f"{where}.min_points: expected 1 or more, got {config.min_points}")
+    for field in ("min_tracked_inliers", "min_quality"):
+        value = getattr(config, field)
+        if not 0 <= value <= 1:
+            raise RamoInputError(f"{where}.{field}: expected a share in [0, 1], got {value}")
+    for field in ("min_points", "max_tracking_points", "max_held"):
+        value = getattr(config, field)
+        if value < 1:
+            raise RamoInputError(f"{where}.{field}: expected 1 or more, got {value}")
 
 
 # ---------------------------------------------------------------------------------------
@@ -230,16 +253,6 @@ def _orientations(shape: ObjectShape, points: np.ndarray) -> typing.List[Rotatio
     return out
 
 
-def _surface_normals(p_O: np.ndarray, shape) -> np.ndarray:
-    """Outward unit normals of a Drake shape at (near-surface) points, by central
-    differences of the signed distance."""
-    h = 1e-4
-    grad = np.stack([(signed_distance(p_O + h * e[:, None], shape)
-                      - signed_distance(p_O - h * e[:, None], shape)) / (2 * h)
-                     for e in np.eye(3)])
-    return grad / np.maximum(np.linalg.norm(grad, axis=0), 1e-12)
-
-
 def _facing(p_W: np.ndarray, n_W: np.ndarray, camera_W: np.ndarray,
             min_cos: float = 0.0) -> np.ndarray:
     to_camera = camera_W - p_W
@@ -254,18 +267,9 @@ def fit_primitive(points_W: np.ndarray, camera_index: np.ndarray, shape: ObjectS
     (`camera_index[i]` saw point i); None with too few points."""
     import open3d as o3d
     shape_G = drake_shape(shape)
-    points_W = np.asarray(points_W, dtype=float)
-    thinned, thinned_camera = [], []
-    for k in range(len(cameras)):
-        mine = voxel_downsample(points_W[:, camera_index == k], voxel_size)
-        thinned.append(mine)
-        thinned_camera.append(np.full(mine.shape[1], k))
-    obs = np.hstack(thinned)
-    obs_camera = np.concatenate(thinned_camera)
+    obs, obs_camera_p = thinned_by_camera(points_W, camera_index, cameras, voxel_size)
     if obs.shape[1] < 10:
         return None
-    camera_p = np.stack([c.X_WC.translation() for c in cameras], axis=1)
-    obs_camera_p = camera_p[:, obs_camera]
 
     centroid = obs.mean(axis=1)
     view = _unit(centroid - obs_camera_p.mean(axis=1))
@@ -278,8 +282,8 @@ def fit_primitive(points_W: np.ndarray, camera_index: np.ndarray, shape: ObjectS
     def score(X_WO: RigidTransform):
         X_OW = X_WO.inverse()
         p_O = X_OW.rotation().matrix() @ obs + X_OW.translation()[:, None]
-        d = np.abs(signed_distance(p_O, shape_G))
-        n_W = X_WO.rotation().matrix() @ _surface_normals(p_O, shape_G)
+        d, n_O = distance_and_normal(p_O, shape_G)
+        d, n_W = np.abs(d), X_WO.rotation().matrix() @ n_O
         inlier = (d < inlier_tolerance) & _facing(obs, n_W, obs_camera_p)
         ratio = float(inlier.mean())
         rmse = float(np.sqrt(np.mean(d[inlier]**2))) if inlier.any() else np.inf
@@ -290,7 +294,7 @@ def fit_primitive(points_W: np.ndarray, camera_index: np.ndarray, shape: ObjectS
             cloud, model, distance, X_WO.inverse().GetAsMatrix4(), estimation,
             o3d.pipelines.registration.ICPConvergenceCriteria(max_iteration=iterations))
         X_WO = RigidTransform(result.transformation).inverse()
-        return RigidTransform(RotationMatrix(_orthonormal(X_WO.rotation().matrix())),
+        return RigidTransform(RotationMatrix(orthonormal(X_WO.rotation().matrix())),
                               X_WO.translation())
 
     # Coarse: every initial orientation, on a sparser cloud; fine: the two best.
@@ -313,10 +317,23 @@ def fit_primitive(points_W: np.ndarray, camera_index: np.ndarray, shape: ObjectS
     return PrimitiveFit(X_WO=X_WO, inlier_ratio=ratio, visible_fraction=visible, rmse=rmse)
 
 
-def _orthonormal(R: np.ndarray) -> np.ndarray:
-    u, _, vt = np.linalg.svd(R)
-    R = u @ vt
-    return R if np.linalg.det(R) > 0 else u @ np.diag([1, 1, -1]) @ vt
+def thinned_by_camera(points_W: np.ndarray, camera_index: np.ndarray,
+                      cameras: typing.Sequence[CameraRays], voxel_size: float,
+                      max_points: int = 0) -> typing.Tuple[np.ndarray, np.ndarray]:
+    """One item's points thinned on a voxel grid camera by camera, and the position
+    of the camera that saw each (both 3 x M); with `max_points`, every k-th of them
+    so that at most that many are left (deterministic)."""
+    points_W = np.asarray(points_W, dtype=float)
+    thinned, seen_from = [], []
+    for k, camera in enumerate(cameras):
+        mine = voxel_downsample(points_W[:, camera_index == k], voxel_size)
+        thinned.append(mine)
+        seen_from.append(np.repeat(camera.X_WC.translation()[:, None], mine.shape[1], axis=1))
+    points, camera_p = np.hstack(thinned), np.hstack(seen_from)
+    if max_points and points.shape[1] > max_points:
+        keep = slice(None, None, int(np.ceil(points.shape[1] / max_points)))
+        points, camera_p = points[:, keep], camera_p[:, keep]
+    return points, camera_p
 
 
 def visible_fraction(X_WO: RigidTransform, shape: ObjectShape, points_W: np.ndarray,
@@ -380,17 +397,32 @@ class ObjectPoseEstimator(LeafSystem):
         - <camera name>_label_image (one per camera)
         - body_poses
         - target_object
+        - held_object
         output_ports:
         - X_WO
         - object_name
         - type_name
         - fit_quality
         - selection_reason
+        - pose_status
+        - refresh_stats
 
     ``target_object`` (optional, abstract str) asks for a given item; unconnected or
     "" lets the strategy choose. ``object_name`` is "" while no item is seen; then
     ``fit_quality`` is 0. ``body_poses`` is used in mode "ground_truth" (and by
-    selection when there are no cameras).
+    selection when there are no cameras). ``held_object`` (optional, str) names the
+    item on the suction cup: it moves with the tool, is not estimated, and keeps its
+    last pose.
+
+    In mode "fit" every seen item is tracked (`ramo_drake.pose_tracking`): fitted once
+    from scratch (the target first, at most one other item per refresh), then followed
+    from its last pose; an estimate that jumps or explains the points poorly is held
+    back. ``pose_status`` says how the target's pose was obtained at the last refresh
+    or why the new estimate was not handed on. The cameras' depth noise and dropouts
+    are the scenario's (`perception.depth_noise_std`, `dropout_probability`, `seed`):
+    the estimator sees the same sensor as the point cloud. ``refresh_stats`` is
+    [refreshes so far, wall-clock seconds the last one took] (a measurement of this
+    machine, like the controller's tick time; nothing depends on it).
     """
 
     def __init__(self, scene, loaded, cameras: typing.Sequence[CameraConfig],
@@ -398,10 +430,14 @@ class ObjectPoseEstimator(LeafSystem):
         super().__init__()
         check_pose_estimation_config(config, f"{loaded.source}: pose_estimation")
         self._config = config
+        self._sensor = loaded.scenario.perception
+        self._limits = TrackingLimits(max_jump=config.max_jump, max_jump_deg=config.max_jump_deg,
+                                      min_quality=config.min_quality, max_held=config.max_held)
         self._scene = scene
         plant = scene.plant
         self._shapes = {name: loaded.catalog.types[type_name].shape
                         for name, type_name in scene.object_types.items()}
+        self._drake_shapes = {name: drake_shape(shape) for name, shape in self._shapes.items()}
         self._label_to_name = {int(body.index()): name for name, body in scene.objects.items()}
         volume = work_volume(loaded, PerceptionConfig())
         self._cameras = []
@@ -422,13 +458,17 @@ class ObjectPoseEstimator(LeafSystem):
         self.body_poses_input = self.DeclareAbstractInputPort(
             "body_poses", Value([RigidTransform()] * plant.num_bodies()))
         self.target_object_input = self.DeclareAbstractInputPort("target_object", Value(""))
+        self.held_object_input = self.DeclareAbstractInputPort("held_object", Value(""))
 
         self._X_WO_index = self.DeclareAbstractState(Value(RigidTransform()))
         self._name_index = self.DeclareAbstractState(Value(""))
         self._type_index = self.DeclareAbstractState(Value(""))
         self._reason_index = self.DeclareAbstractState(Value("not estimated yet"))
-        # [fit quality, estimate ticks so far]
-        self._quality_index = self.DeclareDiscreteState([0.0, 0.0])
+        self._pose_status_index = self.DeclareAbstractState(Value("not estimated yet"))
+        # Every tracked item's TrackedPose, by name (mode "fit").
+        self._tracks_index = self.DeclareAbstractState(Value({}))
+        # [fit quality, estimate ticks so far, wall seconds of the last refresh]
+        self._quality_index = self.DeclareDiscreteState([0.0, 0.0, 0.0])
         self.X_WO_output = self.DeclareStateOutputPort("X_WO", self._X_WO_index)
         self.object_name_output = self.DeclareStateOutputPort("object_name", self._name_index)
         self.type_name_output = self.DeclareStateOutputPort("type_name", self._type_index)
@@ -437,16 +477,27 @@ class ObjectPoseEstimator(LeafSystem):
             {self.discrete_state_ticket(self._quality_index)})
         self.selection_reason_output = self.DeclareStateOutputPort("selection_reason",
                                                                    self._reason_index)
+        self.pose_status_output = self.DeclareStateOutputPort("pose_status",
+                                                              self._pose_status_index)
+        self.refresh_stats_output = self.DeclareVectorOutputPort(
+            "refresh_stats", 2, self._calc_refresh_stats,
+            {self.discrete_state_ticket(self._quality_index)})
         self.DeclareInitializationUnrestrictedUpdateEvent(self._update)
         self.DeclarePeriodicUnrestrictedUpdateEvent(config.period, config.period, self._update)
 
-    def observe(self, context: Context) -> typing.List[ObjectObservation]:
-        """Each item's points in the current images (reads the inputs only)."""
+    def observe(self, context: Context, rng: typing.Optional[np.random.Generator] = None
+                ) -> typing.List[ObjectObservation]:
+        """Each item's points in the current images (reads the inputs only), with the
+        sensor's depth noise drawn from `rng` when one is given."""
         points = {name: [] for name in self._shapes}
         origin = {name: [] for name in self._shapes}
+        noise = self._sensor.depth_noise_std if rng is not None else 0.0
         for k, (rays, depth_port, label_port) in enumerate(
                 zip(self._cameras, self.depth_image_inputs, self.label_image_inputs)):
-            p_W, index = rays.points_W(rays.depth_values(depth_port.Eval(context)))
+            z = rays.depth_values(depth_port.Eval(context))
+            if noise > 0:
+                z = z + rng.normal(0.0, noise, z.shape).astype(np.float32)
+            p_W, index = rays.points_W(z)
             labels = np.asarray(label_port.Eval(context).data).reshape(-1)[index]
             for label in np.unique(labels):
                 name = self._label_to_name.get(int(label))
@@ -468,6 +519,10 @@ class ObjectPoseEstimator(LeafSystem):
                 top_z=float(np.percentile(p_W[2], 98))))
         return observations
 
+    def tracked_poses(self, context: Context) -> typing.Dict[str, TrackedPose]:
+        """Every tracked item's pose and its status after the last refresh (mode "fit")."""
+        return dict(context.get_abstract_state(self._tracks_index).get_value())
+
     def _observe_poses(self, context: Context) -> typing.List[ObjectObservation]:
         """Without cameras: every item counts as seen, its top from its true pose."""
         X_WB = self.body_poses_input.Eval(context)
@@ -485,13 +540,30 @@ class ObjectPoseEstimator(LeafSystem):
         return out
 
     def _update(self, context: Context, state: State) -> None:
+        start = time.perf_counter()
+        self._estimate(context, state)
+        stats = state.get_mutable_discrete_state(self._quality_index)
+        stats.SetAtIndex(2, time.perf_counter() - start)
+
+    def _estimate(self, context: Context, state: State) -> None:
         config = self._config
-        quality, ticks = context.get_discrete_state(self._quality_index).value()
+        quality, ticks, _ = context.get_discrete_state(self._quality_index).value()
         tick = int(ticks)
-        observations = self.observe(context) if self._cameras else self._observe_poses(context)
+        # The sensor's draws of this refresh: a function of (seed, tick) only.
+        rng = np.random.default_rng([self._sensor.seed, tick, 1])
+        if self._cameras and rng.uniform() < self._sensor.dropout_probability:
+            state.get_mutable_abstract_state(self._pose_status_index).set_value(
+                "dropout: no new images, the last estimate is kept")
+            state.get_mutable_discrete_state(self._quality_index).set_value(
+                [quality, tick + 1, 0.0])
+            return
+        observations = (self.observe(context, rng) if self._cameras
+                        else self._observe_poses(context))
         seen = {o.name: o for o in observations if o.thinned_count >= config.min_points}
         requested = (self.target_object_input.Eval(context)
                      if self.target_object_input.HasValue(context) else "")
+        held = (self.held_object_input.Eval(context)
+                if self.held_object_input.HasValue(context) else "")
         previous = context.get_abstract_state(self._name_index).get_value()
         if requested:
             if requested not in self._shapes:
@@ -505,27 +577,72 @@ class ObjectPoseEstimator(LeafSystem):
         else:
             name, reason = select_target(observations, config.strategy, config.min_points)
 
-        X_WO, quality = RigidTransform(), 0.0
+        X_WO, quality, status = RigidTransform(), 0.0, "no target"
         if name and config.mode == "ground_truth":
             X_WO = self._noisy(self.body_poses_input.Eval(context)[
                 int(self._scene.objects[name].index())], tick)
-            quality = 1.0
-        elif name and name in seen:
-            observation = seen[name]
-            fit = fit_primitive(observation.points_W, observation.camera, observation.shape,
-                                self._cameras, voxel_size=config.voxel_size,
-                                inlier_tolerance=config.inlier_tolerance,
-                                coverage_tolerance=config.coverage_tolerance)
-            if fit is not None:
-                X_WO, quality = fit.X_WO, fit.quality
+            quality, status = 1.0, "ground truth"
         elif name:
-            reason += f"; {name} is not seen"
+            tracks = self._track(context.get_abstract_state(self._tracks_index).get_value(),
+                                 {n: o for n, o in seen.items() if n != held}, name)
+            state.get_mutable_abstract_state(self._tracks_index).set_value(tracks)
+            mine = tracks.get(name)
+            if mine is not None:
+                X_WO, quality, status = mine.X_WO, mine.quality, mine.status
+            if name == held:
+                status = "held on the cup: not estimated, the last estimate is kept"
+            elif name not in seen:
+                reason += f"; {name} is not seen"
+                status = (f"not seen: the last estimate is kept" if mine is not None
+                          else "not seen")
         state.get_mutable_abstract_state(self._X_WO_index).set_value(X_WO)
         state.get_mutable_abstract_state(self._name_index).set_value(name)
         state.get_mutable_abstract_state(self._type_index).set_value(
             self._scene.object_types.get(name, ""))
         state.get_mutable_abstract_state(self._reason_index).set_value(reason)
-        state.get_mutable_discrete_state(self._quality_index).set_value([quality, tick + 1])
+        state.get_mutable_abstract_state(self._pose_status_index).set_value(status)
+        state.get_mutable_discrete_state(self._quality_index).set_value(
+            [quality, tick + 1, 0.0])
+
+    def _track(self, tracks: typing.Dict[str, TrackedPose],
+               seen: typing.Dict[str, ObjectObservation],
+               target: str) -> typing.Dict[str, TrackedPose]:
+        """The tracks after this refresh: each seen item followed from its last pose,
+        or fitted anew (an item not tracked yet or lost: the target, and at most one
+        other per refresh, so that a refresh's cost stays bounded)."""
+        config = self._config
+        tracks = dict(tracks)
+        fitted_other = False
+        for name in sorted(seen, key=lambda n: (n != target, n)):
+            observation, previous = seen[name], tracks.get(name)
+            points, camera_p = thinned_by_camera(observation.points_W, observation.camera,
+                                                 self._cameras, config.voxel_size)
+            X_WO = None
+            if previous is not None:
+                stride = int(np.ceil(points.shape[1] / config.max_tracking_points))
+                refined = refine_pose(points[:, ::stride], camera_p[:, ::stride],
+                                      self._drake_shapes[name], previous.X_WO,
+                                      inlier_tolerance=config.inlier_tolerance)
+                if refined.near_ratio >= config.min_tracked_inliers:
+                    X_WO, inliers, how = refined.X_WO, refined.inlier_ratio, "tracked"
+            if X_WO is None:
+                if name != target and fitted_other:
+                    continue
+                fitted_other |= name != target
+                fit = fit_primitive(observation.points_W, observation.camera,
+                                    observation.shape, self._cameras,
+                                    voxel_size=config.voxel_size,
+                                    inlier_tolerance=config.inlier_tolerance,
+                                    coverage_tolerance=config.coverage_tolerance)
+                if fit is None:
+                    continue
+                X_WO, inliers, how = fit.X_WO, fit.inlier_ratio, "fitted"
+            stride = int(np.ceil(points.shape[1] / (3 * config.max_tracking_points)))
+            quality = inliers * visible_fraction(X_WO, observation.shape, points[:, ::stride],
+                                                 self._cameras, config.coverage_tolerance)
+            tracks[name] = track(previous, observation.shape, X_WO, quality,
+                                 f"{how} (quality {quality:.2f})", self._limits)
+        return tracks
 
     def _noisy(self, X_WO: RigidTransform, tick: int) -> RigidTransform:
         """X_WO with the configured noise, drawn from (seed, tick) only."""
@@ -541,6 +658,9 @@ class ObjectPoseEstimator(LeafSystem):
 
     def _calc_quality(self, context: Context, output: BasicVector) -> None:
         output.SetFromVector([context.get_discrete_state(self._quality_index).value()[0]])
+
+    def _calc_refresh_stats(self, context: Context, output: BasicVector) -> None:
+        output.SetFromVector(context.get_discrete_state(self._quality_index).value()[1:])
 
 
 def AddObjectPoseEstimator(builder, station, loaded,

@@ -92,15 +92,17 @@ def run_pick_and_place(loaded: LoadedScenario, *, meshcat: typing.Optional[Meshc
     sequencer = run.diagram.GetSubsystemByName("pick_sequencer")
     controller = run.diagram.GetSubsystemByName("reactive_controller")
     gripper = run.diagram.GetSubsystemByName("suction_gripper")
+    estimator = run.diagram.GetSubsystemByName("object_pose_estimator")
     context = run.simulator.get_context()
     contexts = {system: system.GetMyContextFromRoot(context)
-                for system in (sequencer, controller, gripper)}
+                for system in (sequencer, controller, gripper, estimator)}
     scene = run.station.scene
     period = loaded.scenario.controller.period
     limit = loaded.scenario.sequencer.time_limit
     contact_log = _ContactLog(scene, sequencer, gripper, context)
     run.guard.after_step.append(contact_log.on_step)
     ticks: typing.List[typing.Tuple[float, bool]] = []  # (tick time, whether a QP was solved)
+    refreshes: typing.Dict[int, float] = {}  # the pose estimator's: number -> wall time
     if meshcat is not None:
         meshcat.StartRecording(set_visualizations_while_recording=realtime)
     run.simulator.Initialize()
@@ -118,6 +120,8 @@ def run_pick_and_place(loaded: LoadedScenario, *, meshcat: typing.Optional[Meshc
             observer(run, tick * period)
         status = controller.status_output.Eval(contexts[controller])
         ticks.append((status.tick_time_s, status.solve_time_s > 0))
+        count, seconds = estimator.refresh_stats_output.Eval(contexts[estimator])
+        refreshes[int(count)] = seconds
         if sequencer.done_output.Eval(contexts[sequencer])[0] > 0.5 or tick * period >= limit:
             break
     # Simulated time of the sequence (a divergence: up to the last whole tick).
@@ -190,6 +194,9 @@ def run_pick_and_place(loaded: LoadedScenario, *, meshcat: typing.Optional[Meshc
         # Controller ticks: all of them, and those that solved a QP (a motion's ticks).
         "tick_ms": _tick_stats([t for t, _ in ticks[1:]]),
         "qp_tick_ms": _tick_stats([t for t, qp in ticks[1:] if qp]),
+        # The pose estimator's refreshes (with fitted poses: segmenting, tracking and
+        # fitting every seen item).
+        "pose_refresh_ms": _tick_stats([t for n, t in sorted(refreshes.items()) if n > 1]),
     }
     return {"picks": picks, "summary": summary}, run
 

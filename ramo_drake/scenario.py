@@ -181,6 +181,10 @@ class ControllerConfig:
     joint_limit_margin_deg: float = 2.0
     # The arm stops if the tool falls this far behind the trajectory (m).
     max_tracking_error: float = 0.1
+    # The approach follows a moving target estimate at most this fast (m/s, deg/s):
+    # a jump of the estimate re-conditions the motion over several ticks.
+    max_target_speed: float = 0.2
+    max_target_turn_rate_deg: float = 90.0
 
 
 @dc.dataclass
@@ -484,11 +488,14 @@ def _check_controller(config: ControllerConfig, package_map: PackageMap, base_di
 
 
 def with_seed(loaded: LoadedScenario, seed: int) -> LoadedScenario:
-    """A copy whose clutter uses `seed`; refused when the scenario has no clutter."""
+    """A copy whose clutter, and the sensor's noise and dropouts, use `seed` (one seed
+    names a whole scene); refused when the scenario has no clutter."""
     if loaded.scenario.clutter is None:
         raise RamoInputError(f"{loaded.source}: --seed given, but the scenario has no clutter")
     clutter = dc.replace(loaded.scenario.clutter, seed=seed)
-    return dc.replace(loaded, scenario=dc.replace(loaded.scenario, clutter=clutter))
+    perception = dc.replace(loaded.scenario.perception, seed=seed)
+    return dc.replace(loaded, scenario=dc.replace(loaded.scenario, clutter=clutter,
+                                                  perception=perception))
 
 
 def _require_positive(values, count: int, where: str, what: str) -> None:

@@ -70,3 +70,23 @@ def test_make_ramo_station_wires_the_whole_application_into_one_diagram():
     names = {system.get_name() for system in diagram.GetSystems()}
     assert {"ramo_station", "point_cloud_source", "object_pose_estimator",
             "reactive_controller", "suction_gripper", "pick_sequencer"} <= names, names
+
+
+def test_the_cameras_scenario_picks_by_fitted_poses_into_the_box():
+    # diagrams/bin_picking_cameras.yaml, its first pick: seen through noisy cameras
+    # without walls, the target's pose fitted and tracked.
+    import dataclasses as dc
+
+    loaded = load_scenario(DEFAULT_SCENARIO.parent / "bin_picking_cameras.yaml")
+    scenario = loaded.scenario
+    assert (scenario.perception.source, scenario.perception.walls_sensed,
+            scenario.perception.depth_noise_std, scenario.perception.dropout_probability,
+            scenario.pose_estimation.mode) == ("cameras", False, 0.002, 0.05, "fit")
+    one_pick = dc.replace(scenario, sequencer=dc.replace(scenario.sequencer, max_picks=1))
+    report, run = run_pick_and_place(dc.replace(loaded, scenario=one_pick))
+    assert report["summary"]["attempted"] == 1
+    assert report["picks"][0]["outcome"] == "in the box", report["picks"]
+    assert report["summary"]["arm_tool_contacts"] == 0
+    estimator = run.diagram.GetSubsystemByName("object_pose_estimator")
+    tracks = estimator.tracked_poses(estimator.GetMyContextFromRoot(run.simulator.get_context()))
+    assert len(tracks) >= 4  # every item still in the bin is tracked

@@ -182,22 +182,54 @@ def test_obstacle_appearing_on_the_path_is_avoided(tmp_path):
     assert min(distances) > tool_reach, min(distances)
 
 
-def test_target_moved_during_the_approach_is_still_reached():
-    loaded = _scenario()
+def _pushed_3_cm_at_1_s(loaded, watch=None):
+    """A `during` for `_approach`: the target can moved 3 cm along -y at t = 1 s, as if
+    a neighbour's fall shoved it; `watch(run, t)` is called at every tick."""
     rest = {o.name: o.X_WO.GetDeterministicValue() for o in loaded.scenario.objects}
     moved = RigidTransform([0.0, -0.03, 0.0]) @ rest["target_can"]
 
-    def push(run, t):  # as if a neighbour's fall shoved it, at t = 1 s
+    def push(run, t):
+        if watch is not None:
+            watch(run, t)
         if abs(t - 1.0) < 1e-9:
             plant = run.station.scene.plant
             plant.SetFreeBodyPose(run.plant_context, run.station.scene.objects["target_can"],
                                   moved)
+    return push
 
-    trace = _approach(loaded, duration=7.0, during=push)
+
+def test_target_moved_during_the_approach_is_still_reached():
+    loaded = _scenario()
+    trace = _approach(loaded, duration=7.0, during=_pushed_3_cm_at_1_s(loaded))
     assert trace.final.phase == "at_grasp", trace.final
     X_WO = trace.run.object_poses()["target_can"]
     distance, angle, _ = _lip_on_cylinder(trace, X_WO)
     assert distance < 2e-3 and angle < 2.0
+
+
+def test_a_fitted_target_pushed_3_cm_mid_approach_is_followed_onto_its_surface():
+    # The can seen only by the cameras (2 mm depth noise, walls not sensed), its pose
+    # fitted and tracked: the push makes the estimate jump by 3 cm, which the estimator
+    # holds back for a few refreshes and then hands on, and the controller follows at
+    # its target speed limit.
+    loaded = _scenario(perception={"source": "cameras", "depth_noise_std": 0.002,
+                                   "walls_sensed": False},
+                       pose_estimation={"mode": "fit", "period": 0.1},
+                       controller={"target_margin": 0.01})
+    pose_statuses = []
+
+    def watch(run, t):
+        estimator = run.diagram.GetSubsystemByName("object_pose_estimator")
+        pose_statuses.append(estimator.pose_status_output.Eval(
+            estimator.GetMyContextFromRoot(run.simulator.get_context())))
+
+    trace = _approach(loaded, duration=8.0, during=_pushed_3_cm_at_1_s(loaded, watch))
+    assert trace.final.phase == "at_grasp", trace.final
+    distance, angle, _ = _lip_on_cylinder(trace, trace.run.object_poses()["target_can"])
+    assert distance < 2e-3 and angle < 2.0, (distance, angle)
+    assert any(status.startswith("held (1 of 3): the new estimate moved")
+               for status in pose_statuses), sorted(set(pose_statuses))
+    assert trace.contacts == []
 
 
 def test_walls_not_sensed_the_approach_never_touches_a_wall():

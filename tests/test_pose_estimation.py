@@ -4,7 +4,10 @@ import dataclasses as dc
 
 import numpy as np
 import pytest
-from pydrake.math import RotationMatrix
+from pydrake.common.schema import Transform
+from pydrake.math import RigidTransform, RotationMatrix
+
+from pydrake.systems.analysis import InitializeParams, Simulator
 
 from ramo_drake.errors import RamoInputError
 from ramo_drake.objects import BoxShape, CylinderShape, SphereShape
@@ -161,3 +164,111 @@ def test_bad_configs_are_refused(apart):
                           (PoseEstimationConfig(period=0), "period")):
         with pytest.raises(RamoInputError, match=fault):
             estimator(loaded, snapshot, config)
+
+
+# One item of each primitive type, apart, for the noisy fits.
+ONE_OF_EACH = [APART[0], APART[1], APART[2],
+               placed("ball", "ball", [-0.13, -0.45, 0.055])]
+
+
+def noisy(loaded, depth_noise_std):
+    perception = dc.replace(loaded.scenario.perception, depth_noise_std=depth_noise_std)
+    return dc.replace(loaded, scenario=dc.replace(loaded.scenario, perception=perception))
+
+
+class Refreshes:
+    """Periodic estimates by a Simulator of the estimator alone (after the one its
+    initialization made), on images that can be swapped between refreshes."""
+
+    def __init__(self, dut, context, period):
+        self.dut, self.period = dut, period
+        self.simulator = Simulator(dut, context)
+        self.simulator.Initialize(InitializeParams(suppress_initialization_events=True))
+        self.context = self.simulator.get_mutable_context()
+
+    def show(self, snapshot):
+        for camera, depth, label in zip(snapshot.depth_images, self.dut.depth_image_inputs,
+                                        self.dut.label_image_inputs):
+            depth.FixValue(self.context, snapshot.depth_images[camera])
+            label.FixValue(self.context, snapshot.label_images[camera])
+
+    def run(self, count=1):
+        self.simulator.AdvanceTo(self.context.get_time() + count * self.period + 1e-9)
+
+
+@pytest.fixture(scope="module")
+def one_of_each(default_scenario):
+    loaded = noisy(cell(default_scenario, ONE_OF_EACH), 0.002)
+    return loaded, snapshot_cameras(loaded)
+
+
+def test_tracked_poses_of_every_primitive_type_are_within_3_mm_and_3_degrees_at_2_mm_noise(
+        one_of_each):
+    loaded, snapshot = one_of_each
+    dut, context = estimator(loaded, snapshot, PoseEstimationConfig(period=0.1))
+    refreshes = Refreshes(dut, context, 0.1)
+    refreshes.run(4)  # each item fitted once, then tracked
+    tracks = dut.tracked_poses(refreshes.context)
+    assert sorted(tracks) == sorted(i.name for i in ONE_OF_EACH)
+    for name, tracked in tracks.items():
+        shape = loaded.catalog.types[snapshot.station.scene.object_types[name]].shape
+        X_true = truth(ONE_OF_EACH, name)
+        assert tracked.status.startswith("tracked"), (name, tracked.status)
+        assert np.linalg.norm(tracked.X_WO.translation() - X_true.translation()) < 3e-3, name
+        assert rotation_error_deg(shape, tracked.X_WO.rotation(), X_true.rotation()) < 3.0, name
+
+
+def test_no_symmetric_primitive_flips_over_50_refreshes_of_a_resting_pile(default_scenario):
+    from ramo_drake.scenario import with_seed
+    from ramo_drake.simulation import settle
+    loaded = noisy(settle(with_seed(default_scenario, 1)), 0.002)
+    snapshot = snapshot_cameras(loaded)
+    dut, context = estimator(loaded, snapshot, PoseEstimationConfig(period=0.1))
+    refreshes = Refreshes(dut, context, 0.1)
+    refreshes.run(5)  # every item fitted once (one a refresh)
+    last = dut.tracked_poses(refreshes.context)
+    assert len(last) == len(loaded.scenario.objects)
+    for _ in range(50):
+        refreshes.run()
+        now = dut.tracked_poses(refreshes.context)
+        for name, tracked in now.items():
+            # The frames themselves, not modulo the symmetries: no axis changes sign.
+            turn = last[name].X_WO.rotation().inverse() @ tracked.X_WO.rotation()
+            assert np.degrees(turn.ToAngleAxis().angle()) < 3.0, (name, tracked.status)
+            assert np.linalg.norm(tracked.X_WO.translation()
+                                  - last[name].X_WO.translation()) < 3e-3, name
+        last = now
+
+
+@pytest.fixture(scope="module")
+def parcel_pushed(default_scenario):
+    """APART with the parcel 3 cm further along -y."""
+    items = [dc.replace(i, X_WO=Transform(RigidTransform([0.0, -0.03, 0.0])
+                                          @ i.X_WO.GetDeterministicValue()))
+             if i.name == "parcel" else i for i in APART]
+    loaded = cell(default_scenario, items)
+    return items, snapshot_cameras(loaded)
+
+
+def test_a_pose_that_jumps_beyond_the_bound_is_held_back_with_a_reason_then_taken(
+        apart, parcel_pushed):
+    loaded, snapshot = apart
+    config = PoseEstimationConfig(period=0.1, max_jump=0.02, max_held=3)
+    dut, context = estimator(loaded, snapshot, config, target="parcel")
+    refreshes = Refreshes(dut, context, 0.1)
+    refreshes.run(2)
+    before = dut.X_WO_output.Eval(refreshes.context)
+    assert dut.pose_status_output.Eval(refreshes.context).startswith("tracked")
+    items, pushed = parcel_pushed
+    refreshes.show(pushed)
+    for k in (1, 2):
+        refreshes.run()
+        assert dut.X_WO_output.Eval(refreshes.context).IsExactlyEqualTo(before)
+        status = dut.pose_status_output.Eval(refreshes.context)
+        assert status.startswith(f"held ({k} of 3): the new estimate moved 3.0 cm > 2.0 cm"), \
+            status
+    refreshes.run()
+    assert "taken after 3 refreshes held" in dut.pose_status_output.Eval(refreshes.context)
+    X_WO = dut.X_WO_output.Eval(refreshes.context)
+    assert np.linalg.norm(X_WO.translation()
+                          - truth(items, "parcel").translation()) < 3e-3
