@@ -511,7 +511,11 @@ class ReactiveController(LeafSystem):
                 return _holding(memory, "hold", "holding")
             if command == "home":
                 return _holding(memory, "homing", "")
+            if command == "depart" and self._config.retreat_before_depart:
+                return self._start_retreat(context, memory)
             memory = self._start(context, memory, command)
+        if memory.phase == "retreat":
+            return self._retreat_step(context, memory)
         if memory.phase == "homing":
             return self._home_step(memory)
         if memory.phase in ("stopped", "hold", "idle", "waiting", "at_grasp", "departed",
@@ -521,17 +525,61 @@ class ReactiveController(LeafSystem):
             return self._contact_step(context, memory)
         return self._motion_step(context, memory)
 
-    def _start(self, context: Context, memory: _Memory, command: str) -> _Memory:
-        """Initial chi (and grasp point) of a new motion from the current tool pose."""
+    def _held_item(self, context: Context, X_WT: RigidTransform
+                   ) -> typing.Tuple[str, RigidTransform]:
+        """The type of the item on the cup ("" for none) and its pose on the cup."""
+        held_type = self.target_type_input.Eval(context)
+        if not held_type:
+            return "", RigidTransform()
+        _, X_WO = self._target(context)
+        return held_type, X_WT.inverse() @ X_WO
+
+    def _start_retreat(self, context: Context, memory: _Memory) -> _Memory:
+        """The depart's first motion: straight back out along the cup's axis by the
+        approach margin, to where the approach ended (the augmented surface, whose tool
+        pose `grasp_choice` found clear of the clutter), orientation held; the learned
+        depart starts from there."""
+        self._kin.set_positions(memory.q)
+        X_WT = self._kin.tool_pose()
+        held_type, X_TO = self._held_item(context, X_WT)
+        return _replaced(memory, phase="retreat", s=0.0, tick=0, events={},
+                         R_start=X_WT.rotation().matrix(), p_pick=X_WT.translation().copy(),
+                         held_type=held_type, X_TO=X_TO, surface=None,
+                         status=ControllerStatus(phase="retreat"))
+
+    def _retreat_step(self, context: Context, memory: _Memory) -> _Memory:
+        """One tick of the retreat, by resolved rates like the contact motion (along
+        the line through the pick-up point, out of the cup), then the depart."""
+        c = self._config
+        self._kin.set_positions(memory.q)
+        X_WT = self._kin.tool_pose()
+        out = -memory.R_start[:, 2]  # the cup's axis points into the item
+        offset = X_WT.translation() - memory.p_pick
+        travelled = float(out @ offset)
+        if travelled >= c.approach_margin:
+            return self._start(context, _replaced(memory, qdot=np.zeros(self._nq)), "depart",
+                               held=(memory.held_type, memory.X_TO))
+        lateral = offset - travelled * out
+        v_des = -c.tracking_gain * lateral + c.contact_speed * out
+        w_des = -c.tracking_gain * log_rotation(X_WT.rotation().matrix() @ memory.R_start.T)
+        qdot = np.linalg.lstsq(self._kin.tool_jacobian(), np.concatenate([w_des, v_des]),
+                               rcond=1e-6)[0]
+        qdot = np.clip(qdot, -self._kin.v_upper, self._kin.v_upper)
+        return _replaced(memory, q=memory.q + c.period * qdot, qdot=qdot,
+                         tick=memory.tick + 1,
+                         status=_replaced(memory.status, phase="retreat",
+                                          endpoint_distance=c.approach_margin - travelled))
+
+    def _start(self, context: Context, memory: _Memory, command: str,
+               held: typing.Optional[typing.Tuple[str, RigidTransform]] = None) -> _Memory:
+        """Initial chi (and grasp point) of a new motion from the current tool pose; a
+        depart after a retreat is given the held item as it was taken (`held`)."""
         self._kin.set_positions(memory.q)
         X_WT = self._kin.tool_pose()
         model = self._models[command]
         if command == "depart":
             p = X_WT.translation()
-            held_type, X_TO = self.target_type_input.Eval(context), RigidTransform()
-            if held_type:  # the item on the cup departs too
-                _, X_WO = self._target(context)
-                X_TO = X_WT.inverse() @ X_WO
+            held_type, X_TO = held if held is not None else self._held_item(context, X_WT)
             p_drop = np.full(3, np.nan)
             chi = model.condition_on_endpoint(p, s=0.0)
             if self.drop_input.HasValue(context):

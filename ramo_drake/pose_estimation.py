@@ -593,7 +593,7 @@ class ObjectPoseEstimator(LeafSystem):
                 status = "held on the cup: not estimated, the last estimate is kept"
             elif name not in seen:
                 reason += f"; {name} is not seen"
-                status = (f"not seen: the last estimate is kept" if mine is not None
+                status = ("not seen: the last estimate is kept" if mine is not None
                           else "not seen")
         state.get_mutable_abstract_state(self._X_WO_index).set_value(X_WO)
         state.get_mutable_abstract_state(self._name_index).set_value(name)

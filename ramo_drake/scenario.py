@@ -126,6 +126,10 @@ class ControllerConfig:
     cup_diameter: float = 0.035
     # Margin m of the augmented surface: the approach ends this far out along n (m).
     approach_margin: float = 0.03
+    # The depart first retreats straight out along the cup's axis by approach_margin,
+    # to the pose the approach ended at, before its learned motion starts (off: the
+    # learned depart starts at the pick-up point).
+    retreat_before_depart: bool = False
     # Speed of the last motion along -n onto the surface (m/s).
     contact_speed: float = 0.05
     # Nominal path speed (1/s): s goes 0 -> 1 in about 1 / nominal_sdot seconds.

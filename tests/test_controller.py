@@ -323,7 +323,9 @@ class _DepartWhenGrasped(LeafSystem):
         value.set_value("depart" if context.get_discrete_state(self._grasped)[0] else "approach")
 
 
-def test_depart_starts_at_the_pick_up_point_moves_away_from_the_wall_first_and_ends_at_the_drop():
+@pytest.mark.parametrize("retreat", [False, True], ids=["learned_from_the_pick", "retreat_first"])
+def test_depart_starts_at_the_pick_up_point_moves_away_from_the_wall_first_and_ends_at_the_drop(
+        retreat):
     from pydrake.systems.analysis import Simulator
     from pydrake.systems.framework import DiagramBuilder
     from pydrake.systems.primitives import ConstantVectorSource
@@ -332,7 +334,8 @@ def test_depart_starts_at_the_pick_up_point_moves_away_from_the_wall_first_and_e
     from ramo_drake.station import build_station
 
     near_wall = RigidTransform(RollPitchYaw(0, np.pi / 2, 0), [0.0, -0.62, 0.053])
-    loaded = _scenario([_item("target_can", "can", near_wall)])
+    loaded = _scenario([_item("target_can", "can", near_wall)],
+                       controller={"retreat_before_depart": retreat})
     builder = DiagramBuilder()
     station = build_station(loaded)
     builder.AddSystem(station.diagram)
@@ -352,18 +355,31 @@ def test_depart_starts_at_the_pick_up_point_moves_away_from_the_wall_first_and_e
     context = controller.GetMyContextFromRoot(simulator.get_context())
     plant = station.scene.plant
     tool = station.scene.tool_frame
-    path, phases, wrist = [], [], []
+    path, phases, wrist, retreat_path = [], [], [], []
     for tick in range(1, 1401):
         simulator.AdvanceTo(tick * 0.01)
         status = controller.status_output.Eval(context)
         phases.append(status.phase)
         plant_context = plant.GetMyContextFromRoot(simulator.get_context())
+        if status.phase in ("at_grasp", "retreat"):
+            retreat_path.append(tool.CalcPoseInWorld(plant_context))
         if status.phase in ("depart", "departed"):
             path.append(tool.CalcPoseInWorld(plant_context).translation())
             wrist.append(plant.GetPositions(plant_context, station.scene.robot)[-1])
         if status.phase in ("departed", "stopped"):
             break
     assert status.phase == "departed", status
+    assert ("retreat" in phases) == retreat
+    if retreat:  # straight out along the cup's axis by the approach margin, then the depart
+        X_pick = retreat_path[0]
+        out = -X_pick.rotation().col(2)
+        offsets = np.array([X.translation() - X_pick.translation() for X in retreat_path])
+        lateral = offsets - np.outer(offsets @ out, out)
+        # Within the arm's own sag under the held can (its PD joints, the seal's pull).
+        assert np.linalg.norm(lateral, axis=1).max() < 5e-3
+        margin = loaded.scenario.controller.approach_margin
+        assert margin - 2e-3 < offsets[-1] @ out < margin + 2e-3
+        assert np.linalg.norm(path[0] - retreat_path[-1].translation()) < 2e-3
     path = np.array(path)
     assert np.linalg.norm(path[-1] - drop) < 0.01, path[-1]
     # It first moves away from the near (-y) wall, towards the bin's centre.
