@@ -439,6 +439,7 @@ class ObjectPoseEstimator(LeafSystem):
                         for name, type_name in scene.object_types.items()}
         self._drake_shapes = {name: drake_shape(shape) for name, shape in self._shapes.items()}
         self._label_to_name = {int(body.index()): name for name, body in scene.objects.items()}
+        self._item_labels = np.array(sorted(self._label_to_name))
         volume = work_volume(loaded, PerceptionConfig())
         self._cameras = []
         self.depth_image_inputs, self.label_image_inputs = [], []
@@ -495,10 +496,13 @@ class ObjectPoseEstimator(LeafSystem):
         for k, (rays, depth_port, label_port) in enumerate(
                 zip(self._cameras, self.depth_image_inputs, self.label_image_inputs)):
             z = rays.depth_values(depth_port.Eval(context))
-            if noise > 0:
-                z = z + rng.normal(0.0, noise, z.shape).astype(np.float32)
+            pixel_labels = np.asarray(label_port.Eval(context).data).reshape(-1)
+            if noise > 0:  # on the items' pixels: the only ones used here
+                on_items = np.flatnonzero(np.isin(pixel_labels, self._item_labels))
+                z = z.copy()
+                z[on_items] += rng.normal(0.0, noise, on_items.size).astype(np.float32)
             p_W, index = rays.points_W(z)
-            labels = np.asarray(label_port.Eval(context).data).reshape(-1)[index]
+            labels = pixel_labels[index]
             for label in np.unique(labels):
                 name = self._label_to_name.get(int(label))
                 if name is not None:
