@@ -9,7 +9,7 @@ import typing
 
 import numpy as np
 from pydrake.common.value import AbstractValue
-from pydrake.math import RigidTransform, RollPitchYaw
+from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
 from pydrake.perception import PointCloud
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder, LeafSystem
@@ -100,7 +100,11 @@ def benchmark_pose_estimation(loaded: LoadedScenario, *, refreshes: int = 30,
     ``refresh_ms``: one whole refresh (segmenting both images, every seen item
     tracked); ``track_ms_per_item``: following one item from its last pose
     (Gauss-Newton and its quality); ``fit_ms_per_item``: fitting one from scratch (once
-    per item, or when it is lost). Errors are over every item and refresh after each
+    per item, or when it is lost). The alternative to the Gauss-Newton step, open3d's
+    point-to-plane ICP from the same start on the same points against the primitive's
+    surface samples (made beforehand, not timed): ``icp_ms_per_item`` against
+    ``gauss_newton_ms_per_item`` (the step alone, without the quality), and the
+    ``*_error_after_*`` of both from a start 5 mm and 3 degrees off the plant's pose. Errors are over every item and refresh after each
     item's first fit (the partly hidden ones included), modulo the primitives'
     symmetries.
     """
@@ -148,6 +152,7 @@ def benchmark_pose_estimation(loaded: LoadedScenario, *, refreshes: int = 30,
                 rotation_deg.append(rotation_error_deg(shape, tracked.X_WO.rotation(),
                                                        X_true.rotation()))
         rng = np.random.default_rng(0)
+        icp_s, refine_s, refine_errors, icp_errors = [], [], [], []
         for observation in dut.observe(context, rng):
             tracked = dut.tracked_poses(context).get(observation.name)
             if tracked is None:
@@ -163,6 +168,21 @@ def benchmark_pose_estimation(loaded: LoadedScenario, *, refreshes: int = 30,
                 visible_fraction(refined.X_WO, observation.shape, points, dut._cameras,
                                  config.coverage_tolerance)
                 track_s.append(time.perf_counter() - start)
+            X_true = snapshot.body_poses[int(scene.objects[observation.name].index())]
+            X_start = RigidTransform(RollPitchYaw(np.radians([2.0, -1.5, 1.5])),
+                                     [0.003, -0.003, 0.0025]) @ X_true
+            few, few_camera = points[:, ::stride], camera_p[:, ::stride]
+            model = _surface_cloud(shape_G)
+            for _ in range(5):
+                start = time.perf_counter()
+                refined = refine_pose(few, few_camera, shape_G, X_start,
+                                      inlier_tolerance=config.inlier_tolerance).X_WO
+                refine_s.append(time.perf_counter() - start)
+                start = time.perf_counter()
+                X_icp = _icp(few, model, X_start)
+                icp_s.append(time.perf_counter() - start)
+            for X, errors in ((refined, refine_errors), (X_icp, icp_errors)):
+                errors.append(1e3 * np.linalg.norm(X.translation() - X_true.translation()))
             start = time.perf_counter()
             fit_primitive(observation.points_W, observation.camera, observation.shape,
                           dut._cameras, voxel_size=config.voxel_size,
@@ -173,6 +193,10 @@ def benchmark_pose_estimation(loaded: LoadedScenario, *, refreshes: int = 30,
             "refresh_ms": _percentiles(refresh_s),
             "track_ms_per_item": _percentiles(track_s),
             "fit_ms_per_item": _percentiles(fit_s),
+            "gauss_newton_ms_per_item": _percentiles(refine_s),
+            "icp_ms_per_item": _percentiles(icp_s),
+            "position_error_after_gauss_newton_mm": float(np.median(refine_errors)),
+            "position_error_after_icp_mm": float(np.median(icp_errors)),
             "position_error_mm": {"median": float(np.median(position_mm)),
                                   "p95": float(np.percentile(position_mm, 95)),
                                   "max": float(np.max(position_mm))},
@@ -181,3 +205,28 @@ def benchmark_pose_estimation(loaded: LoadedScenario, *, refreshes: int = 30,
                                    "max": float(np.max(rotation_deg))},
         }
     return out
+
+
+def _surface_cloud(shape_G):
+    """open3d's cloud of the primitive's surface samples with their normals."""
+    import open3d as o3d
+
+    from ramo_drake.perception import surface_samples
+    p, n = surface_samples(shape_G, 0.003)
+    cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(p.T))
+    cloud.normals = o3d.utility.Vector3dVector(n.T)
+    return cloud
+
+
+def _icp(points_W: np.ndarray, model, X_WO: RigidTransform) -> RigidTransform:
+    """open3d's point-to-plane ICP of the points onto the primitive's samples, from
+    X_WO (10 iterations, correspondences within 1.5 cm, as `refine_pose`'s gate)."""
+    import open3d as o3d
+    source = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points_W.T))
+    result = o3d.pipelines.registration.registration_icp(
+        source, model, 0.015, X_WO.inverse().GetAsMatrix4(),
+        o3d.pipelines.registration.TransformationEstimationPointToPlane(),
+        o3d.pipelines.registration.ICPConvergenceCriteria(max_iteration=10))
+    from ramo_drake.pose_tracking import orthonormal
+    T = np.asarray(result.transformation)
+    return RigidTransform(RotationMatrix(orthonormal(T[:3, :3])), T[:3, 3]).inverse()
