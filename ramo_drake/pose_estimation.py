@@ -99,10 +99,11 @@ def check_pose_estimation_config(config: PoseEstimationConfig,
         value = getattr(config, field)
         if not (np.isfinite(value) and value >= 0):
             raise RamoInputError(f"{where}.{field}: expected 0 or more, got {value}")
-    for field in ("min_tracked_inliers", "min_quality"):
+    for field, lowest in (("min_tracked_inliers", 0.01), ("min_quality", 0.0)):
         value = getattr(config, field)
-        if not 0 <= value <= 1:
-            raise RamoInputError(f"{where}.{field}: expected a share in [0, 1], got {value}")
+        if not lowest <= value <= 1:
+            raise RamoInputError(f"{where}.{field}: expected a share in [{lowest:g}, 1], "
+                                 f"got {value}")
     for field in ("min_points", "max_tracking_points", "max_held"):
         value = getattr(config, field)
         if value < 1:
@@ -420,9 +421,11 @@ class ObjectPoseEstimator(LeafSystem):
     back. ``pose_status`` says how the target's pose was obtained at the last refresh
     or why the new estimate was not handed on. The cameras' depth noise and dropouts
     are the scenario's (`perception.depth_noise_std`, `dropout_probability`, `seed`):
-    the estimator sees the same sensor as the point cloud. ``refresh_stats`` is
-    [refreshes so far, wall-clock seconds the last one took] (a measurement of this
-    machine, like the controller's tick time; nothing depends on it).
+    the estimator sees a sensor of the same statistics as the point cloud (its own
+    draws: a frame lost to one is not lost to the other). ``refresh_stats`` is
+    [refreshes so far, wall-clock seconds the last one took, NaN for a dropout] (a
+    measurement of this machine, like the controller's tick time; nothing depends
+    on it).
     """
 
     def __init__(self, scene, loaded, cameras: typing.Sequence[CameraConfig],
@@ -547,7 +550,8 @@ class ObjectPoseEstimator(LeafSystem):
         start = time.perf_counter()
         self._estimate(context, state)
         stats = state.get_mutable_discrete_state(self._quality_index)
-        stats.SetAtIndex(2, time.perf_counter() - start)
+        if not np.isnan(stats.GetAtIndex(2)):  # NaN: a dropout, nothing was done
+            stats.SetAtIndex(2, time.perf_counter() - start)
 
     def _estimate(self, context: Context, state: State) -> None:
         config = self._config
@@ -559,7 +563,7 @@ class ObjectPoseEstimator(LeafSystem):
             state.get_mutable_abstract_state(self._pose_status_index).set_value(
                 "dropout: no new images, the last estimate is kept")
             state.get_mutable_discrete_state(self._quality_index).set_value(
-                [quality, tick + 1, 0.0])
+                [quality, tick + 1, np.nan])
             return
         observations = (self.observe(context, rng) if self._cameras
                         else self._observe_poses(context))
@@ -591,14 +595,16 @@ class ObjectPoseEstimator(LeafSystem):
                                  {n: o for n, o in seen.items() if n != held}, name)
             state.get_mutable_abstract_state(self._tracks_index).set_value(tracks)
             mine = tracks.get(name)
-            if mine is not None:
+            if mine is None:  # no pose yet: no target to hand on (not the identity)
+                reason += f"; {name} has no pose estimate yet"
+                name, status = "", f"{name}: not seen, no estimate yet"
+            else:
                 X_WO, quality, status = mine.X_WO, mine.quality, mine.status
-            if name == held:
-                status = "held on the cup: not estimated, the last estimate is kept"
-            elif name not in seen:
-                reason += f"; {name} is not seen"
-                status = ("not seen: the last estimate is kept" if mine is not None
-                          else "not seen")
+                if name == held:
+                    status = "held on the cup: not estimated, the last estimate is kept"
+                elif name not in seen:
+                    reason += f"; {name} is not seen"
+                    status = "not seen: the last estimate is kept"
         state.get_mutable_abstract_state(self._X_WO_index).set_value(X_WO)
         state.get_mutable_abstract_state(self._name_index).set_value(name)
         state.get_mutable_abstract_state(self._type_index).set_value(
@@ -639,6 +645,10 @@ class ObjectPoseEstimator(LeafSystem):
                                     inlier_tolerance=config.inlier_tolerance,
                                     coverage_tolerance=config.coverage_tolerance)
                 if fit is None:
+                    if previous is not None:
+                        tracks[name] = dc.replace(
+                            previous, status="lost: too few points to fit anew, the "
+                                             "last estimate is kept")
                     continue
                 X_WO, inliers, how = fit.X_WO, fit.inlier_ratio, "fitted"
             stride = int(np.ceil(points.shape[1] / (3 * config.max_tracking_points)))

@@ -85,7 +85,8 @@ def refine_pose(points_W: np.ndarray, camera_W: np.ndarray, shape_G, X_WO: Rigid
     weights beyond `inlier_tolerance`. Moving the primitive by a small twist (w, v)
     about the points' centroid c changes a point's distance by -n . (w x (p - c) + v),
     which gives the Jacobian. Directions the points do not constrain (a cylinder's
-    spin, a face seen alone sliding in its plane) get no step: the start is kept there.
+    spin, a face seen alone sliding in its plane) are damped to a negligible step: the
+    start is kept there.
     """
     p = np.asarray(points_W, dtype=float)
     R, t = X_WO.rotation().matrix(), X_WO.translation()
@@ -208,7 +209,8 @@ def track(previous: typing.Optional[TrackedPose], shape: ObjectShape,
     `how`, e.g. "tracked" or "fitted"). The first estimate is taken as it is; later
     ones on the symmetric branch nearest the last good pose, unless they jump or
     their quality is low: then the last good pose is kept, until a new pose of good
-    quality has persisted for `max_held` refreshes."""
+    quality has persisted for `max_held` refreshes. A first estimate of low quality is
+    no reference: the first good one replaces it."""
     if previous is None:
         return TrackedPose(X_WO=X_WO, quality=quality, status=f"{how} (first estimate)")
     X_WO = RigidTransform(same_branch(shape, X_WO.rotation(), previous.X_WO.rotation()),
@@ -218,14 +220,19 @@ def track(previous: typing.Optional[TrackedPose], shape: ObjectShape,
         problems.append(f"quality {quality:.2f} < {limits.min_quality:.2f}")
     if not problems:
         return TrackedPose(X_WO=X_WO, quality=quality, status=how)
-    persisted = (previous.pending is not None and quality >= limits.min_quality
+    good = quality >= limits.min_quality
+    if good and previous.quality < limits.min_quality:  # no reference worth keeping
+        return TrackedPose(X_WO=X_WO, quality=quality,
+                           status=f"{how}, replacing an estimate of quality "
+                                  f"{previous.quality:.2f}")
+    persisted = (good and previous.pending is not None
                  and not _jump_problems(shape, previous.pending, X_WO, limits))
     held = previous.held + 1 if persisted else 1
-    if held >= limits.max_held:
+    if good and held >= limits.max_held:
         return TrackedPose(X_WO=X_WO, quality=quality,
-                           status=f"{how}, taken after {held} refreshes held: "
+                           status=f"{how}, taken once seen on {held} refreshes in a row: "
                                   f"{', '.join(problems)}")
-    return dc.replace(previous, held=held, pending=X_WO,
+    return dc.replace(previous, held=held, pending=X_WO if good else None,
                       status=f"held ({held} of {limits.max_held}): the new estimate "
                              f"{', '.join(problems)}")
 

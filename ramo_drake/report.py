@@ -196,7 +196,8 @@ def run_pick_and_place(loaded: LoadedScenario, *, meshcat: typing.Optional[Meshc
         "qp_tick_ms": _tick_stats([t for t, qp in ticks[1:] if qp]),
         # The pose estimator's refreshes (with fitted poses: segmenting, tracking and
         # fitting every seen item).
-        "pose_refresh_ms": _tick_stats([t for n, t in sorted(refreshes.items()) if n > 1]),
+        "pose_refresh_ms": _tick_stats([t for n, t in sorted(refreshes.items())
+                                        if n > 1 and not math.isnan(t)]),
     }
     return {"picks": picks, "summary": summary}, run
 

@@ -198,6 +198,8 @@ class PickSequencer(LeafSystem):
             if self.estimated_object_input.Eval(context) == plan.target:
                 return dc.replace(plan, phase="approach", since=t, progress_time=t,
                                   progress_s=0.0)
+            if t - plan.since > c.stall_time:  # the cameras do not see it
+                return self._record(plan, t, False, "not located by the pose estimator")
             return plan
         if plan.phase == "approach":
             plan = self._watch_motion(context, plan, status, t)

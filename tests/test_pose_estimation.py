@@ -268,7 +268,24 @@ def test_a_pose_that_jumps_beyond_the_bound_is_held_back_with_a_reason_then_take
         assert status.startswith(f"held ({k} of 3): the new estimate moved 3.0 cm > 2.0 cm"), \
             status
     refreshes.run()
-    assert "taken after 3 refreshes held" in dut.pose_status_output.Eval(refreshes.context)
+    assert "taken once seen on 3 refreshes in a row" in dut.pose_status_output.Eval(
+        refreshes.context)
     X_WO = dut.X_WO_output.Eval(refreshes.context)
     assert np.linalg.norm(X_WO.translation()
                           - truth(items, "parcel").translation()) < 3e-3
+
+
+def test_a_requested_item_never_seen_is_not_handed_on_with_a_made_up_pose(apart):
+    from pydrake.systems.sensors import ImageLabel16I
+    loaded, snapshot = apart
+    dut, context = estimator(loaded, snapshot, target="parcel")
+    blank = ImageLabel16I(*[snapshot.label_images["camera_bin_left"].width(),
+                            snapshot.label_images["camera_bin_left"].height()])
+    for label in dut.label_image_inputs:
+        label.FixValue(context, blank)  # no pixel shows an item
+    fresh = dut.CreateDefaultContext()
+    context.SetTimeStateAndParametersFrom(fresh)
+    dut.ExecuteInitializationEvents(context)
+    assert dut.object_name_output.Eval(context) == ""
+    assert dut.pose_status_output.Eval(context) == "parcel: not seen, no estimate yet"
+    assert "parcel has no pose estimate yet" in dut.selection_reason_output.Eval(context)

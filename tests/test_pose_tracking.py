@@ -82,7 +82,7 @@ def test_a_jump_is_held_back_with_its_reason_until_it_persists():
             state.status
     state = track(state, PARCEL, moved, 0.9, "fitted", limits)
     assert state.X_WO.IsNearlyEqualTo(moved, 1e-12)
-    assert "taken after 3 refreshes held" in state.status
+    assert "taken once seen on 3 refreshes in a row" in state.status
 
 
 def test_estimates_that_flicker_or_fit_poorly_are_never_taken():
@@ -96,6 +96,17 @@ def test_estimates_that_flicker_or_fit_poorly_are_never_taken():
         state = track(state, PARCEL, RigidTransform([0.001, 0, 0]) @ X_TRUE, 0.1, "tracked",
                       limits)
         assert state.X_WO.IsExactlyEqualTo(X_TRUE) and "quality 0.10 < 0.20" in state.status
+    for _ in range(6):  # far and poor: never taken either
+        state = track(state, PARCEL, RigidTransform([0.05, 0, 0]) @ X_TRUE, 0.1, "fitted",
+                      limits)
+        assert state.X_WO.IsExactlyEqualTo(X_TRUE)
+
+
+def test_a_poor_first_estimate_is_replaced_by_the_first_good_one():
+    poor = track(None, PARCEL, RigidTransform([0.06, 0, 0]) @ X_TRUE, 0.05, "fitted")
+    good = track(poor, PARCEL, X_TRUE, 0.9, "fitted")
+    assert good.X_WO.IsNearlyEqualTo(X_TRUE, 1e-12) and "replacing an estimate of quality 0.05" in \
+        good.status
 
 
 def test_a_flipped_estimate_is_no_jump():

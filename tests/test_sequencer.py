@@ -202,6 +202,20 @@ def test_an_approach_that_stalls_is_tried_once_more_when_nothing_else_is_left(de
     assert dut.skipped_output.Eval(context) == (("low_can", "no clear grasp"),)
 
 
+def test_a_target_the_pose_estimator_never_reports_is_recorded_not_waited_for(
+        default_scenario):
+    dut, context, config, run, _ = _driven_sequencer(default_scenario)
+    run(ControllerStatus(phase="hold"), "", config.start_after + 0.05)
+    assert dut.phase(context) == "locate" and dut.target_object_output.Eval(context) == \
+        "high_can"
+    run(ControllerStatus(phase="hold"), "", config.stall_time - 0.2)
+    assert dut.phase(context) == "locate"  # still waiting for the estimate
+    run(ControllerStatus(phase="hold"), "", 0.5)
+    record, = dut.report_output.Eval(context)
+    assert (record.object, record.success, record.outcome) == (
+        "high_can", False, "not located by the pose estimator")
+
+
 def _driven_sequencer(default_scenario, config=None):
     """A sequencer over ITEMS at rest (with `config`, or the scenario's), its context,
     config, run(status, estimated, duration) that advances it with the controller
