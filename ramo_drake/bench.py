@@ -4,6 +4,8 @@ Called by `ramo-drake bench NAME --json FILE`; never by tests (speed targets are
 measured, not asserted).
 """
 
+import subprocess
+import sys
 import time
 import typing
 
@@ -20,7 +22,10 @@ from ramo_drake.scene import container_interior
 
 def _percentiles(samples_s: typing.Sequence[float]) -> typing.Dict[str, float]:
     ms = 1e3 * np.asarray(samples_s)
-    return {"median": float(np.median(ms)), "p99": float(np.percentile(ms, 99))}
+    if len(ms) == 0:
+        return {"median": None, "p99": None, "max": None}
+    return {"median": float(np.median(ms)), "p99": float(np.percentile(ms, 99)),
+            "max": float(ms.max())}
 
 
 class _Fixed(LeafSystem):
@@ -52,41 +57,115 @@ def bin_cloud(loaded: LoadedScenario, n_points: int, seed: int = 0) -> np.ndarra
     return X_WI.multiply(np.hstack([u, clutter]))
 
 
-def benchmark_controller(loaded: LoadedScenario, n_points: int = 50_000,
-                         ticks: int = 300) -> dict:
-    """Median and p99 of one controller tick during an approach to a can, with a
-    `n_points` cloud; the arm is taken to follow its command exactly."""
-    from ramo_drake.controller import ReactiveController
+class _RefreshedCloud(LeafSystem):
+    """The bench's cloud (`bin_cloud`), refreshed at `hz` (0: never) with its clutter
+    moved by a few millimetres each time, as a resting pile seen by noisy cameras is:
+    every refresh changes the distance field."""
+
+    def __init__(self, points_W: np.ndarray, clutter: slice, hz: float, seed: int = 0):
+        super().__init__()
+        self._points, self._clutter = points_W, clutter
+        self._rng = np.random.default_rng(seed)
+        self._cloud = self.DeclareAbstractState(AbstractValue.Make(self._made(np.zeros(3))))
+        self.DeclareStateOutputPort("point_cloud_W", self._cloud)
+        if hz > 0:
+            self.DeclarePeriodicUnrestrictedUpdateEvent(1.0 / hz, 1.0 / hz, self._refresh)
+
+    def _made(self, shift: np.ndarray) -> PointCloud:
+        cloud = PointCloud(self._points.shape[1])
+        xyzs = self._points.copy()
+        xyzs[:, self._clutter] += shift[:, None]
+        cloud.mutable_xyzs()[:] = xyzs
+        return cloud
+
+    def _refresh(self, context, state) -> None:
+        shift = self._rng.normal(0.0, 0.003, 3)
+        state.get_mutable_abstract_state(self._cloud).set_value(self._made(shift))
+
+
+def _busy_processes(count: int) -> typing.List[subprocess.Popen]:
+    """`count` processes that keep a core busy each, until killed."""
+    return [subprocess.Popen([sys.executable, "-c", "while True: pass"],
+                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+            for _ in range(count)]
+
+
+def benchmark_controller(loaded: LoadedScenario, n_points: int = 50_000, ticks: int = 300,
+                         cloud_refresh_hz: float = 10.0, load: int = 0,
+                         sizes: typing.Sequence[int] = (10_000, 50_000, 200_000, 1_000_000)
+                         ) -> dict:
+    """Controller ticks during an approach to a can in a `n_points` cloud refreshed at
+    `cloud_refresh_hz`, with `load` busy processes on the machine; then the same with
+    a fixed cloud of each of `sizes` points. The arm follows its command exactly.
+
+    The ticks are paced at the controller's period, as a cell's control loop is (it
+    sleeps until its next deadline): the OS schedules a loop that never sleeps as a
+    batch job, which is not what it does to a controller. `tick_ms` is the
+    controller's own tick (`ControllerStatus.tick_time_s`), over every tick including
+    those just after a refresh; `refresh_ms` is the distance field's build, done by
+    the `ObstacleFieldBuilder` outside the tick."""
+    busy = _busy_processes(load)
+    try:
+        result = _run_controller_bench(loaded, n_points, ticks, cloud_refresh_hz)
+        result["by_points"] = {
+            str(n): {k: v for k, v in _run_controller_bench(loaded, n, ticks // 2, 0.0).items()
+                     if k in ("tick_ms", "refresh_ms", "final_s")}
+            for n in sizes}
+    finally:
+        for process in busy:
+            process.kill()
+            process.wait()
+    result["load"] = load
+    return result
+
+
+def _run_controller_bench(loaded: LoadedScenario, n_points: int, ticks: int,
+                          cloud_refresh_hz: float) -> dict:
+    from ramo_drake.reactive import AddReactiveController
 
     builder = DiagramBuilder()
-    dut = builder.AddSystem(ReactiveController(loaded))
+    dut, field = AddReactiveController(builder, loaded)
     # The arm follows its command exactly: the desired state is the measured state.
     builder.Connect(dut.desired_state_output, dut.robot_state_input)
-    cloud = PointCloud(n_points)
-    cloud.mutable_xyzs()[:] = bin_cloud(loaded, n_points)
+    cloud = builder.AddSystem(_RefreshedCloud(bin_cloud(loaded, n_points),
+                                              slice(n_points // 2, None), cloud_refresh_hz))
+    builder.Connect(cloud.get_output_port(), field.point_cloud_input)
     X_WI, _ = container_interior(loaded.scenario.workcell.bin)
     X_WO = X_WI @ RigidTransform(RollPitchYaw(np.pi / 2, 0, 0.3), [0.08, 0.0, 0.033])
-    for port, value in [(dut.point_cloud_input, cloud), (dut.X_WO_input, X_WO),
-                        (dut.target_type_input, "can"), (dut.task_command_input, "approach")]:
+    for value, ports in [(X_WO, (dut.X_WO_input, field.X_WO_input)),
+                         ("can", (dut.target_type_input, field.target_type_input)),
+                         ("approach", (dut.task_command_input, field.task_command_input))]:
         source = builder.AddSystem(_Fixed(value))
-        builder.Connect(source.get_output_port(), port)
+        for port in ports:
+            builder.Connect(source.get_output_port(), port)
     simulator = Simulator(builder.Build())
     simulator.Initialize()
     context = dut.GetMyContextFromRoot(simulator.get_context())
+    field_context = field.GetMyContextFromRoot(simulator.get_context())
     period = dut.config.period
-    samples, solves = [], []
+    ticks_s, solves, builds = [], [], []
+    last_build = 0
+    deadline = time.perf_counter()
     for i in range(1, ticks + 1):
-        start = time.perf_counter()
+        deadline += period
         simulator.AdvanceTo(i * period)
-        samples.append(time.perf_counter() - start)
-        solves.append(dut.status_output.Eval(context).solve_time_s)
+        status = dut.status_output.Eval(context)
+        ticks_s.append(status.tick_time_s)
+        solves.append(status.solve_time_s)
+        made = field.obstacle_field_output.Eval(field_context)
+        if made.builds != last_build:
+            builds.append(made.build_time_s)
+            last_build = made.builds
+        time.sleep(max(0.0, deadline - time.perf_counter()))
     task = dut.task("approach")
     status = dut.status_output.Eval(context)
-    return {"tick_ms": _percentiles(samples[1:]), "points": n_points,
+    return {"tick_ms": _percentiles(ticks_s[1:]), "refresh_ms": _percentiles(builds),
+            "refreshes": len(builds), "cloud_refresh_hz": cloud_refresh_hz,
+            "points": n_points, "threads": dut.threads,
             "virtual_tools": len(dut.config.lookahead) * len(dut._tool_spheres),
             "arm_spheres": dut._kin.num_spheres, "qp_variables": task.nv + task.num_slacks,
             "qp_rows": task.num_rows,
-            "solve_share": float(np.sum(solves[1:]) / np.sum(samples[1:])),
+            "solve_share": float(np.sum(solves[1:]) / np.sum(ticks_s[1:])),
             "final_phase": status.phase, "final_s": status.s}
 
 

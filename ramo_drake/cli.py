@@ -112,6 +112,11 @@ def _make_parser() -> argparse.ArgumentParser:
     bench.add_argument("name", choices=["perception", "controller"])
     bench.add_argument("--scenario", type=Path, default=DEFAULT_SCENARIO, metavar="FILE.yaml")
     bench.add_argument("--json", type=Path, metavar="FILE", help="also write the JSON here")
+    bench.add_argument("--cloud-refresh", type=float, default=10.0, metavar="HZ",
+                       help="controller: how often the bench's cloud changes (0: never; "
+                            "default 10)")
+    bench.add_argument("--load", type=int, default=0, metavar="N",
+                       help="controller: N busy processes on the machine during the bench")
     bench.set_defaults(run=_bench)
 
     learn = commands.add_parser(
@@ -400,7 +405,11 @@ def _bench(args) -> None:
     else:
         from ramo_drake.bench import benchmark_controller
 
-        result = benchmark_controller(loaded)
+        if args.cloud_refresh < 0 or args.load < 0:
+            raise RamoInputError("bench controller: --cloud-refresh and --load must not be "
+                                 "negative")
+        result = benchmark_controller(loaded, cloud_refresh_hz=args.cloud_refresh,
+                                      load=args.load)
     text = json.dumps(result, indent=2)
     if args.json:  # first: a measurement is not lost with a closed stdout
         write_text_atomically(args.json, text + "\n")

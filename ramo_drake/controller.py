@@ -32,32 +32,34 @@ import numpy as np
 from pydrake.common.eigen_geometry import AngleAxis
 from pydrake.common.value import AbstractValue, Value
 from pydrake.math import RigidTransform, RotationMatrix
-from pydrake.perception import PointCloud
-from pydrake.systems.framework import BasicVector, Context, LeafSystem, State, ValueProducer
+from pydrake.systems.framework import BasicVector, Context, LeafSystem, State
 
-from ramo_drake.distance import (CloudDistance, Sphere, crowding, points_near_shape,
-                                 shape_clearance, shape_seeds, signed_distance_to_shape,
-                                 suction_tool_spheres)
+from ramo_drake.distance import (CloudDistance, Sphere, crowding, shape_clearance,
+                                 shape_seeds, signed_distance_to_shape, suction_tool_spheres)
 from ramo_drake.jit import kernel
 from ramo_drake.kinematics import RobotKinematics
 from ramo_drake.motion_model import MotionModel
 from ramo_drake.objects import ObjectType
+from ramo_drake.obstacle_field import ObstacleField, build_obstacle_field
 from ramo_drake.grasp_choice import choose_clear_grasp
 from ramo_drake.primitives import GraspSurface, augmented_point, grasp_surfaces
 from ramo_drake.rotations import log_rotation, rotations_along, skew, tool_rotation, tool_turn
 from ramo_drake.scenario import ControllerConfig, LoadedScenario
 from ramo_drake.scene import container_interior
-from ramo_drake.task import CompiledTask, TaskSpec
+from ramo_drake.task import CompiledTask, TaskSpec, WarmStart
+from ramo_drake.threads import pin_to_one_thread
 
 COMMANDS = ("hold", "approach", "depart", "home")
 # Crowding (m^2, see `distance.crowding`) of a few points a centimetre deep: the unit
 # of the grasp-clearance rows.
 CROWDING_SCALE = 0.03
-# The distance field is kept while no cloud point has moved farther than this (m).
-CLOUD_TOLERANCE = 5e-4
-# How far (m) or how much (rotation matrix entry, about 1 degree) the target may move
-# before its points are cut from the distance field again.
-TARGET_TOLERANCE = (1e-3, math.sin(math.radians(1.0)))
+# A move home held by the dampers this long without getting 0.5 deg closer stops (s).
+HOMING_STALL_TIME = 2.0
+# Where an arm's sphere comes this near its clearance to the cloud (m), the move home
+# also lifts the tool at this speed (m/s), with this weight against the joint rows.
+HOMING_LIFT_NEAR = 0.05
+HOMING_LIFT_SPEED = 0.2
+HOMING_LIFT_WEIGHT = 10.0
 # The path damper slows s exponentially towards 1; this close counts as the end.
 END_OF_PATH = 1e-3
 VARIABLES = ("qdot", "sdot", "chidot", "fdot", "alphadot")
@@ -197,7 +199,8 @@ class ControllerStatus:
     events: typing.Tuple[typing.Tuple[str, float], ...] = ()
     # Why the arm stopped, for a sequencer to act on: "" (it did not), "no_clear_grasp"
     # (no allowable grasp point the tool can reach clear of the bin and the clutter),
-    # "out_of_reach", or "fault" (any other reason; `message` says which).
+    # "out_of_reach", "blocked" (a joint stayed behind its command: the arm stops where
+    # it is), or "fault" (any other reason; `message` says which).
     fault: str = ""
 
 
@@ -229,14 +232,10 @@ class _Memory:
     events: typing.Dict[str, float] = dc.field(default_factory=dict)
     tick: int = 0
     status: ControllerStatus = ControllerStatus()
-    # The distance field of the cloud without the target, and what it was built from:
-    # the target's (type, margin, departing), its pose X_WO (4, 4) and the cloud (3, N)
-    # snapshot; and the last snapshot found within CLOUD_TOLERANCE of that one.
+    # The distance field this tick's rows query (from the obstacle_field input).
     field: typing.Optional[CloudDistance] = None
-    field_key: typing.Tuple = ()
-    field_X_WO: np.ndarray = dc.field(default_factory=lambda: np.full((4, 4), np.nan))
-    field_cloud: np.ndarray = dc.field(default_factory=lambda: np.zeros((3, 0)))
-    seen_cloud: np.ndarray = dc.field(default_factory=lambda: np.zeros((3, 0)))
+    # Where this motion's next QP solve starts (None: from zero, a new motion).
+    warm_start: typing.Optional[WarmStart] = None
 
     def __deepcopy__(self, memo):
         # Drake copies abstract state values; this one is never mutated in place (each
@@ -265,7 +264,7 @@ class ReactiveController(LeafSystem):
         name: reactive_controller
         input_ports:
         - robot_state
-        - point_cloud_W
+        - obstacle_field
         - X_WO
         - target_type
         - task_command
@@ -278,7 +277,10 @@ class ReactiveController(LeafSystem):
         - grasp_surface
         - status
 
-    ``X_WO`` (RigidTransform) and ``target_type`` (str, a catalog type name) name the
+    ``obstacle_field`` (an `ObstacleField`, from an `ObstacleFieldBuilder` fed the
+    point cloud, the target and the command this controller gets) is the cloud's
+    distance field without the target's own points: the tick only queries it, and
+    waits a tick for a new target's. ``X_WO`` (RigidTransform) and ``target_type`` (str, a catalog type name) name the
     item to pick; ``task_command`` (str) is "hold", "approach", "depart" or "home"
     (back to the home configuration in joint space), and a new command starts that
     motion. ``drop_W`` (3-vector, optional) is where a depart is to end, within the
@@ -297,6 +299,8 @@ class ReactiveController(LeafSystem):
         super().__init__()
         self.set_name("reactive_controller")
         self._config = config
+        # The tick's libraries run on one thread each (`ramo_drake.threads`).
+        self._threads = pin_to_one_thread()
         self._kin = RobotKinematics(loaded)
         self._nq = self._kin.plant.num_positions()
         self._catalog = loaded.catalog
@@ -319,6 +323,9 @@ class ReactiveController(LeafSystem):
                             for name, object_type in self._catalog.types.items()}
         self._tasks = {name: self._compile(model, name)
                        for name, model in self._models.items()}
+        self._home_task = self._compile_home()
+        self._home_rows = {row: self._home_task.row(row)
+                           for row in self._home_task.row_names()}
         self._slices = {name: {group: task.slice(group) for group in VARIABLES}
                         for name, task in self._tasks.items()}
         # Each tick writes its rows' numbers where the program keeps them.
@@ -345,21 +352,12 @@ class ReactiveController(LeafSystem):
 
         nq = self._nq
         self.robot_state_input = self.DeclareVectorInputPort("robot_state", 2 * nq)
-        self.point_cloud_input = self.DeclareAbstractInputPort(
-            "point_cloud_W", Value(PointCloud(0)))
+        self.obstacle_field_input = self.DeclareAbstractInputPort(
+            "obstacle_field", Value(ObstacleField()))
         self.X_WO_input = self.DeclareAbstractInputPort("X_WO", Value(RigidTransform()))
         self.target_type_input = self.DeclareAbstractInputPort("target_type", Value(""))
         self.task_command_input = self.DeclareAbstractInputPort("task_command", Value("hold"))
         self.drop_input = self.DeclareVectorInputPort("drop_W", 3)
-        # A read-only copy of the cloud's points, remade by Drake's cache only when the
-        # cloud input changes: between two clouds, the tick knows by identity that the
-        # cloud is the one it has seen, without comparing 50,000 points.
-        self._cloud_snapshot = self.DeclareCacheEntry(
-            "point_cloud_W snapshot",
-            ValueProducer(allocate=lambda: AbstractValue.Make(np.zeros((3, 0))),
-                          calc=self._calc_cloud_snapshot),
-            {self.input_port_ticket(self.point_cloud_input.get_index())})
-
         self._memory = self.DeclareAbstractState(
             Value(_Memory(phase="idle", q=self._kin.home_q.copy(), qdot=np.zeros(nq))))
         self.DeclareInitializationUnrestrictedUpdateEvent(self._initialize)
@@ -385,6 +383,11 @@ class ReactiveController(LeafSystem):
         return self._config
 
     @property
+    def threads(self) -> typing.Dict[str, int]:
+        """The thread count of each OpenMP and BLAS pool, as the controller set them."""
+        return dict(self._threads)
+
+    @property
     def depart_spin(self) -> DepartSpin:
         """How a depart spins the cup about its axis, for the arm's last joint."""
         return self._depart_spin
@@ -401,24 +404,25 @@ class ReactiveController(LeafSystem):
         the programs start the first real tick from x = 0, as before any."""
         X_WI, half = container_interior(loaded.scenario.workcell.bin)
         u, v = np.meshgrid(np.linspace(-half[0], half[0], 12), np.linspace(-half[1], half[1], 8))
-        cloud = PointCloud(u.size)
-        cloud.mutable_xyzs()[:] = X_WI.multiply(np.vstack([u.ravel(), v.ravel(),
-                                                           np.zeros(u.size)]))
+        cloud = X_WI.multiply(np.vstack([u.ravel(), v.ravel(), np.zeros(u.size)]))
         context = self.CreateDefaultContext()
         self.robot_state_input.FixValue(context, np.concatenate([self._kin.home_q,
                                                                  np.zeros(self._nq)]))
-        self.point_cloud_input.FixValue(context, cloud)
-        self.X_WO_input.FixValue(context, X_WI @ RigidTransform([0.0, 0.0, 0.05]))
-        self.target_type_input.FixValue(context, sorted(self._catalog.types)[0])
+        X_WO = X_WI @ RigidTransform([0.0, 0.0, 0.05])
+        target_type = sorted(self._catalog.types)[0]
+        self.X_WO_input.FixValue(context, X_WO)
+        self.target_type_input.FixValue(context, target_type)
         memory = _Memory(phase="idle", q=self._kin.home_q.copy(), qdot=np.zeros(self._nq))
         try:
             for command in ("approach", "approach", "depart", "depart"):
+                departing = command == "depart"
+                self.obstacle_field_input.FixValue(context, build_obstacle_field(
+                    cloud, self._catalog, target_type, X_WO.GetAsMatrix4(),
+                    self._margin(departing), departing))
                 self.task_command_input.FixValue(context, command)
                 memory = self._step(context, memory)
         except Exception:  # noqa: BLE001 -- a cell this item does not suit: the first
             pass  # real ticks load the rest, and report what went wrong on `status`
-        for task in self._tasks.values():
-            task.reset_warm_start()
 
     # ------------------------------------------------------------------ the program
 
@@ -479,6 +483,24 @@ class ReactiveController(LeafSystem):
         constant_rows("speed", "sdot", [[[1.0]]])
         return task
 
+    def _compile_home(self) -> CompiledTask:
+        """The program of the move home: the joints towards the home configuration at
+        half their speed limits (a soft row), the arm's spheres clear of the cloud
+        (hard dampers, as in the approach) and the joint limits."""
+        c = self._config
+        nq = self._nq
+        spec = TaskSpec({"qdot": nq})
+        spec.add_soft_equality("homing", nq, 1.0, 1.0, columns=("qdot",))
+        # Up, where the arm's spheres come near the cloud: over what is in the way.
+        spec.add_soft_equality("lift", 1, HOMING_LIFT_WEIGHT, 1.0, columns=("qdot",))
+        spec.add_hard_inequality("robot_clearance", self._kin.num_spheres, c.damper_gain,
+                                 columns=("qdot",))
+        spec.add_limit_damper("joint_limits", "qdot", c.limit_gain)
+        spec.set_variable_limits("qdot", -self._kin.v_upper, self._kin.v_upper)
+        task = spec.compile()
+        task.set_row("homing", np.eye(nq), np.zeros(nq))
+        return task
+
     # ------------------------------------------------------------------ events
 
     def _initialize(self, context: Context, state: State) -> None:
@@ -490,14 +512,43 @@ class ReactiveController(LeafSystem):
         start = time.perf_counter()
         memory: _Memory = context.get_abstract_state(self._memory).get_value()
         try:
+            self._check_following(context, memory)
             new = self._step(context, memory)
         except _Fault as fault:
+            if fault.code == "blocked":  # stop where the arm is, not where it was sent
+                memory = _replaced(memory, q=self._measured_q(context))
             new = _stopped(memory, str(fault), fault=fault.code)
         except Exception as error:  # noqa: BLE001 -- the arm stops; the loop goes on
             new = _stopped(memory, f"internal error: {type(error).__name__}: {error}")
         new = _replaced(new, status=_replaced(new.status,
                                               tick_time_s=time.perf_counter() - start))
         state.get_mutable_abstract_state(self._memory).set_value(new)
+
+    def _measured_q(self, context: Context) -> np.ndarray:
+        """The arm's measured joint positions (robot_state), read every tick."""
+        return self.robot_state_input.Eval(context)[:self._nq]
+
+    def _kinematics_q(self, context: Context, memory: _Memory) -> np.ndarray:
+        """Where the rows take the arm's kinematics (`ControllerConfig.kinematics_at`):
+        at the command (default; the measured state is bounded against it by
+        `_check_following`) or at the measured state (the loop closed on the arm as it
+        is). The command integrates from the command either way: a smooth set-point
+        for the joints' servos."""
+        if self._config.kinematics_at == "measured":
+            return self._measured_q(context)
+        return memory.q
+
+    def _check_following(self, context: Context, memory: _Memory) -> None:
+        """Stops the arm when a joint is farther from its command than
+        `max_joint_deviation_deg`: something the cloud does not show holds it."""
+        if memory.phase in ("idle", "stopped"):
+            return
+        deviation = np.abs(memory.q - self._measured_q(context))
+        joint = int(np.argmax(deviation))
+        if deviation[joint] > math.radians(self._config.max_joint_deviation_deg):
+            raise _Fault(f"the arm does not follow its command: joint {joint + 1} is "
+                         f"{math.degrees(deviation[joint]):.1f} deg from it (blocked?)",
+                         code="blocked")
 
     def _step(self, context: Context, memory: _Memory) -> _Memory:
         command = self.task_command_input.Eval(context)
@@ -506,18 +557,21 @@ class ReactiveController(LeafSystem):
         if command != memory.command:  # a new command starts its motion
             if command == "approach" and self.target_type_input.Eval(context) == "":
                 return _holding(memory, "waiting", "waiting for a target")
+            if command == "approach" and not self._field_ready(context):
+                return _holding(memory, "waiting", "waiting for the target's distance field")
             memory = _replaced(memory, command=command)
             if command == "hold":
                 return _holding(memory, "hold", "holding")
             if command == "home":
-                return _holding(memory, "homing", "")
+                return _holding(_replaced(memory, warm_start=None, tick=0, events={}),
+                                "homing", "")
             if command == "depart" and self._config.retreat_before_depart:
                 return self._start_retreat(context, memory)
             memory = self._start(context, memory, command)
         if memory.phase == "retreat":
             return self._retreat_step(context, memory)
         if memory.phase == "homing":
-            return self._home_step(memory)
+            return self._home_step(context, memory)
         if memory.phase in ("stopped", "hold", "idle", "waiting", "at_grasp", "departed",
                             "home"):
             return _holding(memory, memory.phase, memory.status.message)
@@ -539,7 +593,7 @@ class ReactiveController(LeafSystem):
         approach margin, to where the approach ended (the augmented surface, whose tool
         pose `grasp_choice` found clear of the clutter), orientation held; the learned
         depart starts from there."""
-        self._kin.set_positions(memory.q)
+        self._kin.set_positions(self._kinematics_q(context, memory))
         X_WT = self._kin.tool_pose()
         held_type, X_TO = self._held_item(context, X_WT)
         return _replaced(memory, phase="retreat", s=0.0, tick=0, events={},
@@ -551,7 +605,7 @@ class ReactiveController(LeafSystem):
         """One tick of the retreat, by resolved rates like the contact motion (along
         the line through the pick-up point, out of the cup), then the depart."""
         c = self._config
-        self._kin.set_positions(memory.q)
+        self._kin.set_positions(self._kinematics_q(context, memory))
         X_WT = self._kin.tool_pose()
         out = -memory.R_start[:, 2]  # the cup's axis points into the item
         offset = X_WT.translation() - memory.p_pick
@@ -574,7 +628,7 @@ class ReactiveController(LeafSystem):
                held: typing.Optional[typing.Tuple[str, RigidTransform]] = None) -> _Memory:
         """Initial chi (and grasp point) of a new motion from the current tool pose; a
         depart after a retreat is given the held item as it was taken (`held`)."""
-        self._kin.set_positions(memory.q)
+        self._kin.set_positions(self._kinematics_q(context, memory))
         X_WT = self._kin.tool_pose()
         model = self._models[command]
         if command == "depart":
@@ -587,7 +641,7 @@ class ReactiveController(LeafSystem):
                 if not np.all(np.isfinite(p_drop)):
                     raise _Fault(f"the drop point {p_drop} is not finite")
                 chi = model.condition_on_points(np.array([0.0, 1.0]), np.vstack([p, p_drop]))
-            return _replaced(memory, phase="depart", s=0.0, tick=0, events={},
+            return _replaced(memory, phase="depart", s=0.0, tick=0, events={}, warm_start=None,
                              R_start=X_WT.rotation().matrix(), chi=chi, p_pick=p.copy(),
                              alpha=self._depart_spin.spin(memory.q[-1]),
                              p_drop=p_drop, surface=None, held_type=held_type, X_TO=X_TO,
@@ -599,7 +653,7 @@ class ReactiveController(LeafSystem):
         # where the tool is clear of the bin and the clutter (`grasp_choice`).
         up_O = X_WO.rotation().inverse().multiply(np.array([0.0, 0.0, 1.0]))
         surfaces = grasp_surfaces(object_type.shape, c.cup_diameter, sphere_direction_O=up_O)
-        memory = self._with_field(context, memory, self.target_type_input.Eval(context), X_WO)
+        memory = _replaced(memory, field=self._field(context, False))
         choice = choose_clear_grasp(
             surfaces, X_WO, X_WO.translation() + np.array([0.0, 0.0, 1.0]), memory.field,
             self._tool_centers_T, self._tool_radii, margin=c.approach_margin,
@@ -617,7 +671,7 @@ class ReactiveController(LeafSystem):
                          f"{np.linalg.norm(p_end - self._kin.shoulder):.2f} m from the "
                          f"shoulder, the arm reaches {self._kin.reach:.2f} m",
                          code="out_of_reach")
-        return _replaced(memory, phase="approach", s=0.0, tick=0, events={},
+        return _replaced(memory, phase="approach", s=0.0, tick=0, events={}, warm_start=None,
                          R_start=X_WT.rotation().matrix(), held_type="", X_WO_followed=X_WO,
                          chi=model.condition_on_endpoint(p_end, s=1.0),
                          features=np.array(features, dtype=float), alpha=0.0,
@@ -661,43 +715,34 @@ class ReactiveController(LeafSystem):
             raise _Fault("target pose X_WO is not finite")
         return self._catalog.types[type_name]
 
-    def _calc_cloud_snapshot(self, context: Context, value: AbstractValue) -> None:
-        xyzs = np.array(self.point_cloud_input.Eval(context).xyzs())
-        xyzs.setflags(write=False)
-        value.set_value(xyzs)
+    def _margin(self, departing: bool) -> float:
+        """How far about the target its points are cut from the field: departing, what
+        touches the held item (what it lay on, what lies on it) goes with it."""
+        return self._config.held_item_margin if departing else self._config.target_margin
 
-    def _with_field(self, context: Context, memory: _Memory, type_name: str,
-                    X_WO_transform: RigidTransform) -> _Memory:
-        """The memory with the distance field of the current cloud, without the target's
-        own points; rebuilt only when a point of the cloud moves by more than
-        `CLOUD_TOLERANCE` or the target by more than `TARGET_TOLERANCE` (a held item:
-        only the cloud). A resting pile creeps by micrometres, and a k-d tree costs
-        about 10 ms to build. An unusable cloud stops the arm."""
-        xyzs = self._cloud_snapshot.Eval(context)
-        X_WO = X_WO_transform.GetAsMatrix4()
-        departing = memory.phase == "depart"
-        # What touches the held item (what it lay on, what lies on it) goes with it.
-        margin = (self._config.held_item_margin if departing else self._config.target_margin)
-        key = (type_name, margin, departing)
-        if key == memory.field_key and (departing or _within(X_WO, memory.field_X_WO)):
-            # A held item moves with the cup but its points in the cloud only when the
-            # cloud is refreshed: while departing, only the cloud rebuilds the field.
-            if xyzs is memory.seen_cloud:
-                return memory
-            if (xyzs.shape == memory.field_cloud.shape
-                    and np.max(np.abs(xyzs - memory.field_cloud)) <= CLOUD_TOLERANCE):
-                return _replaced(memory, seen_cloud=xyzs)  # NaN: rebuilt, and refused
-        if xyzs.shape[1] == 0:
-            raise _Fault("the point cloud is empty: no view of the bin")
-        points = xyzs.T
-        finite = np.all(np.isfinite(points), axis=1)
-        if not finite.all():
-            raise _Fault(f"the point cloud has {int((~finite).sum())} non-finite points")
-        if type_name in self._catalog.types and np.all(np.isfinite(X_WO)):
-            points = points[~points_near_shape(points, X_WO, self._catalog.types[
-                type_name].shape, margin)]
-        return _replaced(memory, field=CloudDistance(points), field_key=key,
-                         field_X_WO=X_WO, field_cloud=xyzs, seen_cloud=xyzs)
+    def _field_ready(self, context: Context) -> bool:
+        """Whether the obstacle field is the one a new approach to the current target
+        needs (its type, near its pose), or one that says why there is none."""
+        field: ObstacleField = self.obstacle_field_input.Eval(context)
+        if field.builds == 0:
+            return False
+        return field.problem != "" or (
+            field.serves(self.target_type_input.Eval(context), self._margin(False), False)
+            and field.near(self.X_WO_input.Eval(context).GetAsMatrix4()))
+
+    def _field(self, context: Context, departing: bool) -> typing.Optional[CloudDistance]:
+        """The distance field for this tick's rows; None while the builder has not yet
+        cut out what this motion needs (a new target's or the held item's field comes a
+        tick after the command). A cloud that cannot be used stops the arm."""
+        field: ObstacleField = self.obstacle_field_input.Eval(context)
+        if field.builds == 0:
+            return None
+        if field.problem:
+            raise _Fault(field.problem)
+        if not field.serves(self.target_type_input.Eval(context), self._margin(departing),
+                            departing):
+            return None
+        return field.distance
 
     # ------------------------------------------------------------------ geometry
 
@@ -751,12 +796,16 @@ class ReactiveController(LeafSystem):
         rows = self._rows[memory.phase]
         type_name = self.target_type_input.Eval(context)
         X_WO = self.X_WO_input.Eval(context)
-        memory = self._with_field(context, memory, type_name, X_WO)
+        field = self._field(context, not approach)
+        if field is None:  # its field comes next tick; the arm waits at rest
+            return _replaced(memory, qdot=np.zeros(self._nq), status=_replaced(
+                memory.status, message="waiting for the distance field"))
+        memory = _replaced(memory, field=field)
         if approach:
             self._check_target(type_name, X_WO)
             X_WO = self._followed(memory, X_WO)
 
-        self._kin.set_positions(memory.q)
+        self._kin.set_positions(self._kinematics_q(context, memory))
         X_WT = self._kin.tool_pose()
         p_WT, R_WT = X_WT.translation(), X_WT.rotation().matrix()
         J_WT = self._kin.tool_jacobian()
@@ -865,7 +914,7 @@ class ReactiveController(LeafSystem):
         rows["speed"][1][0] = -c.nominal_sdot * moving
         dampers["path_end"][1][0] = 1.0 - s
 
-        solution = task.solve()
+        solution = task.solve(memory.warm_start or task.cold_start)
         if not solution.success:
             return _stopped(memory, f"QP failed: {solution.status}", solver_ok=False)
         v, dt = solution.v, c.period
@@ -895,7 +944,7 @@ class ReactiveController(LeafSystem):
             chi=memory.chi + dt * v[sl["chidot"]], features=features,
             X_WO_followed=X_WO if approach else memory.X_WO_followed,
             alpha=memory.alpha + dt * float(v[sl["alphadot"]][0]), tick=memory.tick + 1,
-            events=events, status=status)
+            events=events, status=status, warm_start=solution.warm_start)
 
     def _clearance_rows(self, memory: _Memory, rows, sl, ahead, distinct: int,
                         grasp_centers: np.ndarray) -> typing.Tuple[float, np.ndarray]:
@@ -950,7 +999,7 @@ class ReactiveController(LeafSystem):
         object_type, X_WO = self._target(context)
         X_WO = self._followed(memory, X_WO)
         surface = memory.surface
-        self._kin.set_positions(memory.q)
+        self._kin.set_positions(self._kinematics_q(context, memory))
         X_WT = self._kin.tool_pose()
         p_grasp = X_WO.multiply(surface.point(memory.features))
         n_W = X_WO.rotation().matrix() @ surface.normal(memory.features)
@@ -979,17 +1028,57 @@ class ReactiveController(LeafSystem):
                          qdot=np.zeros(self._nq) if done else qdot, tick=memory.tick + 1,
                          events=events, status=status, X_WO_followed=X_WO)
 
-    def _home_step(self, memory: _Memory) -> _Memory:
-        """Back to the home configuration (where the approaches start), in joint space
-        at half the joint speed limits, from above the box or the bin."""
-        step = 0.5 * self._kin.v_upper * self._config.period
+    def _home_step(self, context: Context, memory: _Memory) -> _Memory:
+        """Back to the home configuration (where the approaches start) from above the
+        box or the bin: in joint space at half the joint speed limits where nothing is
+        near, the arm's spheres kept clear of the cloud by the same hard dampers as in
+        an approach. Stops the arm when the dampers have held it for
+        `HOMING_STALL_TIME` (something in the cloud is in the way home)."""
+        c = self._config
         error = self._kin.home_q - memory.q
-        q = memory.q + np.clip(error, -step, step)
-        if np.max(np.abs(error)) <= np.radians(0.1):
+        remaining = float(np.max(np.abs(error)))
+        if remaining <= np.radians(0.1):
             return _holding(_replaced(memory, q=self._kin.home_q.copy()), "home", "at home")
-        return _replaced(memory, phase="homing", q=q, qdot=(q - memory.q) / self._config.period,
-                         tick=memory.tick + 1,
-                         status=_replaced(memory.status, phase="homing", message=""))
+        field = self._field(context, False)
+        if field is None:  # the field for the current target comes next tick
+            return _replaced(memory, qdot=np.zeros(self._nq))
+        t = context.get_time()
+        # The best progress so far and when it was made (in `events`, in the Context).
+        best, since = memory.events.get("best", np.inf), memory.events.get("progress", t)
+        if remaining < best - np.radians(0.5):
+            best, since = remaining, t
+        if t - since > HOMING_STALL_TIME:
+            raise _Fault(f"the arm cannot get home clear of the point cloud: held "
+                         f"{math.degrees(remaining):.0f} deg from it for "
+                         f"{HOMING_STALL_TIME:.0f} s", code="blocked")
+        step = 0.5 * self._kin.v_upper * c.period
+        task = self._home_task
+        self._home_rows["homing"][1][:] = -np.clip(error, -step, step) / c.period
+        self._kin.set_positions(self._kinematics_q(context, memory))
+        centers, _, J_arm = self._kin.sphere_kinematics()
+        d, grad, _ = field.query(centers, self._kin.sphere_radii,
+                                 max_distance=c.damper_influence_distance)
+        J, e = self._home_rows["robot_clearance"]
+        _arm_damper_rows(grad, d, J_arm, c.robot_clearance, J, e)
+        J, e = self._home_rows["lift"]
+        if d.min(initial=np.inf) < c.robot_clearance + HOMING_LIFT_NEAR:
+            J[0] = self._kin.tool_jacobian()[5]
+            e[0] = -HOMING_LIFT_SPEED
+        else:
+            J[:] = 0.0
+            e[:] = 0.0
+        lower, upper = task.limit_damper("joint_limits")
+        np.subtract(memory.q, self._q_lower, out=lower)
+        np.subtract(self._q_upper, memory.q, out=upper)
+        solution = task.solve(memory.warm_start or task.cold_start)
+        if not solution.success:
+            return _stopped(memory, f"QP failed: {solution.status}", solver_ok=False)
+        qdot = solution.v
+        return _replaced(memory, phase="homing", q=memory.q + c.period * qdot, qdot=qdot,
+                         tick=memory.tick + 1, warm_start=solution.warm_start,
+                         events={"best": best, "progress": since},
+                         status=_replaced(memory.status, phase="homing", message="",
+                                          min_clearance=float(d.min(initial=np.inf))))
 
     # ------------------------------------------------------------------ outputs
 
@@ -1052,17 +1141,6 @@ def _replaced(instance, **changes):
     new.__dict__.update(instance.__dict__)
     new.__dict__.update(changes)
     return new
-
-
-@kernel
-def _within(X_WO: np.ndarray, X_WO_before: np.ndarray) -> bool:
-    """Whether a pose (4, 4) is within TARGET_TOLERANCE of another (NaN: it is not)."""
-    for i in range(3):
-        for j in range(4):
-            limit = TARGET_TOLERANCE[0] if j == 3 else TARGET_TOLERANCE[1]
-            if not abs(X_WO[i, j] - X_WO_before[i, j]) <= limit:
-                return False
-    return True
 
 
 def _path_variable(s: float) -> float:

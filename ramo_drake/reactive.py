@@ -14,6 +14,7 @@ from pydrake.systems.primitives import ConstantValueSource
 
 from ramo_drake.controller import ReactiveController
 from ramo_drake.errors import RamoInputError
+from ramo_drake.obstacle_field import ObstacleFieldBuilder
 from ramo_drake.perception import AddPointCloudSource
 from ramo_drake.pose_estimation import ObjectPoseEstimator
 from ramo_drake.scenario import LoadedScenario
@@ -25,6 +26,7 @@ class ReactiveSystems(typing.NamedTuple):
 
     point_cloud_source: object
     pose_estimator: ObjectPoseEstimator
+    obstacle_field: ObstacleFieldBuilder
     controller: ReactiveController
 
 
@@ -60,14 +62,16 @@ def AddReactivePipeline(builder: DiagramBuilder, station: Station, loaded: Loade
     if not sequenced:
         _constant(builder, "target_object", target, estimator.GetInputPort("target_object"))
 
-    controller = builder.AddSystem(ReactiveController(loaded, scenario.controller))
+    controller, field = AddReactiveController(builder, loaded, scenario.controller)
     builder.Connect(diagram.GetOutputPort("robot_state"), controller.robot_state_input)
-    builder.Connect(source.GetOutputPort("point_cloud_W"), controller.point_cloud_input)
-    builder.Connect(estimator.GetOutputPort("X_WO"), controller.X_WO_input)
-    builder.Connect(estimator.GetOutputPort("type_name"), controller.target_type_input)
+    builder.Connect(source.GetOutputPort("point_cloud_W"), field.point_cloud_input)
+    for system in (field, controller):
+        builder.Connect(estimator.GetOutputPort("X_WO"), system.X_WO_input)
+        builder.Connect(estimator.GetOutputPort("type_name"), system.target_type_input)
     if not sequenced:
-        _constant(builder, "task_command", command or scenario.task.command,
-                  controller.task_command_input)
+        task_command = _constant(builder, "task_command", command or scenario.task.command)
+        builder.Connect(task_command, controller.task_command_input)
+        builder.Connect(task_command, field.task_command_input)
 
     if meshcat is not None:
         from ramo_drake.cloud_visualization import AddPointCloudVisualizer
@@ -79,7 +83,20 @@ def AddReactivePipeline(builder: DiagramBuilder, station: Station, loaded: Loade
             builder.Connect(controller.GetOutputPort(name), drawing.GetInputPort(name))
         builder.Connect(estimator.GetOutputPort("X_WO"), drawing.GetInputPort("X_WO"))
     return ReactiveSystems(point_cloud_source=source, pose_estimator=estimator,
-                           controller=controller)
+                           obstacle_field=field, controller=controller)
+
+
+def AddReactiveController(builder: DiagramBuilder, loaded: LoadedScenario, config=None
+                          ) -> typing.Tuple[ReactiveController, ObstacleFieldBuilder]:
+    """Adds a `ReactiveController` (of `config`, default the scenario's) and the
+    `ObstacleFieldBuilder` that feeds its obstacle_field. The caller connects the
+    cloud to the builder, and the target (X_WO, target_type) and the task_command to
+    both: the builder cuts out the target the controller is given."""
+    config = config or loaded.scenario.controller
+    controller = builder.AddSystem(ReactiveController(loaded, config))
+    field = builder.AddSystem(ObstacleFieldBuilder(loaded.catalog, config))
+    builder.Connect(field.obstacle_field_output, controller.obstacle_field_input)
+    return controller, field
 
 
 def reactive_commander(loaded: LoadedScenario, command: typing.Optional[str] = None):
@@ -93,6 +110,8 @@ def reactive_commander(loaded: LoadedScenario, command: typing.Optional[str] = N
     return add
 
 
-def _constant(builder: DiagramBuilder, name: str, value: str, port) -> None:
+def _constant(builder: DiagramBuilder, name: str, value: str, port=None) -> OutputPort:
     source = builder.AddNamedSystem(name, ConstantValueSource(AbstractValue.Make(value)))
-    builder.Connect(source.get_output_port(), port)
+    if port is not None:
+        builder.Connect(source.get_output_port(), port)
+    return source.get_output_port()

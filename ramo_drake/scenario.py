@@ -185,6 +185,16 @@ class ControllerConfig:
     joint_limit_margin_deg: float = 2.0
     # The arm stops if the tool falls this far behind the trajectory (m).
     max_tracking_error: float = 0.1
+    # The arm stops where it is if a joint's measured position is this far from its
+    # command (deg): the arm is blocked. Its PD joints lag by up to 1.3 deg where the
+    # command's speed steps (the end of a homing move, joint speed limits in a depart).
+    max_joint_deviation_deg: float = 2.0
+    # Where the rows take the arm's kinematics: "command" (the joint positions the
+    # controller commands; the measured ones are held to them by the bound above) or
+    # "measured" (robot_state: the loop closed on the arm as it is). With "measured", a
+    # cup pressed against a neighbour of the target stays short of the surface and the
+    # contact motion waits (seen in the default scenario), where "command" ends it.
+    kinematics_at: str = "command"
     # The approach follows a moving target estimate at most this fast (m/s, deg/s):
     # a jump of the estimate re-conditions the motion over several ticks.
     max_target_speed: float = 0.2
@@ -489,6 +499,9 @@ def _check_controller(config: ControllerConfig, package_map: PackageMap, base_di
                              f"got {config.lookahead}")
     if config.init_ticks < 0:
         raise RamoInputError(f"{source}: controller.init_ticks: expected 0 or more")
+    if config.kinematics_at not in ("command", "measured"):
+        raise RamoInputError(f"{source}: controller.kinematics_at: expected 'command' or "
+                             f"'measured', got {config.kinematics_at!r}")
 
 
 def with_seed(loaded: LoadedScenario, seed: int) -> LoadedScenario:

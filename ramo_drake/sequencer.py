@@ -255,6 +255,10 @@ class PickSequencer(LeafSystem):
         if plan.phase == "homing":  # back to where the approaches start
             if status.phase == "home":  # a retry keeps its target
                 return dc.replace(plan, phase="locate" if plan.target else "choose", since=t)
+            # Stopped while homing (not in what came before: the controller has taken
+            # the "home" command within two ticks): it cannot get home, the run ends.
+            if status.phase == "stopped" and t - plan.since > 5 * c.period:
+                return dc.replace(plan, phase="finished", since=t)
             return plan
         raise AssertionError(plan.phase)
 

@@ -103,6 +103,18 @@ class _Monitor:
 
 
 @dc.dataclass(frozen=True)
+class WarmStart:
+    """Where OSQP starts a solve: primal x (variables and slacks), dual y (one per row
+    of the workspace) and its step size rho (which OSQP adapts during long solves). A
+    controller keeps the last solve's in its Context, so that a tick's answer depends on
+    the Context alone, not on the workspace's history."""
+
+    x: np.ndarray
+    y: np.ndarray
+    rho: float
+
+
+@dc.dataclass(frozen=True)
 class TaskSolution:
     """The result of one tick.
 
@@ -115,6 +127,8 @@ class TaskSolution:
         solve_time_s: wall time of `solve` (coefficient updates and OSQP).
         cost: the optimal cost, inf on a stop.
         iterations: OSQP's iteration count (0 when it was not called).
+        warm_start: where the next solve of the same program may start (zeros after a
+            stop or an interior-point answer's dual).
     """
 
     v: np.ndarray
@@ -124,6 +138,7 @@ class TaskSolution:
     solve_time_s: float
     cost: float
     iterations: int = 0
+    warm_start: WarmStart | None = None
 
 
 def _per_row(value, n: int, what: str) -> np.ndarray:
@@ -469,6 +484,8 @@ class CompiledTask:
         # `update` and `solve` also keep a cache for derivatives and copy the solver's
         # information into a new namespace on every call, about 60 us a tick here.
         self._solver = self._osqp._solver
+        # OSQP's step size now (it adapts it in long solves), and where it starts.
+        self._rho0 = self._rho = float(self._solver.get_settings().rho)
 
         # The same program as a MathematicalProgram, from the same arrays: the
         # interior-point fallback solves it, and `prog` shows it. Its coefficients are
@@ -668,7 +685,13 @@ class CompiledTask:
     def _stop(self, status: str, start: float, iterations: int = 0) -> TaskSolution:
         self.reset_warm_start()
         return TaskSolution(np.zeros(self.nv), np.zeros(self.num_slacks), False, status,
-                            time.perf_counter() - start, math.inf, iterations)
+                            time.perf_counter() - start, math.inf, iterations,
+                            self.cold_start)
+
+    @property
+    def cold_start(self) -> WarmStart:
+        """The start from x = 0, y = 0, as before any solve."""
+        return WarmStart(np.zeros(self._nx), np.zeros(len(self._l)), self._rho0)
 
     def _push_numbers(self) -> None:
         """The bounds l and u from this tick's e and K and the limits (`_push_bounds`)."""
@@ -709,9 +732,15 @@ class CompiledTask:
             return f"solver failed: {result.get_solution_result().name}"
         return np.asarray(result.GetSolution(self._x), dtype=float), result.get_optimal_cost()
 
-    def solve(self) -> TaskSolution:
-        """Solves this tick's QP; the stop (v = 0, success False) on any failure."""
+    def solve(self, warm_start: WarmStart | None = None) -> TaskSolution:
+        """Solves this tick's QP; the stop (v = 0, success False) on any failure. OSQP
+        starts from `warm_start`, or from the last solve's answer when it is None."""
         start = time.perf_counter()
+        if warm_start is not None:
+            if warm_start.rho != self._rho:  # a refactorisation: only where it changed
+                self._solver.update_rho(warm_start.rho)
+                self._rho = warm_start.rho
+            self._solver.warm_start(warm_start.x, warm_start.y)
         if self._in_place:
             self._dirty_rows = self._dirty_box = True
         faults = self._faults()
@@ -723,8 +752,11 @@ class CompiledTask:
             self._solver.solve()
             info = self._solver.info
             iterations = int(info.iter)
+            if info.rho_updates:
+                self._rho = float(self._solver.get_settings().rho)
             if info.status_val in _OSQP_SOLVED:
                 x, cost = self._solver.solution.x, info.obj_val
+                y = np.array(self._solver.solution.y, dtype=float)
             else:
                 # OSQP (first-order) can stall on a badly conditioned tick; an
                 # interior-point solver then still answers, in about half a millisecond.
@@ -732,7 +764,8 @@ class CompiledTask:
                 if isinstance(answer, str):
                     return self._stop(answer, start, iterations)
                 x, cost = answer
-                self._solver.warm_start(x, None)
+                y = np.zeros(len(self._l))
+                self._solver.warm_start(x, y)
         except Exception as error:  # noqa: BLE001 -- a controller must not crash on it
             return self._stop(f"solver raised: {error}", start, iterations)
         x, cost = np.array(x, dtype=float), float(cost)
@@ -741,7 +774,7 @@ class CompiledTask:
         # OSQP meets bounds to its tolerance only; the commanded v meets them exactly.
         v = np.clip(x[:self.nv], self._l[self._v_bounds], self._u[self._v_bounds])
         return TaskSolution(v, x[self.nv:], True, "ok", time.perf_counter() - start,
-                            cost, iterations)
+                            cost, iterations, WarmStart(x, y, self._rho))
 
     # ----- monitors ------------------------------------------------------------------
     def update_monitor(self, name: str, value: float, time: float) -> bool:

@@ -66,9 +66,9 @@ def _item(name, type_name, X_WO: RigidTransform):
     return ObjectInstance(name=name, type=type_name, X_WO=Transform(X_WO))
 
 
-def _approach(loaded, duration=6.0, during=None) -> Trace:
+def _approach(loaded, duration=6.0, during=None, commander=None) -> Trace:
     """Runs the approach tick by tick; `during(run, t)` may change the world."""
-    run = build_simulation(loaded, commander=reactive_commander(loaded))
+    run = build_simulation(loaded, commander=commander or reactive_commander(loaded))
     run.simulator.set_target_realtime_rate(0.0)
     run.simulator.Initialize()
     controller = run.diagram.GetSubsystemByName("reactive_controller")
@@ -117,10 +117,11 @@ def test_empty_bin_approach_ends_on_the_cylinder_along_its_normal():
     assert distance < 2e-3 and angle < 2.0, (distance, angle)
     cup = loaded.scenario.controller.cup_diameter
     assert -0.06 + cup / 2 - 1e-3 <= h <= 0.06 - cup / 2 + 1e-3
-    # The tool moves within the first two ticks, while the endpoint still converges.
-    moved = np.linalg.norm(trace.tool_positions[1] - trace.tool_positions[0])
+    # The tool moves within the first three ticks (the first waits for the target's
+    # distance field), while the endpoint still converges.
+    moved = np.linalg.norm(trace.tool_positions[2] - trace.tool_positions[1])
     assert moved > 1e-5
-    assert trace.statuses[1].grasp_features != trace.final.grasp_features
+    assert trace.statuses[2].grasp_features != trace.final.grasp_features
     events = dict(trace.final.events)
     assert 0 < events["end_reached"] < events["contact"]
     assert trace.contacts == []
@@ -255,14 +256,14 @@ def test_bad_situations_stop_the_arm_with_a_clear_status(tmp_path, case, expecte
     from pydrake.systems.framework import DiagramBuilder
     from pydrake.systems.primitives import ConstantValueSource
 
-    from ramo_drake.controller import ReactiveController
+    from ramo_drake.reactive import AddReactiveController
     from ramo_drake.station import build_station
 
     loaded = _scenario()
     builder = DiagramBuilder()
     station = build_station(loaded)
     builder.AddSystem(station.diagram)
-    controller = builder.AddSystem(ReactiveController(loaded))
+    controller, field = AddReactiveController(builder, loaded)
     builder.Connect(station.diagram.GetOutputPort("robot_state"), controller.robot_state_input)
     builder.Connect(controller.desired_state_output,
                     station.diagram.GetInputPort("robot_desired_state"))
@@ -284,11 +285,14 @@ def test_bad_situations_stop_the_arm_with_a_clear_status(tmp_path, case, expecte
             :, None] + np.array([[0.0], [0.0], [0.033]])
         cloud = PointCloud(lid.shape[1])
         cloud.mutable_xyzs()[:] = lid
-    for port, value in [(controller.point_cloud_input, cloud), (controller.X_WO_input, X_WO),
-                        (controller.target_type_input, type_name),
-                        (controller.task_command_input, "approach")]:
+    for ports, value in [((field.point_cloud_input,), cloud),
+                         ((controller.X_WO_input, field.X_WO_input), X_WO),
+                         ((controller.target_type_input, field.target_type_input), type_name),
+                         ((controller.task_command_input, field.task_command_input),
+                          "approach")]:
         source = builder.AddSystem(ConstantValueSource(AbstractValue.Make(value)))
-        builder.Connect(source.get_output_port(), port)
+        for port in ports:
+            builder.Connect(source.get_output_port(), port)
     simulator = Simulator(builder.Build())
     simulator.Initialize()
     context = simulator.get_context()
@@ -350,6 +354,8 @@ def test_depart_starts_at_the_pick_up_point_moves_away_from_the_wall_first_and_e
     driver = builder.AddSystem(_DepartWhenGrasped())
     builder.Connect(controller.status_output, driver.status_input)
     builder.Connect(driver.GetOutputPort("task_command"), controller.task_command_input)
+    builder.Connect(driver.GetOutputPort("task_command"),
+                    systems.obstacle_field.task_command_input)
     simulator = Simulator(builder.Build())
     simulator.Initialize()
     context = controller.GetMyContextFromRoot(simulator.get_context())
@@ -392,86 +398,23 @@ def test_depart_starts_at_the_pick_up_point_moves_away_from_the_wall_first_and_e
     assert abs(wrist[-1]) < 90.0 and np.abs(wrist).max() < 150.0, (wrist[0], wrist[-1])
 
 
-def test_the_distance_field_is_rebuilt_only_when_the_cloud_really_moves():
-    # A resting pile creeps by micrometres between refreshes; a k-d tree costs about
-    # 10 ms to build. Moves within CLOUD_TOLERANCE keep the field, larger ones rebuild it.
-    from pydrake.perception import PointCloud
-    from pydrake.systems.analysis import Simulator
-
-    from ramo_drake.bench import bin_cloud
-    from ramo_drake.controller import CLOUD_TOLERANCE, ReactiveController
-
-    loaded = load_scenario(APPROACH)
-    dut = ReactiveController(loaded)
-    simulator = Simulator(dut)
-    context = simulator.get_mutable_context()
-    points = bin_cloud(loaded, 5000)
-    dut.robot_state_input.FixValue(context, np.concatenate([dut._kin.home_q, np.zeros(7)]))
-    dut.X_WO_input.FixValue(context, CAN_POSE)
-    dut.target_type_input.FixValue(context, "can")
-    dut.task_command_input.FixValue(context, "approach")
-    fields = []
-    for tick, shift in enumerate([0.0, 0.0, 0.2 * CLOUD_TOLERANCE, 0.9 * CLOUD_TOLERANCE,
-                                  3 * CLOUD_TOLERANCE]):
-        cloud = PointCloud(points.shape[1])
-        cloud.mutable_xyzs()[:] = points + np.array([[0.0], [0.0], [shift]])
-        dut.point_cloud_input.FixValue(context, cloud)
-        simulator.AdvanceTo((tick + 1) * dut.config.period)
-        fields.append(context.get_abstract_state(0).get_value().field)
-    assert fields[0] is not None and fields[0] is fields[1] is fields[2] is fields[3]
-    assert fields[4] is not fields[3]
-
-
-def test_the_distance_field_follows_the_target_beyond_a_millimetre():
-    # The target's own points are cut from the field at its pose; a pose estimate that
-    # jitters within TARGET_TOLERANCE keeps the field, a larger move rebuilds it. The
-    # cloud is copied (for the check) once per new cloud, not once per tick.
-    from pydrake.perception import PointCloud
-    from pydrake.systems.analysis import Simulator
-
-    from ramo_drake.bench import bin_cloud
-    from ramo_drake.controller import TARGET_TOLERANCE, ReactiveController
-
-    loaded = load_scenario(APPROACH)
-    dut = ReactiveController(loaded)
-    simulator = Simulator(dut)
-    context = simulator.get_mutable_context()
-    cloud = PointCloud(5000)
-    cloud.mutable_xyzs()[:] = bin_cloud(loaded, 5000)
-    dut.point_cloud_input.FixValue(context, cloud)
-    dut.robot_state_input.FixValue(context, np.concatenate([dut._kin.home_q, np.zeros(7)]))
-    dut.target_type_input.FixValue(context, "can")
-    dut.task_command_input.FixValue(context, "approach")
-    fields, snapshots = [], []
-    for tick, shift in enumerate([0.0, 0.0, 0.5 * TARGET_TOLERANCE[0],
-                                  2 * TARGET_TOLERANCE[0]]):
-        dut.X_WO_input.FixValue(context, RigidTransform(CAN_POSE.rotation(),
-                                                        CAN_POSE.translation() + [shift, 0, 0]))
-        simulator.AdvanceTo((tick + 1) * dut.config.period)
-        memory = context.get_abstract_state(0).get_value()
-        fields.append(memory.field)
-        snapshots.append(memory.seen_cloud)
-    assert fields[0] is not None and fields[0] is fields[1] is fields[2]
-    assert fields[3] is not fields[2]
-    assert snapshots[0] is snapshots[1] is snapshots[2] is snapshots[3]
-
-
 def test_the_arm_holds_still_while_the_grasp_features_initialise():
     # For controller.init_ticks ticks, the features settle on the surface and the arm
     # does not move; then it follows the trajectory.
-    from pydrake.perception import PointCloud
     from pydrake.systems.analysis import Simulator
 
     from ramo_drake.bench import bin_cloud
     from ramo_drake.controller import ReactiveController
+    from ramo_drake.obstacle_field import build_obstacle_field
 
     loaded = load_scenario(APPROACH)
-    dut = ReactiveController(loaded, dc.replace(loaded.scenario.controller, init_ticks=3))
+    config = dc.replace(loaded.scenario.controller, init_ticks=3)
+    dut = ReactiveController(loaded, config)
     simulator = Simulator(dut)
     context = simulator.get_mutable_context()
-    cloud = PointCloud(5000)
-    cloud.mutable_xyzs()[:] = bin_cloud(loaded, 5000)
-    dut.point_cloud_input.FixValue(context, cloud)
+    dut.obstacle_field_input.FixValue(context, build_obstacle_field(
+        bin_cloud(loaded, 5000), loaded.catalog, "can", CAN_POSE.GetAsMatrix4(),
+        config.target_margin, departing=False))
     home = dut._kin.home_q
     dut.robot_state_input.FixValue(context, np.concatenate([home, np.zeros(7)]))
     dut.X_WO_input.FixValue(context, CAN_POSE)
@@ -498,17 +441,20 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from ramo_drake import jit
 from ramo_drake.bench import bin_cloud
-from ramo_drake.controller import ReactiveController
+from ramo_drake.reactive import AddReactiveController
 from ramo_drake.scenario import load_scenario
 from ramo_drake.scene import container_interior
 
 loaded = load_scenario()
 builder = DiagramBuilder()
-dut = builder.AddSystem(ReactiveController(loaded))
+dut, field = AddReactiveController(builder, loaded)
 builder.Connect(dut.desired_state_output, dut.robot_state_input)
-ports = [dut.point_cloud_input, dut.X_WO_input, dut.target_type_input, dut.task_command_input]
+ports = [field.point_cloud_input, field.X_WO_input, field.target_type_input,
+         field.task_command_input]
 for port in ports:
     builder.ExportInput(port, port.get_name())
+for port in [dut.X_WO_input, dut.target_type_input, dut.task_command_input]:
+    builder.ConnectInput(port.get_name(), port)
 simulator = Simulator(builder.Build())
 context = simulator.get_mutable_context()
 cloud = PointCloud(5000)
@@ -562,3 +508,170 @@ def test_the_depart_spin_brings_the_last_joint_back_towards_the_middle_of_its_ra
         without, with_spin = q_last + rule.wrist_turn, q_last + rule.wrist_turn + rule.sign * spin
         assert abs(with_spin) <= max(abs(without) - MAX_DEPART_SPIN, 0.0) + 1e-9
     assert DepartSpin(0.0, 0.0).spin(1.0) == 0.0  # a last joint that does not spin the cup
+
+
+def test_an_arm_blocked_by_what_the_cloud_does_not_show_is_stopped_within_a_tenth_of_a_second():
+    # From t = 1 s the arm is held where it is (its joints put back at every tick, as
+    # by something the cloud does not show); its command goes on. The controller sees
+    # the measured joints stay behind and stops the arm where it is, saying why.
+    loaded = _scenario()
+    held = {}
+
+    def hold(run, t):
+        plant, robot = run.station.scene.plant, run.station.scene.robot
+        if t > 1.0 + 1e-9:
+            held.setdefault("q", plant.GetPositions(run.plant_context, robot))
+            plant.SetPositions(run.plant_context, robot, held["q"])
+            plant.SetVelocities(run.plant_context, robot, np.zeros(7))
+
+    trace = _approach(loaded, duration=2.0, during=hold)
+    stops = [k for k, s in enumerate(trace.statuses) if s.phase == "stopped"]
+    assert stops, trace.final
+    assert trace.final.fault == "blocked" and "does not follow its command" in trace.final.message
+    stopped_at = (stops[0] + 1) * loaded.scenario.controller.period
+    assert stopped_at - 1.0 <= 0.1 + 1e-9, stopped_at
+    controller = trace.run.diagram.GetSubsystemByName("reactive_controller")
+    desired = controller.desired_state_output.Eval(
+        controller.GetMyContextFromRoot(trace.run.simulator.get_context()))
+    np.testing.assert_allclose(desired[:7], held["q"], atol=1e-6)
+    np.testing.assert_array_equal(desired[7:], 0.0)
+
+
+@pytest.mark.parametrize("kinematics_at", ["measured", "command"])
+def test_kinematics_at_the_measured_state_put_the_cup_where_it_aims_with_an_offset_servo(
+        kinematics_at):
+    # The servo of the base joint is off by 1 degree (the arm sits 1 degree from every
+    # set-point: about 1 cm at the tool, along the can's axis). Kinematics at the
+    # measured joints put the cup where the controller aims, on the can; kinematics at
+    # the command put it 1 cm from there.
+    from pydrake.systems.primitives import Adder, ConstantVectorSource
+
+    loaded = _scenario(controller={"kinematics_at": kinematics_at})
+    offset = np.zeros(14)
+    offset[0] = np.radians(1.0)
+
+    def commander(builder, station, meshcat):
+        desired = reactive_commander(loaded)(builder, station, meshcat)
+        adder = builder.AddSystem(Adder(2, 14))
+        builder.Connect(desired, adder.get_input_port(0))
+        builder.Connect(builder.AddSystem(ConstantVectorSource(offset)).get_output_port(),
+                        adder.get_input_port(1))
+        return adder.get_output_port()
+
+    trace = _approach(loaded, commander=commander)
+    assert trace.final.phase == "at_grasp", trace.final
+    controller = trace.run.diagram.GetSubsystemByName("reactive_controller")
+    aimed = controller.X_WT_target_output.Eval(
+        controller.GetMyContextFromRoot(trace.run.simulator.get_context()))
+    miss = np.linalg.norm(trace.run.tool_pose().translation() - aimed.translation())
+    if kinematics_at == "measured":
+        assert miss < 3e-3, miss
+    else:
+        assert 6e-3 < miss < 12e-3, miss
+
+
+def test_a_tick_depends_on_its_context_alone_not_on_the_solver_history():
+    # The QP's warm start is in the Context: a run resumed from a copy of its context
+    # repeats the same ticks exactly, though the solver object has solved others since.
+    from pydrake.systems.analysis import InitializeParams, Simulator
+    from pydrake.systems.framework import DiagramBuilder
+
+    from ramo_drake.bench import _Fixed, bin_cloud
+    from ramo_drake.perception import make_point_cloud
+    from ramo_drake.reactive import AddReactiveController
+
+    loaded = load_scenario(APPROACH)
+    builder = DiagramBuilder()
+    dut, field = AddReactiveController(builder, loaded)
+    builder.Connect(dut.desired_state_output, dut.robot_state_input)
+    for value, ports in [(make_point_cloud(bin_cloud(loaded, 5000)), (field.point_cloud_input,)),
+                         (CAN_POSE, (dut.X_WO_input, field.X_WO_input)),
+                         ("can", (dut.target_type_input, field.target_type_input)),
+                         ("approach", (dut.task_command_input, field.task_command_input))]:
+        source = builder.AddSystem(_Fixed(value))
+        for port in ports:
+            builder.Connect(source.get_output_port(), port)
+    diagram = builder.Build()
+    simulator = Simulator(diagram)
+    simulator.AdvanceTo(0.3)
+    saved = simulator.get_context().Clone()
+
+    def desired_after(ticks):
+        simulator.AdvanceTo(simulator.get_context().get_time() + ticks * 0.01)
+        return dut.desired_state_output.Eval(
+            dut.GetMyContextFromRoot(simulator.get_context())).copy()
+
+    first = desired_after(20)
+    desired_after(30)  # the solver goes on from elsewhere
+    simulator.reset_context(saved)
+    simulator.Initialize(InitializeParams(suppress_initialization_events=True))
+    # The same ticks, to OSQP's tolerance (1e-6; its results differ by 2e-8 with
+    # equal data, warm start and step size, from some other state of the workspace).
+    np.testing.assert_allclose(desired_after(20), first, rtol=0, atol=1e-7)
+
+
+def test_homing_from_the_box_keeps_clear_of_a_tall_obstacle_on_the_way_to_the_bin():
+    # The arm goes home from above the box (the home configuration turned half a turn
+    # about the base) past a column of cloud points standing on its way, as high as
+    # the cup's lip there: the joint-space line home runs through the column; the move
+    # home keeps the arm's clearance to it (lifting the tool over it), and arrives.
+    from pydrake.systems.analysis import Simulator
+    from pydrake.systems.framework import DiagramBuilder
+
+    from ramo_drake.bench import _Fixed, bin_cloud
+    from ramo_drake.controller import _Memory
+    from ramo_drake.kinematics import RobotKinematics
+    from ramo_drake.perception import make_point_cloud
+    from ramo_drake.reactive import AddReactiveController
+
+    loaded = load_scenario(DEFAULT_SCENARIO)
+    config = loaded.scenario.controller
+    kin = RobotKinematics(loaded)
+    home = kin.home_q.copy()
+    start = home.copy()
+    start[0] += np.pi  # above the box, at +y
+    # The column: 10 cm across, up to the cup's lip where the line home has the tool
+    # half-way (at +x, joint 1 = 0).
+    kin.set_positions((home + start) / 2)
+    p_mid = kin.tool_pose().translation()
+    rng = np.random.default_rng(0)
+    angle, height = rng.uniform(0, 2 * np.pi, 4000), rng.uniform(0, p_mid[2], 4000)
+    column = np.vstack([p_mid[0] + 0.05 * np.cos(angle), p_mid[1] + 0.05 * np.sin(angle),
+                        height])
+    points = np.hstack([bin_cloud(loaded, 5000), column])
+
+    def clearance_to_column(q):
+        kin.set_positions(q)
+        centers, _, _ = kin.sphere_kinematics()
+        gaps = np.linalg.norm(centers[:, None, :] - column.T[None], axis=2) - kin.sphere_radii[
+            :, None]
+        return gaps.min()
+
+    line = [clearance_to_column(start + a * (home - start)) for a in np.linspace(0, 1, 41)]
+    assert min(line) < 0.0  # the joint-space line home goes through the column
+
+    builder = DiagramBuilder()
+    dut, field = AddReactiveController(builder, loaded)
+    builder.Connect(dut.desired_state_output, dut.robot_state_input)
+    for value, ports in [(make_point_cloud(points), (field.point_cloud_input,)),
+                         (RigidTransform(), (dut.X_WO_input, field.X_WO_input)),
+                         ("", (dut.target_type_input, field.target_type_input)),
+                         ("home", (dut.task_command_input, field.task_command_input))]:
+        source = builder.AddSystem(_Fixed(value))
+        for port in ports:
+            builder.Connect(source.get_output_port(), port)
+    simulator = Simulator(builder.Build())
+    context = dut.GetMyContextFromRoot(simulator.get_mutable_context())
+    context.get_mutable_abstract_state(0).set_value(
+        _Memory(phase="idle", q=start, qdot=np.zeros(7)))
+    simulator.Initialize()
+    clearances, phase = [], ""
+    for tick in range(1, 1001):
+        simulator.AdvanceTo(tick * config.period)
+        status = dut.status_output.Eval(context)
+        phase = status.phase
+        clearances.append(clearance_to_column(dut.desired_state_output.Eval(context)[:7]))
+        if phase in ("home", "stopped"):
+            break
+    assert phase == "home", status
+    assert min(clearances) > config.robot_clearance - 2e-3, min(clearances)

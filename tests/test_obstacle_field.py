@@ -1,0 +1,100 @@
+"""The obstacle field: built by its own system when the cloud or the target changes,
+never inside the controller's tick, and the same motion as a field built in the tick."""
+
+import numpy as np
+from pydrake.math import RigidTransform, RollPitchYaw
+from pydrake.perception import PointCloud
+from pydrake.systems.analysis import Simulator
+
+from ramo_drake.bench import bin_cloud
+from ramo_drake.obstacle_field import (CLOUD_TOLERANCE, TARGET_TOLERANCE, ObstacleFieldBuilder,
+                                       build_obstacle_field)
+from ramo_drake.scenario import DEFAULT_SCENARIO, load_scenario
+
+APPROACH = DEFAULT_SCENARIO.parent / "approach.yaml"
+CAN_POSE = RigidTransform(RollPitchYaw(0, np.pi / 2, 0), [0.02, -0.52, 0.053])
+
+
+def _builder(points=None):
+    loaded = load_scenario(APPROACH)
+    dut = ObstacleFieldBuilder(loaded.catalog, loaded.scenario.controller)
+    simulator = Simulator(dut)
+    context = simulator.get_mutable_context()
+    if points is not None:
+        cloud = PointCloud(points.shape[1])
+        cloud.mutable_xyzs()[:] = points
+        dut.point_cloud_input.FixValue(context, cloud)
+    dut.X_WO_input.FixValue(context, CAN_POSE)
+    dut.target_type_input.FixValue(context, "can")
+    dut.task_command_input.FixValue(context, "approach")
+    return loaded, dut, simulator, context
+
+
+def test_the_field_is_rebuilt_only_when_the_cloud_really_moves():
+    # A resting pile creeps by micrometres between refreshes; a k-d tree costs about
+    # 10 ms to build. Moves within CLOUD_TOLERANCE keep the field, larger ones rebuild it,
+    # and a slow creep is compared with the cloud the field was built from.
+    loaded, dut, simulator, context = _builder()
+    points = bin_cloud(loaded, 5000)
+    fields = []
+    for tick, shift in enumerate([0.0, 0.0, 0.2, 0.6, 0.9, 3.0]):
+        cloud = PointCloud(points.shape[1])
+        cloud.mutable_xyzs()[:] = points + np.array([[0.0], [0.0], [shift * CLOUD_TOLERANCE]])
+        dut.point_cloud_input.FixValue(context, cloud)
+        simulator.AdvanceTo((tick + 1) * loaded.scenario.controller.period)
+        fields.append(dut.obstacle_field_output.Eval(context))
+    distances = [field.distance for field in fields]
+    assert distances[0] is not None and all(d is distances[0] for d in distances[:5])
+    assert distances[5] is not distances[4]
+    assert [field.builds for field in fields] == [1, 1, 1, 1, 1, 2]
+
+
+def test_the_field_follows_the_target_beyond_a_millimetre_and_cuts_out_its_points():
+    # The target's own points are cut from the field at its pose; a pose estimate that
+    # jitters within TARGET_TOLERANCE keeps the field, a larger move rebuilds it.
+    on_can = CAN_POSE.multiply([0.033, 0.0, 0.0])  # on its side
+    points = np.hstack([bin_cloud(load_scenario(APPROACH), 5000), on_can[:, None]])
+    loaded, dut, simulator, context = _builder(points)
+    fields = []
+    for tick, shift in enumerate([0.0, 0.0, 0.5 * TARGET_TOLERANCE[0],
+                                  2 * TARGET_TOLERANCE[0]]):
+        dut.X_WO_input.FixValue(context, RigidTransform(CAN_POSE.rotation(),
+                                                        CAN_POSE.translation() + [shift, 0, 0]))
+        simulator.AdvanceTo((tick + 1) * loaded.scenario.controller.period)
+        fields.append(dut.obstacle_field_output.Eval(context).distance)
+    assert fields[0] is not None and fields[0] is fields[1] is fields[2]
+    assert fields[3] is not fields[2]
+    # The point on the can's side is not in the field; without a target it is.
+    d, _, _ = fields[0].query(on_can[None, :], 0.0)
+    assert d[0] > loaded.scenario.controller.target_margin
+    uncut = build_obstacle_field(points, loaded.catalog, "", CAN_POSE.GetAsMatrix4(),
+                                 loaded.scenario.controller.target_margin, False)
+    assert uncut.distance.query(on_can[None, :], 0.0)[0][0] < 1e-9
+
+
+def test_departing_cuts_with_the_held_item_margin_and_follows_only_the_cloud():
+    loaded, dut, simulator, context = _builder(bin_cloud(load_scenario(APPROACH), 5000))
+    config = loaded.scenario.controller
+    simulator.AdvanceTo(config.period)
+    approach = dut.obstacle_field_output.Eval(context)
+    assert approach.serves("can", config.target_margin, False)
+    dut.task_command_input.FixValue(context, "depart")
+    simulator.AdvanceTo(2 * config.period)
+    depart = dut.obstacle_field_output.Eval(context)
+    assert depart.serves("can", config.held_item_margin, True) and depart.builds == 2
+    # The held item moves with the cup: no rebuild for it.
+    dut.X_WO_input.FixValue(context, RigidTransform([0.0, 0.0, 0.3]) @ CAN_POSE)
+    simulator.AdvanceTo(3 * config.period)
+    assert dut.obstacle_field_output.Eval(context).builds == 2
+
+
+def test_an_unusable_cloud_gives_a_field_that_says_why():
+    loaded = load_scenario(APPROACH)
+    empty = build_obstacle_field(np.zeros((3, 0)), loaded.catalog, "can",
+                                 CAN_POSE.GetAsMatrix4(), 0.004, False)
+    assert empty.distance is None and "empty" in empty.problem
+    points = bin_cloud(loaded, 100)
+    points[:, :3] = np.nan
+    bad = build_obstacle_field(points, loaded.catalog, "can", CAN_POSE.GetAsMatrix4(), 0.004,
+                               False)
+    assert bad.distance is None and "3 non-finite points" in bad.problem
