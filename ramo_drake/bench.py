@@ -16,6 +16,7 @@ from pydrake.perception import PointCloud
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder, LeafSystem
 
+from ramo_drake.errors import RamoInputError
 from ramo_drake.scenario import LoadedScenario
 from ramo_drake.scene import container_interior
 
@@ -92,11 +93,15 @@ def _busy_processes(count: int) -> typing.List[subprocess.Popen]:
 
 def benchmark_controller(loaded: LoadedScenario, n_points: int = 50_000, ticks: int = 300,
                          cloud_refresh_hz: float = 10.0, load: int = 0,
-                         sizes: typing.Sequence[int] = (10_000, 50_000, 200_000, 1_000_000)
-                         ) -> dict:
+                         sizes: typing.Sequence[int] = (10_000, 50_000, 200_000, 1_000_000),
+                         scene: str = "free") -> dict:
     """Controller ticks during an approach to a can in a `n_points` cloud refreshed at
     `cloud_refresh_hz`, with `load` busy processes on the machine; then the same with
     a fixed cloud of each of `sizes` points. The arm follows its command exactly.
+    With `scene` "binding", a ball of points stands where one of the arm's spheres
+    passes in the free approach, so that the arm's dampers decide the motion for a
+    share of the ticks; `binding` in the JSON gives that share, the QP's iterations
+    and the tick times of those ticks apart (and no size sweep is run).
 
     The ticks are paced at the controller's period, as a cell's control loop is (it
     sleeps until its next deadline): the OS schedules a loop that never sleeps as a
@@ -104,31 +109,76 @@ def benchmark_controller(loaded: LoadedScenario, n_points: int = 50_000, ticks: 
     controller's own tick (`ControllerStatus.tick_time_s`), over every tick including
     those just after a refresh; `refresh_ms` is the distance field's build, done by
     the `ObstacleFieldBuilder` outside the tick."""
+    if scene not in ("free", "binding"):
+        raise RamoInputError(f"bench controller: scene {scene!r}: expected 'free' or 'binding'")
+    obstacle = _ball_on_the_arm_path(loaded, n_points, ticks) if scene == "binding" else None
     busy = _busy_processes(load)
     try:
-        result = _run_controller_bench(loaded, n_points, ticks, cloud_refresh_hz)
-        result["by_points"] = {
-            str(n): {k: v for k, v in _run_controller_bench(loaded, n, ticks // 2, 0.0).items()
-                     if k in ("tick_ms", "refresh_ms", "final_s")}
-            for n in sizes}
+        result = _run_controller_bench(loaded, n_points, ticks, cloud_refresh_hz, obstacle)
+        if scene == "free":
+            result["by_points"] = {
+                str(n): {k: v for k, v in _run_controller_bench(loaded, n, ticks // 2,
+                                                                0.0).items()
+                         if k in ("tick_ms", "refresh_ms", "final_s")}
+                for n in sizes}
     finally:
         for process in busy:
             process.kill()
             process.wait()
     result["load"] = load
+    result["scene"] = scene
+    result.pop("q", None)
     return result
 
 
+def _ball_on_the_arm_path(loaded: LoadedScenario, n_points: int, ticks: int) -> np.ndarray:
+    """300 points on a 2 cm ball where the arm's sphere that moves farthest in the free
+    approach is at half of it."""
+    from ramo_drake.kinematics import RobotKinematics
+
+    q = _run_controller_bench(loaded, n_points, ticks, 0.0)["q"]
+    kin = RobotKinematics(loaded)
+    centers = []
+    for k in (len(q) // 4, len(q) // 2):
+        kin.set_positions(q[k])
+        centers.append(kin.sphere_kinematics()[0].copy())
+    sphere = int(np.argmax(np.linalg.norm(centers[1] - centers[0], axis=1)))
+    direction = np.random.default_rng(1).normal(size=(3, 300))
+    return centers[1][sphere][:, None] + 0.01 * direction / np.linalg.norm(direction, axis=0)
+
+
+def record_binding_ticks(loaded: LoadedScenario, n_points: int = 50_000, ticks: int = 300):
+    """The QPs (`task.QPData`) of the ticks of the binding scene (`benchmark_controller`,
+    a fixed cloud) where a hard row binds, and the number of velocity variables."""
+    recorded = []
+
+    def record(dut, status):
+        if status.binding_rows > 0:
+            recorded.append(dut.task("approach").qp())
+
+    obstacle = _ball_on_the_arm_path(loaded, n_points, ticks)
+    nv = []
+    _run_controller_bench(loaded, n_points, ticks, 0.0, obstacle, paced=False,
+                          on_tick=lambda dut, status: (record(dut, status),
+                                                       nv.append(dut.task("approach").nv)))
+    return recorded, nv[0]
+
+
 def _run_controller_bench(loaded: LoadedScenario, n_points: int, ticks: int,
-                          cloud_refresh_hz: float) -> dict:
+                          cloud_refresh_hz: float,
+                          obstacle: typing.Optional[np.ndarray] = None,
+                          on_tick=None, paced: bool = True) -> dict:
     from ramo_drake.reactive import AddReactiveController
 
     builder = DiagramBuilder()
     dut, field = AddReactiveController(builder, loaded)
     # The arm follows its command exactly: the desired state is the measured state.
     builder.Connect(dut.desired_state_output, dut.robot_state_input)
-    cloud = builder.AddSystem(_RefreshedCloud(bin_cloud(loaded, n_points),
-                                              slice(n_points // 2, None), cloud_refresh_hz))
+    points = bin_cloud(loaded, n_points)
+    if obstacle is not None:
+        points = np.hstack([points, obstacle])
+    cloud = builder.AddSystem(_RefreshedCloud(points, slice(n_points // 2, n_points),
+                                              cloud_refresh_hz))
     builder.Connect(cloud.get_output_port(), field.point_cloud_input)
     X_WI, _ = container_interior(loaded.scenario.workcell.bin)
     X_WO = X_WI @ RigidTransform(RollPitchYaw(np.pi / 2, 0, 0.3), [0.08, 0.0, 0.033])
@@ -143,7 +193,7 @@ def _run_controller_bench(loaded: LoadedScenario, n_points: int, ticks: int,
     context = dut.GetMyContextFromRoot(simulator.get_context())
     field_context = field.GetMyContextFromRoot(simulator.get_context())
     period = dut.config.period
-    ticks_s, solves, builds = [], [], []
+    ticks_s, solves, builds, iterations, binding, q = [], [], [], [], [], []
     last_build = 0
     deadline = time.perf_counter()
     for i in range(1, ticks + 1):
@@ -152,21 +202,40 @@ def _run_controller_bench(loaded: LoadedScenario, n_points: int, ticks: int,
         status = dut.status_output.Eval(context)
         ticks_s.append(status.tick_time_s)
         solves.append(status.solve_time_s)
+        iterations.append(status.qp_iterations)
+        binding.append(status.binding_rows > 0)
+        q.append(dut.desired_state_output.Eval(context)[:7].copy())
+        if on_tick is not None:
+            on_tick(dut, status)
         made = field.obstacle_field_output.Eval(field_context)
         if made.builds != last_build:
             builds.append(made.build_time_s)
             last_build = made.builds
-        time.sleep(max(0.0, deadline - time.perf_counter()))
+        if paced:
+            time.sleep(max(0.0, deadline - time.perf_counter()))
     task = dut.task("approach")
     status = dut.status_output.Eval(context)
-    return {"tick_ms": _percentiles(ticks_s[1:]), "refresh_ms": _percentiles(builds),
+    ticks_s, iterations, binding = (np.array(ticks_s[1:]), np.array(iterations[1:]),
+                                    np.array(binding[1:]))
+
+    def iteration_stats(chosen):
+        its = iterations[chosen]
+        return ({"mean": float(its.mean()), "p99": float(np.percentile(its, 99)),
+                 "max": int(its.max())} if len(its) else None)
+
+    return {"tick_ms": _percentiles(ticks_s), "refresh_ms": _percentiles(builds),
+            "qp_iterations": iteration_stats(np.ones(len(ticks_s), dtype=bool)),
+            "binding": {"share": float(binding.mean()),
+                        "qp_iterations": iteration_stats(binding),
+                        "tick_ms": _percentiles(ticks_s[binding]),
+                        "tick_ms_other": _percentiles(ticks_s[~binding])},
             "refreshes": len(builds), "cloud_refresh_hz": cloud_refresh_hz,
             "points": n_points, "threads": dut.threads,
             "virtual_tools": len(dut.config.lookahead) * len(dut._tool_spheres),
             "arm_spheres": dut._kin.num_spheres, "qp_variables": task.nv + task.num_slacks,
             "qp_rows": task.num_rows,
-            "solve_share": float(np.sum(solves[1:]) / np.sum(ticks_s[1:])),
-            "final_phase": status.phase, "final_s": status.s}
+            "solve_share": float(np.sum(solves[1:]) / np.sum(ticks_s)),
+            "final_phase": status.phase, "final_s": status.s, "q": q}
 
 
 def benchmark_pose_estimation(loaded: LoadedScenario, *, refreshes: int = 30,

@@ -117,6 +117,9 @@ def _make_parser() -> argparse.ArgumentParser:
                             "default 10)")
     bench.add_argument("--load", type=int, default=0, metavar="N",
                        help="controller: N busy processes on the machine during the bench")
+    bench.add_argument("--scene", choices=["free", "binding"], default="free",
+                       help="controller: 'binding' puts points where the arm passes, so "
+                            "that its dampers bind")
     bench.set_defaults(run=_bench)
 
     learn = commands.add_parser(
@@ -409,7 +412,7 @@ def _bench(args) -> None:
             raise RamoInputError("bench controller: --cloud-refresh and --load must not be "
                                  "negative")
         result = benchmark_controller(loaded, cloud_refresh_hz=args.cloud_refresh,
-                                      load=args.load)
+                                      load=args.load, scene=args.scene)
     text = json.dumps(result, indent=2)
     if args.json:  # first: a measurement is not lost with a closed stdout
         write_text_atomically(args.json, text + "\n")

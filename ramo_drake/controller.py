@@ -192,6 +192,10 @@ class ControllerStatus:
     grasp_surface: str = ""
     grasp_features: typing.Tuple[float, ...] = ()
     solve_time_s: float = 0.0
+    # The last QP's OSQP iterations, and how many of its hard rows (the arm's dampers)
+    # held at their bound: diagnostics.
+    qp_iterations: int = 0
+    binding_rows: int = 0
     # Wall-clock time of the last tick (s), a diagnostic only.
     tick_time_s: float = 0.0
     # Events of the current motion and when they happened (s): "end_reached" (the
@@ -472,7 +476,7 @@ class ReactiveController(LeafSystem):
         spec.set_variable_limits("sdot", [0.0], [3 * c.nominal_sdot])
         spec.set_variable_limits("fdot", [-feature_speed] * 2, [feature_speed] * 2)
         spec.set_variable_limits("alphadot", [-feature_speed], [feature_speed])
-        task = spec.compile()
+        task = spec.compile(solver=c.qp_solver)
 
         def constant_rows(name: str, group: str, blocks) -> None:
             J = np.zeros((sum(len(b) for b in blocks), task.nv))
@@ -497,7 +501,7 @@ class ReactiveController(LeafSystem):
                                  columns=("qdot",))
         spec.add_limit_damper("joint_limits", "qdot", c.limit_gain)
         spec.set_variable_limits("qdot", -self._kin.v_upper, self._kin.v_upper)
-        task = spec.compile()
+        task = spec.compile(solver=c.qp_solver)
         task.set_row("homing", np.eye(nq), np.zeros(nq))
         return task
 
@@ -937,7 +941,8 @@ class ReactiveController(LeafSystem):
             min_clearance=min_clearance, grasp_surface=surface.name if approach else "",
             target_type=type_name if approach else "",
             grasp_features=tuple(features.tolist()) if approach else (),
-            solve_time_s=solution.solve_time_s, events=tuple(sorted(events.items())))
+            solve_time_s=solution.solve_time_s, events=tuple(sorted(events.items())),
+            qp_iterations=solution.iterations, binding_rows=solution.binding)
         qdot = v[sl["qdot"]]
         return _replaced(
             memory, phase=phase, q=memory.q + dt * qdot, qdot=qdot, s=new_s,
@@ -1078,7 +1083,10 @@ class ReactiveController(LeafSystem):
                          tick=memory.tick + 1, warm_start=solution.warm_start,
                          events={"best": best, "progress": since},
                          status=_replaced(memory.status, phase="homing", message="",
-                                          min_clearance=float(d.min(initial=np.inf))))
+                                          min_clearance=float(d.min(initial=np.inf)),
+                                          solve_time_s=solution.solve_time_s,
+                                          qp_iterations=solution.iterations,
+                                          binding_rows=solution.binding))
 
     # ------------------------------------------------------------------ outputs
 

@@ -195,6 +195,10 @@ class ControllerConfig:
     # cup pressed against a neighbour of the target stays short of the surface and the
     # contact motion waits (seen in the default scenario), where "command" ends it.
     kinematics_at: str = "command"
+    # The QP solver of each tick: "daqp" (a dual active-set method; on the ticks where
+    # the arm's dampers bind it took 2 to 3 iterations and 0.08 ms median) or "osqp"
+    # (ADMM, warm-started from the last tick: up to its 4000 iterations there).
+    qp_solver: str = "daqp"
     # The approach follows a moving target estimate at most this fast (m/s, deg/s):
     # a jump of the estimate re-conditions the motion over several ticks.
     max_target_speed: float = 0.2
@@ -499,6 +503,9 @@ def _check_controller(config: ControllerConfig, package_map: PackageMap, base_di
                              f"got {config.lookahead}")
     if config.init_ticks < 0:
         raise RamoInputError(f"{source}: controller.init_ticks: expected 0 or more")
+    if config.qp_solver not in ("daqp", "osqp"):
+        raise RamoInputError(f"{source}: controller.qp_solver: expected 'daqp' or 'osqp', "
+                             f"got {config.qp_solver!r}")
     if config.kinematics_at not in ("command", "measured"):
         raise RamoInputError(f"{source}: controller.kinematics_at: expected 'command' or "
                              f"'measured', got {config.kinematics_at!r}")

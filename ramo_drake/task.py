@@ -52,10 +52,11 @@ import math
 import time
 from typing import Literal, Mapping, Sequence
 
+import daqp
 import numpy as np
 import osqp
 import scipy.sparse
-from pydrake.solvers import ClarabelSolver, MathematicalProgram
+from pydrake.solvers import ClarabelSolver, MathematicalProgram, SolverOptions
 
 from ramo_drake.errors import RamoInputError
 from ramo_drake.jit import kernel
@@ -77,6 +78,12 @@ DEFAULT_OSQP_OPTIONS: dict[str, float | int] = {
     "warm_starting": 1,
     "verbose": 0,
 }
+
+# DAQP's iteration bound (active-set changes; a binding tick of the controller takes 2
+# to 3), and what its failures mean.
+DAQP_ITERATION_LIMIT = 1000
+_DAQP_FAILURES = {-1: "infeasible", -2: "cycling", -3: "unbounded", -4: "iteration limit",
+                  -5: "not convex", -6: "overdetermined initial active set"}
 
 # OSQP statuses that count as solved (as Drake's OsqpSolver counts them).
 _OSQP_SOLVED = (osqp.SolverStatus.OSQP_SOLVED, osqp.SolverStatus.OSQP_SOLVED_INACCURATE)
@@ -115,6 +122,36 @@ class WarmStart:
 
 
 @dc.dataclass(frozen=True)
+class QPData:
+    """One tick's QP: minimise x'Px/2 subject to l <= Ax <= u (dense; OSQP's infinity
+    for an unbounded side), the rows of A that are hard inequalities, and the answer x
+    the tick took (NaN if it stopped)."""
+
+    P: np.ndarray
+    A: np.ndarray
+    l: np.ndarray
+    u: np.ndarray
+    hard_rows: np.ndarray
+    x: np.ndarray
+
+    def interior_point_answer(self, tolerance: float = 1e-10) -> np.ndarray:
+        """x by Clarabel at tight tolerances: the standard a solver is held to."""
+        prog = MathematicalProgram()
+        x = prog.NewContinuousVariables(len(self.P), "x")
+        prog.AddQuadraticCost(self.P, np.zeros(len(self.P)), x, is_convex=True)
+        big = 0.5 * _OSQP_INFINITY
+        prog.AddLinearConstraint(self.A, np.where(self.l <= -big, -np.inf, self.l),
+                                 np.where(self.u >= big, np.inf, self.u), x)
+        options = SolverOptions()
+        for name in ("tol_gap_abs", "tol_gap_rel", "tol_feas", "tol_ktratio"):
+            options.SetOption(ClarabelSolver.id(), name, tolerance)
+        result = ClarabelSolver().Solve(prog, None, options)
+        if not result.is_success():
+            raise RuntimeError(f"Clarabel: {result.get_solution_result()}")
+        return result.GetSolution(x)
+
+
+@dc.dataclass(frozen=True)
 class TaskSolution:
     """The result of one tick.
 
@@ -129,6 +166,8 @@ class TaskSolution:
         iterations: OSQP's iteration count (0 when it was not called).
         warm_start: where the next solve of the same program may start (zeros after a
             stop or an interior-point answer's dual).
+        binding: how many hard inequality rows (velocity dampers) the answer holds at
+            their bound (within 1e-6): the ticks where a damper decides the motion.
     """
 
     v: np.ndarray
@@ -139,6 +178,7 @@ class TaskSolution:
     cost: float
     iterations: int = 0
     warm_start: WarmStart | None = None
+    binding: int = 0
 
 
 def _per_row(value, n: int, what: str) -> np.ndarray:
@@ -350,11 +390,16 @@ class TaskSpec:
             raise RamoInputError(f"TaskSpec: monitor {name!r}: threshold must be finite")
         self._monitors[name] = _Monitor(name, float(threshold), direction)
 
-    def compile(self, solver_options: Mapping[str, float | int] | None = None) -> CompiledTask:
-        """Builds the program (once). `solver_options` override DEFAULT_OSQP_OPTIONS."""
+    def compile(self, solver_options: Mapping[str, float | int] | None = None,
+                solver: Literal["daqp", "osqp"] = "daqp") -> CompiledTask:
+        """Builds the program (once), solved per tick by `solver`: DAQP (default) or
+        OSQP, whose options `solver_options` override (DEFAULT_OSQP_OPTIONS)."""
+        if solver not in ("daqp", "osqp"):
+            raise RamoInputError(f"TaskSpec.compile: solver {solver!r}: expected 'daqp' or "
+                                 f"'osqp'")
         options = dict(DEFAULT_OSQP_OPTIONS)
         options.update(solver_options or {})
-        return CompiledTask(self, options)
+        return CompiledTask(self, options, solver)
 
 
 class CompiledTask:
@@ -368,8 +413,10 @@ class CompiledTask:
             its own workspace).
     """
 
-    def __init__(self, spec: TaskSpec, osqp_options: Mapping[str, float | int]) -> None:
+    def __init__(self, spec: TaskSpec, osqp_options: Mapping[str, float | int],
+                 solver: str = "daqp") -> None:
         self.nv = spec.nv
+        self.solver = solver
         self._var_slices = dict(spec._slices)
         self._groups = dict(spec._rows)
         self._monitor_specs = dict(spec._monitors)
@@ -484,6 +531,16 @@ class CompiledTask:
         # `update` and `solve` also keep a cache for derivatives and copy the solver's
         # information into a new namespace on every call, about 60 us a tick here.
         self._solver = self._osqp._solver
+        # The hard rows' indices in A (the dampers whose binding a solution reports).
+        self._hard_rows = n_eq + np.flatnonzero(self._hard_in)
+        # DAQP takes the bounds on x first, then the rows; the soft equality rows are
+        # equalities (ACTIVE | IMMUTABLE), the others two-sided inequalities.
+        self._A_rows = self._A[:n_eq + n_in]  # a view
+        self._daqp_sense = np.zeros(nx + n_eq + n_in, dtype=np.intc)
+        self._daqp_sense[nx:nx + n_eq] = 5
+        self._daqp_H = self._hessian()
+        self._zeros_x = np.zeros(nx)
+        self._last_x = np.full(nx, np.nan)
         # OSQP's step size now (it adapts it in long solves), and where it starts.
         self._rho0 = self._rho = float(self._solver.get_settings().rho)
 
@@ -684,6 +741,7 @@ class CompiledTask:
     # ----- solve ---------------------------------------------------------------------
     def _stop(self, status: str, start: float, iterations: int = 0) -> TaskSolution:
         self.reset_warm_start()
+        self._last_x = np.full(self._nx, np.nan)
         return TaskSolution(np.zeros(self.nv), np.zeros(self.num_slacks), False, status,
                             time.perf_counter() - start, math.inf, iterations,
                             self.cold_start)
@@ -732,10 +790,32 @@ class CompiledTask:
             return f"solver failed: {result.get_solution_result().name}"
         return np.asarray(result.GetSolution(self._x), dtype=float), result.get_optimal_cost()
 
+    def _daqp_solve(self) -> tuple[np.ndarray, float, int] | tuple[None, str, int]:
+        """(x, cost, iterations) by DAQP on this tick's numbers; (None, why, iterations)
+        when it found no solution."""
+        if self._dirty_cost:
+            self._daqp_H = self._hessian()
+        self._push_numbers()
+        self._dirty_rows = self._dirty_cost = self._dirty_box = False
+        n_rows = self._n_eq + self._n_in
+        upper = np.concatenate((self._u_osqp[n_rows:], self._u_osqp[:n_rows]))
+        lower = np.concatenate((self._l_osqp[n_rows:], self._l_osqp[:n_rows]))
+        x, cost, exitflag, info = daqp.solve(self._daqp_H, self._zeros_x, self._A_rows, upper,
+                                             lower, self._daqp_sense,
+                                             iter_limit=DAQP_ITERATION_LIMIT)
+        iterations = int(info["iterations"])
+        if exitflag <= 0:
+            return None, _DAQP_FAILURES.get(exitflag, f"exit flag {exitflag}"), iterations
+        return x, cost, iterations
+
     def solve(self, warm_start: WarmStart | None = None) -> TaskSolution:
-        """Solves this tick's QP; the stop (v = 0, success False) on any failure. OSQP
-        starts from `warm_start`, or from the last solve's answer when it is None."""
+        """Solves this tick's QP; the stop (v = 0, success False) on any failure. DAQP
+        solves from scratch (an active-set method: its answer is a function of this
+        tick's numbers alone); OSQP starts from `warm_start`, or from the last solve's
+        answer when it is None."""
         start = time.perf_counter()
+        if self.solver == "daqp":
+            warm_start = None
         if warm_start is not None:
             if warm_start.rho != self._rho:  # a refactorisation: only where it changed
                 self._solver.update_rho(warm_start.rho)
@@ -747,34 +827,69 @@ class CompiledTask:
         if faults:
             return self._stop(faults, start)
         iterations = 0
+        y = None
         try:
-            self._update_osqp()
-            self._solver.solve()
-            info = self._solver.info
-            iterations = int(info.iter)
-            if info.rho_updates:
-                self._rho = float(self._solver.get_settings().rho)
-            if info.status_val in _OSQP_SOLVED:
-                x, cost = self._solver.solution.x, info.obj_val
-                y = np.array(self._solver.solution.y, dtype=float)
+            if self.solver == "daqp":
+                x, cost, iterations = self._daqp_solve()
+                if x is None:
+                    # An interior-point solver answers where the active set fails.
+                    answer = self._fallback_solve()
+                    if isinstance(answer, str):
+                        return self._stop(f"DAQP: {cost}; {answer}", start, iterations)
+                    x, cost = answer
             else:
-                # OSQP (first-order) can stall on a badly conditioned tick; an
-                # interior-point solver then still answers, in about half a millisecond.
-                answer = self._fallback_solve()
-                if isinstance(answer, str):
-                    return self._stop(answer, start, iterations)
-                x, cost = answer
-                y = np.zeros(len(self._l))
-                self._solver.warm_start(x, y)
+                x, cost, y, iterations = self._osqp_solve()
+                if x is None:
+                    return self._stop(cost, start, iterations)
         except Exception as error:  # noqa: BLE001 -- a controller must not crash on it
             return self._stop(f"solver raised: {error}", start, iterations)
+        return self._solution(x, cost, y, iterations, start)
+
+    def _osqp_solve(self):
+        """(x, cost, y, iterations) by OSQP from its workspace, or by the interior-point
+        fallback where it does not converge; (None, why, None, iterations) on failure."""
+        self._update_osqp()
+        self._solver.solve()
+        info = self._solver.info
+        iterations = int(info.iter)
+        if info.rho_updates:
+            self._rho = float(self._solver.get_settings().rho)
+        if info.status_val in _OSQP_SOLVED:
+            x, cost = self._solver.solution.x, info.obj_val
+            y = np.array(self._solver.solution.y, dtype=float)
+        else:
+            # OSQP (first-order) can stall on a badly conditioned tick; an
+            # interior-point solver then still answers, in about half a millisecond.
+            answer = self._fallback_solve()
+            if isinstance(answer, str):
+                return None, answer, None, iterations
+            x, cost = answer
+            y = np.zeros(len(self._l))
+            self._solver.warm_start(x, y)
+        return x, cost, y, iterations
+
+    def _solution(self, x, cost, y, iterations: int, start: float) -> TaskSolution:
+        """The solution of x (solver's answer) once it is checked and clipped."""
         x, cost = np.array(x, dtype=float), float(cost)
+        self._last_x = x
         if not (np.isfinite(x).all() and math.isfinite(cost)):
             return self._stop("solver returned non-finite values", start, iterations)
         # OSQP meets bounds to its tolerance only; the commanded v meets them exactly.
         v = np.clip(x[:self.nv], self._l[self._v_bounds], self._u[self._v_bounds])
+        hard = self._hard_rows
+        lower = self._l[hard]
+        binding = int(np.count_nonzero(
+            (self._A[hard] @ x - lower <= 1e-6 * (1.0 + np.abs(lower))) & np.isfinite(lower)))
         return TaskSolution(v, x[self.nv:], True, "ok", time.perf_counter() - start,
-                            cost, iterations, WarmStart(x, y, self._rho))
+                            cost, iterations,
+                            None if y is None else WarmStart(x, y, self._rho), binding)
+
+    def qp(self) -> "QPData":
+        """This tick's QP as it was last solved (copies): for benchmarks of solvers on
+        recorded ticks, and tests that compare answers."""
+        P = self._P().toarray()
+        return QPData(P, self._A.copy(), self._l_osqp.copy(), self._u_osqp.copy(),
+                      self._hard_rows.copy(), self._last_x.copy())
 
     # ----- monitors ------------------------------------------------------------------
     def update_monitor(self, name: str, value: float, time: float) -> bool:

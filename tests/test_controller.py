@@ -675,3 +675,18 @@ def test_homing_from_the_box_keeps_clear_of_a_tall_obstacle_on_the_way_to_the_bi
             break
     assert phase == "home", status
     assert min(clearances) > config.robot_clearance - 2e-3, min(clearances)
+
+
+def test_where_the_arms_dampers_bind_the_answer_meets_them_and_agrees_with_interior_point():
+    # The ticks of `bench controller --scene binding` (a ball of points where the arm
+    # passes) where a hard row binds: each tick's answer meets its rows within 1e-5
+    # and its velocities are within 1e-3 of Clarabel's at tight tolerances.
+    from ramo_drake.bench import record_binding_ticks
+
+    ticks, nv = record_binding_ticks(load_scenario(), n_points=5000, ticks=200)
+    assert len(ticks) >= 20, len(ticks)
+    for qp in ticks[::4]:
+        Ax = qp.A @ qp.x
+        assert (Ax[qp.hard_rows] - qp.l[qp.hard_rows]).min() >= -1e-5
+        assert (Ax >= qp.l - 1e-5).all() and (Ax <= qp.u + 1e-5).all()
+        np.testing.assert_allclose(qp.x[:nv], qp.interior_point_answer()[:nv], atol=1e-3)

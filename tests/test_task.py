@@ -210,14 +210,44 @@ def test_non_finite_inputs_stop_with_a_status_and_no_exception():
         np.testing.assert_array_equal(sol.v, [0.0, 0.0])
 
 
-def test_when_osqp_stalls_the_interior_point_fallback_answers():
+@pytest.mark.parametrize("solver", ["daqp", "osqp"])
+def test_when_the_solver_fails_the_interior_point_fallback_answers(solver, monkeypatch):
+    import ramo_drake.task as task_module
+
     spec = TaskSpec({"v": 1})
     spec.add_soft_equality("track", 1, 1.0, 1.0)
-    task = spec.compile({"max_iter": 1})  # OSQP cannot converge in one iteration
+    spec.add_hard_inequality("floor", 1, 1.0)
+    # OSQP cannot converge in one iteration, nor DAQP in none.
+    monkeypatch.setattr(task_module, "DAQP_ITERATION_LIMIT", 0)
+    task = spec.compile({"max_iter": 1}, solver=solver)
     task.set_row("track", [[1.0]], [1.0])
+    task.set_row("floor", [[1.0]], [0.5])  # v >= -0.5 binds
     sol = task.solve()
     assert sol.success and sol.status == "ok"
-    np.testing.assert_allclose(sol.v, [-1.0], atol=1e-4)  # v + K e = 0
+    np.testing.assert_allclose(sol.v, [-0.5], atol=1e-4)
+
+
+def test_the_solvers_agree_on_a_program_with_every_kind_of_row():
+    spec = TaskSpec({"a": 2, "b": 1})
+    spec.add_soft_equality("track", 2, [1.0, 2.0], 1.0, columns=("a",))
+    spec.add_soft_inequality("soft", 1, 5.0, 1.0)
+    spec.add_hard_inequality("hard", 1, 2.0)
+    spec.add_limit_damper("limits", "b", 1.0)
+    spec.set_variable_limits("a", [-1.0, -1.0], [1.0, 1.0])
+    answers = []
+    for solver in ("daqp", "osqp"):
+        task = spec.compile(solver=solver)
+        task.set_row("track", [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]], [2.0, -0.2])
+        task.set_row("soft", [[1.0, 1.0, 1.0]], [-0.1])
+        task.set_row("hard", [[0.0, 1.0, -1.0]], [0.05])
+        lower, upper = task.limit_damper("limits")
+        lower[:], upper[:] = 0.3, 0.02
+        sol = task.solve()
+        assert sol.success, sol.status
+        answers.append(sol.v)
+    np.testing.assert_allclose(answers[0], answers[1], atol=TOL)
+    a0, a1, b = answers[0]
+    assert a0 >= -1.0 - 1e-9 and a1 - b >= -0.1 - 1e-9 and -0.3 - 1e-9 <= b <= 0.02 + 1e-9
 
 
 def test_monitors_fire_once_on_crossing():
