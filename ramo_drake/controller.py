@@ -53,6 +53,10 @@ COMMANDS = ("hold", "approach", "depart", "home")
 # Crowding (m^2, see `distance.crowding`) of a few points a centimetre deep: the unit
 # of the grasp-clearance rows.
 CROWDING_SCALE = 0.03
+# An approach starts on a field whose target is this near the estimate (m, rotation
+# matrix entry, about 2 degrees): an item that still slides (up to 0.3 m/s) moves by
+# more than the field's own tolerance in the tick the field lags.
+START_TOLERANCE = (3e-3, math.sin(math.radians(2.0)))
 # A move home held by the dampers this long without getting 0.5 deg closer stops (s).
 HOMING_STALL_TIME = 2.0
 # Where an arm's sphere comes this near its clearance to the cloud (m), the move home
@@ -192,8 +196,8 @@ class ControllerStatus:
     grasp_surface: str = ""
     grasp_features: typing.Tuple[float, ...] = ()
     solve_time_s: float = 0.0
-    # The last QP's OSQP iterations, and how many of its hard rows (the arm's dampers)
-    # held at their bound: diagnostics.
+    # The last QP solver's iterations, and how many of its hard rows (the arm's
+    # dampers) held at their bound: diagnostics.
     qp_iterations: int = 0
     binding_rows: int = 0
     # Wall-clock time of the last tick (s), a diagnostic only.
@@ -284,14 +288,17 @@ class ReactiveController(LeafSystem):
     ``obstacle_field`` (an `ObstacleField`, from an `ObstacleFieldBuilder` fed the
     point cloud, the target and the command this controller gets) is the cloud's
     distance field without the target's own points: the tick only queries it, and
-    waits a tick for a new target's. ``X_WO`` (RigidTransform) and ``target_type`` (str, a catalog type name) name the
-    item to pick; ``task_command`` (str) is "hold", "approach", "depart" or "home"
-    (back to the home configuration in joint space), and a new command starts that
-    motion. ``drop_W`` (3-vector, optional) is where a depart is to end, within the
-    spread of the depart demonstrations' drop points (the sequencer spreads items
-    over the box); unconnected, a depart ends where its model's mean does.
-    ``robot_desired_state`` goes to the station's PD joints. ``X_WT_target`` is
-    the grasp pose (lip on the surface, cup along -n);
+    waits a tick for a new target's. ``X_WO`` (RigidTransform) and ``target_type``
+    (str, a catalog type name) name the item to pick; ``task_command`` (str) is
+    "hold", "approach", "depart" or "home" (back to the home configuration, the arm
+    kept clear of the cloud), and a new command starts that motion. ``robot_state`` is
+    read every tick: a joint farther from its command than
+    `ControllerConfig.max_joint_deviation_deg` stops the arm. ``drop_W`` (3-vector,
+    optional) is where a depart is to end, within the spread of the depart
+    demonstrations' drop points (the sequencer spreads items over the box);
+    unconnected, a depart ends where its model's mean does.
+    ``robot_desired_state`` goes to the station's PD joints. ``X_WT_target`` is the
+    grasp pose (lip on the surface, cup along -n);
     ``trajectory_W`` (3, 50) samples the predicted trajectory f(s, chi) over s in
     [0, 1]; ``virtual_tools_W`` lists the virtual tools as (X_WT, spheres);
     ``grasp_surface`` is the target's allowable surface in use (a `GraspSurface`, in
@@ -732,7 +739,7 @@ class ReactiveController(LeafSystem):
             return False
         return field.problem != "" or (
             field.serves(self.target_type_input.Eval(context), self._margin(False), False)
-            and field.near(self.X_WO_input.Eval(context).GetAsMatrix4()))
+            and field.near(self.X_WO_input.Eval(context).GetAsMatrix4(), START_TOLERANCE))
 
     def _field(self, context: Context, departing: bool) -> typing.Optional[CloudDistance]:
         """The distance field for this tick's rows; None while the builder has not yet

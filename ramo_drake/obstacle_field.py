@@ -75,9 +75,10 @@ class ObstacleField:
         return (self.target_type, self.margin, self.departing) == (target_type, margin,
                                                                   departing)
 
-    def near(self, X_WO: np.ndarray) -> bool:
-        """Whether its target pose is within `TARGET_TOLERANCE` of X_WO (4, 4)."""
-        return _within(np.asarray(X_WO, dtype=float), self.X_WO)
+    def near(self, X_WO: np.ndarray, tolerance=TARGET_TOLERANCE) -> bool:
+        """Whether its target pose is within `tolerance` (m, rotation matrix entry) of
+        X_WO (4, 4)."""
+        return _within(np.asarray(X_WO, dtype=float), self.X_WO, *tolerance)
 
 
 def build_obstacle_field(xyzs: np.ndarray, catalog: ObjectCatalog, target_type: str,
@@ -175,11 +176,13 @@ class ObstacleFieldBuilder(LeafSystem):
 
 
 @kernel
-def _within(X_WO: np.ndarray, X_WO_before: np.ndarray) -> bool:
-    """Whether a pose (4, 4) is within TARGET_TOLERANCE of another (NaN: it is not)."""
+def _within(X_WO: np.ndarray, X_WO_before: np.ndarray, distance: float,
+            entry: float) -> bool:
+    """Whether a pose (4, 4) is within `distance` (translation) and `entry` (rotation
+    matrix entries) of another (NaN: it is not)."""
     for i in range(3):
         for j in range(4):
-            limit = TARGET_TOLERANCE[0] if j == 3 else TARGET_TOLERANCE[1]
+            limit = distance if j == 3 else entry
             if not abs(X_WO[i, j] - X_WO_before[i, j]) <= limit:
                 return False
     return True
