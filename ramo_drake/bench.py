@@ -60,28 +60,34 @@ def bin_cloud(loaded: LoadedScenario, n_points: int, seed: int = 0) -> np.ndarra
 
 class _RefreshedCloud(LeafSystem):
     """The bench's cloud (`bin_cloud`), refreshed at `hz` (0: never) with its clutter
-    moved by a few millimetres each time, as a resting pile seen by noisy cameras is:
-    every refresh changes the distance field."""
+    moved by a few millimetres each time (`shift_std`, rigidly) and every point by
+    `noise_std` (each on its own), as a resting pile seen by noisy cameras is: every
+    refresh changes the distance field. `lead` (s) moves the refreshes earlier."""
 
-    def __init__(self, points_W: np.ndarray, clutter: slice, hz: float, seed: int = 0):
+    def __init__(self, points_W: np.ndarray, clutter: slice, hz: float, seed: int = 0,
+                 shift_std: float = 0.003, noise_std: float = 0.0, lead: float = 0.0):
         super().__init__()
         self._points, self._clutter = points_W, clutter
+        self._shift_std, self._noise_std = shift_std, noise_std
         self._rng = np.random.default_rng(seed)
         self._cloud = self.DeclareAbstractState(AbstractValue.Make(self._made(np.zeros(3))))
         self.DeclareStateOutputPort("point_cloud_W", self._cloud)
         if hz > 0:
-            self.DeclarePeriodicUnrestrictedUpdateEvent(1.0 / hz, 1.0 / hz, self._refresh)
+            self.DeclarePeriodicUnrestrictedUpdateEvent(1.0 / hz, 1.0 / hz - lead,
+                                                        self._refresh)
 
-    def _made(self, shift: np.ndarray) -> PointCloud:
+    def _made(self, shift: np.ndarray, noise_std: float = 0.0) -> PointCloud:
         cloud = PointCloud(self._points.shape[1])
-        xyzs = self._points.copy()
+        xyzs = self._points + (self._rng.normal(0.0, noise_std, self._points.shape)
+                               if noise_std > 0 else 0.0)
         xyzs[:, self._clutter] += shift[:, None]
         cloud.mutable_xyzs()[:] = xyzs
         return cloud
 
     def _refresh(self, context, state) -> None:
-        shift = self._rng.normal(0.0, 0.003, 3)
-        state.get_mutable_abstract_state(self._cloud).set_value(self._made(shift))
+        shift = self._rng.normal(0.0, self._shift_std, 3)
+        state.get_mutable_abstract_state(self._cloud).set_value(
+            self._made(shift, self._noise_std))
 
 
 def _busy_processes(count: int) -> typing.List[subprocess.Popen]:
@@ -167,7 +173,9 @@ def record_binding_ticks(loaded: LoadedScenario, n_points: int = 50_000, ticks: 
 def _run_controller_bench(loaded: LoadedScenario, n_points: int, ticks: int,
                           cloud_refresh_hz: float,
                           obstacle: typing.Optional[np.ndarray] = None,
-                          on_tick=None, paced: bool = True) -> dict:
+                          on_tick=None, paced: bool = True,
+                          shift_std: float = 0.003, noise_std: float = 0.0,
+                          cloud_lead: float = 0.0) -> dict:
     from ramo_drake.reactive import AddReactiveController
 
     builder = DiagramBuilder()
@@ -178,7 +186,8 @@ def _run_controller_bench(loaded: LoadedScenario, n_points: int, ticks: int,
     if obstacle is not None:
         points = np.hstack([points, obstacle])
     cloud = builder.AddSystem(_RefreshedCloud(points, slice(n_points // 2, n_points),
-                                              cloud_refresh_hz))
+                                              cloud_refresh_hz, shift_std=shift_std,
+                                              noise_std=noise_std, lead=cloud_lead))
     builder.Connect(cloud.get_output_port(), field.point_cloud_input)
     X_WI, _ = container_interior(loaded.scenario.workcell.bin)
     X_WO = X_WI @ RigidTransform(RollPitchYaw(np.pi / 2, 0, 0.3), [0.08, 0.0, 0.033])

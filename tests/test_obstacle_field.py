@@ -98,3 +98,33 @@ def test_an_unusable_cloud_gives_a_field_that_says_why():
     bad = build_obstacle_field(points, loaded.catalog, "can", CAN_POSE.GetAsMatrix4(), 0.004,
                                False)
     assert bad.distance is None and "3 non-finite points" in bad.problem
+
+
+def test_the_field_built_a_tick_late_leaves_the_motion_within_a_millimetre():
+    # The bench's approach with the arm's dampers binding (a ball of points on its
+    # path) in a cloud re-sensed at 10 Hz with 2 mm of noise on every point: every
+    # refresh rebuilds the field. Built by its own system, the field reaches the tick
+    # one tick later than when the tick built it; refreshing the cloud one tick
+    # earlier gives the tick the timing it had then. The tool's paths stay within 1 mm.
+    from ramo_drake.bench import _ball_on_the_arm_path, _run_controller_bench
+    from ramo_drake.kinematics import RobotKinematics
+
+    loaded = load_scenario(DEFAULT_SCENARIO)
+    ball = _ball_on_the_arm_path(loaded, 10_000, 250)
+    runs = [_run_controller_bench(loaded, 10_000, 250, 10.0, ball, paced=False,
+                                  shift_std=0.0, noise_std=0.002, cloud_lead=lead)
+            for lead in (0.0, loaded.scenario.controller.period)]
+    assert all(run["refreshes"] >= 24 and run["binding"]["share"] > 0.3 for run in runs)
+    kin = RobotKinematics(loaded)
+
+    def path(q):
+        points = []
+        for q_k in q:
+            kin.set_positions(q_k)
+            points.append(kin.tool_pose().translation().copy())
+        return np.array(points)
+
+    now, then = (path(run["q"]) for run in runs)
+    assert np.linalg.norm(now[-1] - now[0]) > 0.2  # it went somewhere
+    gap = np.linalg.norm(now - then, axis=1)
+    assert gap.max() < 1e-3, gap.max()
