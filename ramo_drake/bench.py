@@ -156,17 +156,15 @@ def _ball_on_the_arm_path(loaded: LoadedScenario, n_points: int, ticks: int) -> 
 def record_binding_ticks(loaded: LoadedScenario, n_points: int = 50_000, ticks: int = 300):
     """The QPs (`task.QPData`) of the ticks of the binding scene (`benchmark_controller`,
     a fixed cloud) where a hard row binds, and the number of velocity variables."""
-    recorded = []
+    recorded, nv = [], []
 
     def record(dut, status):
+        nv[:] = [dut.task("approach").nv]
         if status.binding_rows > 0:
             recorded.append(dut.task("approach").qp())
 
     obstacle = _ball_on_the_arm_path(loaded, n_points, ticks)
-    nv = []
-    _run_controller_bench(loaded, n_points, ticks, 0.0, obstacle, paced=False,
-                          on_tick=lambda dut, status: (record(dut, status),
-                                                       nv.append(dut.task("approach").nv)))
+    _run_controller_bench(loaded, n_points, ticks, 0.0, obstacle, paced=False, on_tick=record)
     return recorded, nv[0]
 
 
