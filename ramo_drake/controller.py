@@ -43,6 +43,7 @@ from ramo_drake.objects import ObjectType
 from ramo_drake.obstacle_field import ObstacleField, build_obstacle_field
 from ramo_drake.grasp_choice import choose_clear_grasp
 from ramo_drake.primitives import GraspSurface, augmented_point, grasp_surfaces
+from ramo_drake.reach import ReachCheck
 from ramo_drake.rotations import log_rotation, rotations_along, skew, tool_rotation, tool_turn
 from ramo_drake.scenario import ControllerConfig, LoadedScenario
 from ramo_drake.scene import container_interior
@@ -313,6 +314,7 @@ class ReactiveController(LeafSystem):
         # The tick's libraries run on one thread each (`ramo_drake.threads`).
         self._threads = pin_to_one_thread()
         self._kin = RobotKinematics(loaded)
+        self._reach = ReachCheck(self._kin)
         self._nq = self._kin.plant.num_positions()
         self._catalog = loaded.catalog
         self._models = {
@@ -408,8 +410,8 @@ class ReactiveController(LeafSystem):
         return self._tasks[motion]
 
     def _warm_up(self, loaded: LoadedScenario) -> None:
-        """Two ticks of an approach and two of a depart, on a context of its own, to an
-        item on the bin's floor: they load the tick's compiled kernels (`ramo_drake.jit`,
+        """Two ticks of an approach and two of a depart (its retreat, then its learned
+        motion), on a context of its own, to an item on the bin's floor: they load the tick's compiled kernels (`ramo_drake.jit`,
         about 0.1 s in a new process), which the first real tick would otherwise wait
         for. Nothing of them stays but the kernels: their state is in that context, and
         the programs start the first real tick from x = 0, as before any."""
@@ -432,6 +434,11 @@ class ReactiveController(LeafSystem):
                     self._margin(departing), departing))
                 self.task_command_input.FixValue(context, command)
                 memory = self._step(context, memory)
+            if memory.phase == "retreat":
+                memory = self._start(context, memory, "depart",
+                                     held=(memory.held_type, memory.X_TO))
+                for _ in range(2):
+                    memory = self._step(context, memory)
         except Exception:  # noqa: BLE001 -- a cell this item does not suit: the first
             pass  # real ticks load the rest, and report what went wrong on `status`
 
@@ -669,12 +676,18 @@ class ReactiveController(LeafSystem):
             surfaces, X_WO, X_WO.translation() + np.array([0.0, 0.0, 1.0]), memory.field,
             self._tool_centers_T, self._tool_radii, margin=c.approach_margin,
             pre_grasp_clearance=c.tool_clearance, grasp_clearance=c.grasp_clearance,
-            R_start=X_WT.rotation().matrix(), max_distance=c.damper_influence_distance)
+            R_start=X_WT.rotation().matrix(), max_distance=c.damper_influence_distance,
+            reachable=lambda p_pre, p_grasp, axis: self._reach.reachable(
+                [(p_pre, axis), (p_grasp, axis)], memory.q))
         if choice.clearance < c.min_grasp_clearance:
             raise _Fault(f"no clear grasp: the tool would come within "
                          f"{1000 * max(choice.clearance, -1.0):.0f} mm of the bin or the "
                          f"clutter at every allowable grasp point tried (best: "
                          f"{choice.surface.name})", code="no_clear_grasp")
+        if not choice.reachable:
+            raise _Fault(f"target out of reach: the arm cannot take the tool to any clear "
+                         f"grasp point tried within its joint limits (first: "
+                         f"{choice.surface.name})", code="out_of_reach")
         surface, features = choice.surface, choice.features
         p_end = X_WO.multiply(augmented_point(surface, features, c.approach_margin))
         if np.linalg.norm(p_end - self._kin.shoulder) > self._kin.reach:

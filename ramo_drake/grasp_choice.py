@@ -16,6 +16,13 @@ The first surface in the facing order (`primitives.choose_surface`'s rule) with 
 candidate clear enough wins, at its clear candidate nearest to the warm start;
 where nothing is clear enough the approach is not started (the sequencer tries other
 items first, and this one again once the bin has changed).
+
+A candidate must also be one the arm can take: given a `reachable` test
+(`reach.ReachCheck`), the candidates are asked in order (the clear ones in the facing
+order, then the others, clearest first), at most `MAX_REACH_CHECKS` of them, and the
+first reachable one wins. A ball near the bin's
+wall on the robot's side is then taken with the cup tilted away from the robot,
+instead of an approach that stops at the elbow's limit.
 """
 
 import dataclasses as dc
@@ -34,6 +41,9 @@ MAX_ALTERNATIVE_ANGLE_DEG = 60.0
 # Candidate features per bounded feature (its limits and centre, and the warm start),
 # and the turns of an unbounded one (a can side's theta) about its warm start.
 THETA_TURNS_DEG = (-60.0, -30.0, 0.0, 30.0, 60.0)
+# Inverse kinematics solves per choice, at a few milliseconds each (the choice is made
+# in the tick that starts an approach).
+MAX_REACH_CHECKS = 6
 
 
 @dc.dataclass(frozen=True)
@@ -45,6 +55,8 @@ class GraspChoice:
     features: np.ndarray
     clearance: float
     facing: float  # cos of the angle between the normal and the direction to the tool
+    # False when clear candidates were found but the arm reaches none of those asked.
+    reachable: bool = True
 
 
 def candidate_features(surface: GraspSurface, f0: np.ndarray) -> np.ndarray:
@@ -66,7 +78,10 @@ def candidate_features(surface: GraspSurface, f0: np.ndarray) -> np.ndarray:
 def choose_clear_grasp(surfaces: typing.Sequence[GraspSurface], X_WO, p_W_from: np.ndarray,
                        field, tool_centers_T: np.ndarray, tool_radii: np.ndarray, *,
                        margin: float, pre_grasp_clearance: float, grasp_clearance: float,
-                       R_start: np.ndarray, max_distance: float) -> GraspChoice:
+                       R_start: np.ndarray, max_distance: float,
+                       reachable: typing.Optional[typing.Callable[
+                           [np.ndarray, np.ndarray, np.ndarray], bool]] = None
+                       ) -> GraspChoice:
     """The grasp an approach from `p_W_from` should aim at (module docstring).
 
     Args:
@@ -80,10 +95,15 @@ def choose_clear_grasp(surfaces: typing.Sequence[GraspSurface], X_WO, p_W_from: 
             pre-grasp and at the grasp pose (m).
         R_start: the tool's orientation now (the spin about the cup's axis follows it).
         max_distance: clearances beyond this count as this (no search that far).
+        reachable: reachable(p_pre_W, p_grasp_W, axis_W), whether the arm can take the
+            tool to the pre-grasp and the grasp point with the cup's axis along axis_W;
+            None: every pose counts as reachable.
 
     Returns:
         the first clear enough candidate in the facing order; if none is, the clearest
-        (its `clearance` then below what is needed: the caller decides).
+        (its `clearance` then below what is needed: the caller decides). With
+        `reachable`, the first of these that the arm reaches; if none of those asked
+        is, the first asked, with `reachable` False.
     """
     R_WO = X_WO.rotation().matrix()
     p_WO = X_WO.translation()
@@ -94,28 +114,45 @@ def choose_clear_grasp(surfaces: typing.Sequence[GraspSurface], X_WO, p_W_from: 
         ranked.append((facing(surface, f0, p_O_from), surface, f0))
     ranked.sort(key=lambda entry: -entry[0])
     min_facing = min(ranked[0][0], math.cos(math.radians(MAX_ALTERNATIVE_ANGLE_DEG)))
-    clearest: typing.Optional[GraspChoice] = None
-    for _, surface, f0 in ranked:
-        candidates = candidate_features(surface, f0)
-        scores = np.array([facing(surface, f, p_O_from) for f in candidates])
-        candidates, scores = candidates[scores >= min_facing], scores[scores >= min_facing]
-        if len(candidates) == 0:
-            continue
-        pre, grasp = _tool_clearances(surface, candidates, R_WO, p_WO, field, tool_centers_T,
-                                      tool_radii, margin, R_start, max_distance)
-        clear = (pre >= pre_grasp_clearance) & (grasp >= grasp_clearance)
-        clearance = np.minimum(pre, grasp)
-        if clear.any():
-            i = int(np.argmax(clear))  # the first clear one: nearest the warm start
-            return GraspChoice(surface, candidates[i], float(clearance[i]), float(scores[i]))
-        i = int(np.argmax(clearance))
-        if clearest is None or clearance[i] > clearest.clearance:
-            clearest = GraspChoice(surface, candidates[i], float(clearance[i]),
-                                   float(scores[i]))
-    if clearest is None:  # nothing faces the tool: the best-facing warm start
+
+    def in_order() -> typing.Iterator[GraspChoice]:
+        """The clear candidates, surface by surface in the facing order (each nearest
+        its warm start first); then the others, clearest first."""
+        rest = []
+        for _, surface, f0 in ranked:
+            candidates = candidate_features(surface, f0)
+            scores = np.array([facing(surface, f, p_O_from) for f in candidates])
+            keep = scores >= min_facing
+            candidates, scores = candidates[keep], scores[keep]
+            if len(candidates) == 0:
+                continue
+            pre, grasp = _tool_clearances(surface, candidates, R_WO, p_WO, field,
+                                          tool_centers_T, tool_radii, margin, R_start,
+                                          max_distance)
+            clear = (pre >= pre_grasp_clearance) & (grasp >= grasp_clearance)
+            clearance = np.minimum(pre, grasp)
+            choices = [GraspChoice(surface, f, float(d), float(score))
+                       for f, d, score in zip(candidates, clearance, scores)]
+            yield from (choices[i] for i in np.flatnonzero(clear))
+            rest.extend(choices[i] for i in np.flatnonzero(~clear))
+        yield from sorted(rest, key=lambda choice: -choice.clearance)
+
+    first: typing.Optional[GraspChoice] = None
+    for checks, choice in enumerate(in_order()):
+        if reachable is None:
+            return choice
+        if first is None:
+            first = choice
+        if checks == MAX_REACH_CHECKS:
+            break
+        n_W = R_WO @ choice.surface.normal(choice.features)
+        p_W = R_WO @ choice.surface.point(choice.features) + p_WO
+        if reachable(p_W + margin * n_W, p_W, -n_W):
+            return choice
+    if first is None:  # nothing faces the tool: the best-facing warm start
         _, surface, f0 = ranked[0]
         return GraspChoice(surface, f0, -np.inf, ranked[0][0])
-    return clearest
+    return dc.replace(first, reachable=False)
 
 
 def _tool_clearances(surface, candidates, R_WO, p_WO, field, tool_centers_T, tool_radii,

@@ -127,9 +127,10 @@ class ControllerConfig:
     # Margin m of the augmented surface: the approach ends this far out along n (m).
     approach_margin: float = 0.03
     # The depart first retreats straight out along the cup's axis by approach_margin,
-    # to the pose the approach ended at, before its learned motion starts (off: the
-    # learned depart starts at the pick-up point).
-    retreat_before_depart: bool = False
+    # to the pose the approach ended at (which the grasp choice found clear), before
+    # its learned motion starts; off: the learned depart starts at the pick-up point,
+    # where its virtual tools and the held item are amid the clutter.
+    retreat_before_depart: bool = True
     # Speed of the last motion along -n onto the surface (m/s).
     contact_speed: float = 0.05
     # Nominal path speed (1/s): s goes 0 -> 1 in about 1 / nominal_sdot seconds.

@@ -244,6 +244,9 @@ def test_walls_not_sensed_the_approach_never_touches_a_wall():
 
 @pytest.mark.parametrize("case, expected, fault", [
     ("out_of_reach", "target out of reach", "out_of_reach"),
+    # Inside the reach sphere, but the elbow would fold past its limit (a vertical grasp
+    # 0.2 m in front of the base): refused at once, not an approach that stalls.
+    ("folded", "within its joint limits", "out_of_reach"),
     ("unknown_type", "unknown object type 'teapot'", "fault"),
     ("empty_cloud", "the point cloud is empty", "fault"),
     ("nan_points", "non-finite points", "fault"),
@@ -273,6 +276,9 @@ def test_bad_situations_stop_the_arm_with_a_clear_status(tmp_path, case, expecte
     X_WO, type_name = CAN_POSE, "can"
     if case == "out_of_reach":
         X_WO = RigidTransform([1.6, 0.0, 0.1])
+    if case == "folded":
+        X_WO = RigidTransform(CAN_POSE.rotation(), [0.0, -0.20, 0.053])
+        cloud.mutable_xyzs()[1] += 0.32  # the clutter around it
     if case == "unknown_type":
         type_name = "teapot"
     if case == "empty_cloud":
@@ -468,7 +474,7 @@ built = jit.loaded_kernels()
 simulator.AdvanceTo(0.5)
 approach = dut.status_output.Eval(dut.GetMyContextFromRoot(context))
 diagram.GetInputPort("task_command").FixValue(context, "depart")
-simulator.AdvanceTo(1.0)
+simulator.AdvanceTo(1.8)  # the retreat (0.6 s), then the learned depart
 depart = dut.status_output.Eval(dut.GetMyContextFromRoot(context))
 print(json.dumps({"built": built, "after": jit.loaded_kernels(),
                   "phases": [approach.phase, depart.phase], "s": [approach.s, depart.s]}))

@@ -7,7 +7,7 @@ import pytest
 from pydrake.math import RigidTransform, RotationMatrix
 
 from ramo_drake.distance import CloudDistance, suction_tool_spheres
-from ramo_drake.grasp_choice import candidate_features, choose_clear_grasp
+from ramo_drake.grasp_choice import MAX_REACH_CHECKS, candidate_features, choose_clear_grasp
 from ramo_drake.objects import CylinderShape
 from ramo_drake.primitives import choose_surface, grasp_surfaces
 from ramo_drake.rotations import tool_rotation
@@ -56,12 +56,13 @@ def tool_clearance(points, surface, f, X_WO):
     return worst
 
 
-def choose(points, X_WO, min_needed=0.01):
+def choose(points, X_WO, min_needed=0.01, reachable=None):
     return choose_clear_grasp(grasp_surfaces(CAN, CUP, sphere_direction_O=X_WO.rotation()
                                              .inverse().multiply(ABOVE)),
                               X_WO, X_WO.translation() + ABOVE, CloudDistance(points),
                               CENTERS_T, RADII, margin=MARGIN, pre_grasp_clearance=min_needed,
-                              grasp_clearance=0.005, R_start=np.eye(3), max_distance=0.2)
+                              grasp_clearance=0.005, R_start=np.eye(3), max_distance=0.2,
+                              reachable=reachable)
 
 
 def test_a_clear_bin_keeps_the_best_facing_surface_at_its_preferred_point():
@@ -112,3 +113,45 @@ def test_candidates_start_at_the_warm_start_and_stay_within_the_limits():
     candidates = candidate_features(side, np.array([0.3, 0.0]))
     np.testing.assert_allclose(candidates[0], [0.3, 0.0])
     assert np.ptp(candidates[:, 0]) == pytest.approx(math.radians(120.0))
+
+
+class _Reach:
+    """A reachability test that refuses grasp points on one side (x above a bound),
+    and counts what it is asked."""
+
+    def __init__(self, x_max):
+        self.x_max, self.asked = x_max, []
+
+    def __call__(self, p_pre, p_grasp, axis):
+        self.asked.append((p_pre.copy(), p_grasp.copy(), axis.copy()))
+        return p_grasp[0] <= self.x_max
+
+
+def test_a_grasp_point_the_arm_cannot_take_is_passed_over_for_the_next_clear_one():
+    floor = np.array([[x, y, 0.0] for x in np.linspace(-0.2, 0.2, 20)
+                      for y in np.linspace(-0.8, -0.4, 20)])
+    X_WO = RigidTransform(RotationMatrix.MakeXRotation(math.pi / 2), [0.0, -0.6, 0.033])
+    free = choose(floor, X_WO)  # a lying can: its side, at the top
+    p_free = X_WO.multiply(free.surface.point(free.features))
+    reach = _Reach(x_max=p_free[0] - 0.005)
+    choice = choose(floor, X_WO, reachable=reach)
+    p_grasp = X_WO.multiply(choice.surface.point(choice.features))
+    assert choice.reachable and choice.clearance >= 0.01
+    assert p_grasp[0] <= reach.x_max and len(reach.asked) >= 2
+    np.testing.assert_allclose(reach.asked[0][1], p_free, atol=1e-12)  # the first asked
+    p_pre, p, axis = reach.asked[-1]
+    np.testing.assert_allclose(p_pre, p - MARGIN * axis, atol=1e-12)  # margin out, cup in
+    np.testing.assert_allclose(p, p_grasp, atol=1e-12)
+
+
+def test_when_the_arm_reaches_no_grasp_point_the_choice_says_so_after_a_bounded_search():
+    floor = np.array([[x, y, 0.0] for x in np.linspace(-0.2, 0.2, 20)
+                      for y in np.linspace(-0.8, -0.4, 20)])
+    X_WO = RigidTransform(RotationMatrix.MakeXRotation(math.pi / 2), [0.0, -0.6, 0.033])
+    reach = _Reach(x_max=-1.0)
+    choice = choose(floor, X_WO, reachable=reach)
+    assert not choice.reachable
+    assert len(reach.asked) == MAX_REACH_CHECKS
+    free = choose(floor, X_WO)
+    assert choice.surface.name == free.surface.name
+    np.testing.assert_allclose(choice.features, free.features)

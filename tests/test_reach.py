@@ -1,0 +1,49 @@
+"""Whether the arm can take a tool pose (reach.ReachCheck)."""
+
+import math
+
+import numpy as np
+import pytest
+
+from ramo_drake.kinematics import RobotKinematics
+from ramo_drake.reach import AXIS_TOLERANCE_DEG, POSITION_TOLERANCE, ReachCheck
+from ramo_drake.scenario import load_scenario
+
+DOWN = np.array([0.0, 0.0, -1.0])
+
+
+@pytest.fixture(scope="module")
+def kin():
+    return RobotKinematics(load_scenario())
+
+
+def test_a_pose_in_the_bin_is_solved_to_the_tolerances_within_the_joint_limits(kin):
+    check = ReachCheck(kin)
+    target = np.array([0.05, -0.55, 0.10])
+    axis = np.array([0.3, 0.0, -1.0]) / math.hypot(0.3, 1.0)
+    q = check.solve(target, axis, kin.home_q)
+    assert q is not None
+    kin.set_positions(q)
+    X_WT = kin.tool_pose()
+    assert np.linalg.norm(X_WT.translation() - target) <= math.sqrt(3) * POSITION_TOLERANCE + 1e-5
+    angle = math.degrees(math.acos(np.clip(X_WT.rotation().matrix()[:, 2] @ axis, -1, 1)))
+    assert angle <= AXIS_TOLERANCE_DEG + 1e-3
+    margin = math.radians(2.0) - 1e-9
+    assert np.all(q >= kin.q_lower + margin) and np.all(q <= kin.q_upper - margin)
+
+
+def test_poses_beyond_the_reach_or_folding_the_elbow_past_its_limit_are_refused(kin):
+    check = ReachCheck(kin)
+    assert not check.reachable([(np.array([1.6, 0.0, 0.1]), DOWN)], kin.home_q)
+    # 0.3 m in front of the base, low: well inside the reach sphere, but the wrist is
+    # then nearer the shoulder than the elbow's limit allows.
+    close = np.array([0.0, -0.30, 0.10])
+    assert np.linalg.norm(close - kin.shoulder) < kin.reach
+    assert not check.reachable([(close, DOWN)], kin.home_q)
+    # The same point 0.2 m farther out is taken.
+    assert check.reachable([(close + [0.0, -0.2, 0.0], DOWN)], kin.home_q)
+
+
+def test_a_joint_margin_larger_than_a_joint_range_is_refused(kin):
+    with pytest.raises(ValueError, match="joint_margin_deg"):
+        ReachCheck(kin, joint_margin_deg=200.0)
