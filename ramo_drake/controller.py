@@ -680,10 +680,12 @@ class ReactiveController(LeafSystem):
             reachable=lambda p_pre, p_grasp, axis: self._reach.reachable(
                 [(p_pre, axis), (p_grasp, axis)], memory.q))
         if choice.clearance < c.min_grasp_clearance:
+            unreachable = (f"; {choice.passed_over} clearer ones out of the arm's reach"
+                           if choice.passed_over else "")
             raise _Fault(f"no clear grasp: the tool would come within "
                          f"{1000 * max(choice.clearance, -1.0):.0f} mm of the bin or the "
                          f"clutter at every allowable grasp point tried (best: "
-                         f"{choice.surface.name})", code="no_clear_grasp")
+                         f"{choice.surface.name}{unreachable})", code="no_clear_grasp")
         if not choice.reachable:
             raise _Fault(f"target out of reach: the arm cannot take the tool to any clear "
                          f"grasp point tried within its joint limits (first: "

@@ -55,8 +55,10 @@ class GraspChoice:
     features: np.ndarray
     clearance: float
     facing: float  # cos of the angle between the normal and the direction to the tool
-    # False when clear candidates were found but the arm reaches none of those asked.
+    # False when the arm reaches none of the candidates asked; how many of those
+    # asked before this one it could not reach.
     reachable: bool = True
+    passed_over: int = 0
 
 
 def candidate_features(surface: GraspSurface, f0: np.ndarray) -> np.ndarray:
@@ -138,21 +140,23 @@ def choose_clear_grasp(surfaces: typing.Sequence[GraspSurface], X_WO, p_W_from: 
         yield from sorted(rest, key=lambda choice: -choice.clearance)
 
     first: typing.Optional[GraspChoice] = None
-    for checks, choice in enumerate(in_order()):
+    asked = 0  # candidates the arm was asked to reach, and could not
+    for choice in in_order():
         if reachable is None:
             return choice
         if first is None:
             first = choice
-        if checks == MAX_REACH_CHECKS:
+        if asked == MAX_REACH_CHECKS:
             break
         n_W = R_WO @ choice.surface.normal(choice.features)
         p_W = R_WO @ choice.surface.point(choice.features) + p_WO
         if reachable(p_W + margin * n_W, p_W, -n_W):
-            return choice
+            return dc.replace(choice, passed_over=asked)
+        asked += 1
     if first is None:  # nothing faces the tool: the best-facing warm start
         _, surface, f0 = ranked[0]
         return GraspChoice(surface, f0, -np.inf, ranked[0][0])
-    return dc.replace(first, reachable=False)
+    return dc.replace(first, reachable=False, passed_over=asked)
 
 
 def _tool_clearances(surface, candidates, R_WO, p_WO, field, tool_centers_T, tool_radii,

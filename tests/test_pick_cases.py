@@ -88,8 +88,11 @@ def test_depart_first_moves_away_from_the_wall(envelope_run):
     # has already moved a centimetre or more away from the wall...
     low = path[path[:, 2] < start[2] + 0.05]
     assert low[-1, 1] - start[1] > 0.01, (start, low[-1])
-    # ...and never towards it.
-    assert np.min(low[:, 1]) > start[1] - 1e-3
+    # ...and never towards it by more than the first retreat allows: straight out
+    # along the cup's axis, which is aligned with the face only to the approach's
+    # 1.5 degrees (0.8 mm over the retreat's 3 cm), and followed to a few tenths of a
+    # millimetre.
+    assert np.min(low[:, 1]) > start[1] - 2e-3
 
 
 def test_a_released_item_lands_in_the_box(envelope_run):
@@ -167,3 +170,20 @@ def test_a_depart_that_swings_the_wrist_past_its_limit_spins_the_cup_instead():
     (pick,) = report["picks"]
     assert pick["success"], pick
     assert np.degrees(np.abs(wrist)).max() < 160.0
+
+
+def test_an_item_the_arm_cannot_take_is_put_aside_at_once_not_after_a_stalled_approach():
+    # Seed 315: ball_3 lies between two items. Its clear grasp points need the cup
+    # tilted 45 degrees, which folds the elbow past its limit: the approach aimed at
+    # one stalled at s = 0.73, twice, 5 s each. The grasp choice now asks inverse
+    # kinematics first; the grasp point the arm can take is not clear, and the item is
+    # put aside at once, saying why.
+    loaded = _first_pick(CASES / "seed_315_settled.yaml", "ball_3")
+    report, run = run_pick_and_place(loaded)
+    (pick,) = report["picks"]
+    assert pick["object"] != "ball_3" and pick["success"], pick
+    assert pick["start_s"] < 3.0, pick  # nothing waited for a watchdog before it
+    reasons = {entry["object"]: entry["reason"]
+               for entry in report["summary"]["not_attempted"]}
+    assert "no clear grasp" in reasons["ball_3"], reasons
+    assert "clearer ones out of the arm's reach" in reasons["ball_3"], reasons
