@@ -67,6 +67,14 @@ HOMING_LIFT_SPEED = 0.2
 HOMING_LIFT_WEIGHT = 10.0
 # The path damper slows s exponentially towards 1; this close counts as the end.
 END_OF_PATH = 1e-3
+# An approach whose path speed has fallen below LIMIT_STALL_SDOT of what it would be
+# (the nominal, or the path-end damper's bound near s = 1) while a joint is within
+# LIMIT_STALL_MARGIN of its limit, for LIMIT_STALL_TIME, is aiming
+# at a grasp the arm cannot take: it stops as out of reach, instead of standing
+# there until the sequencer's watchdog (5 s) gives it up.
+LIMIT_STALL_MARGIN = math.radians(1.0)
+LIMIT_STALL_SDOT = 0.1
+LIMIT_STALL_TIME = 0.5
 VARIABLES = ("qdot", "sdot", "chidot", "fdot", "alphadot")
 LIMIT_DAMPERS = ("feature_limits", "chi_limits", "joint_limits", "path_end")
 # A depart ends with the cup pointing down over the box.
@@ -245,6 +253,8 @@ class _Memory:
     field: typing.Optional[CloudDistance] = None
     # Where this motion's next QP solve starts (None: from zero, a new motion).
     warm_start: typing.Optional[WarmStart] = None
+    # Since when the approach has stood with a joint at its limit (NaN: it has not).
+    at_limit_since: float = math.nan
 
     def __deepcopy__(self, memo):
         # Drake copies abstract state values; this one is never mutated in place (each
@@ -314,7 +324,7 @@ class ReactiveController(LeafSystem):
         # The tick's libraries run on one thread each (`ramo_drake.threads`).
         self._threads = pin_to_one_thread()
         self._kin = RobotKinematics(loaded)
-        self._reach = ReachCheck(self._kin)
+        self._reach = ReachCheck(self._kin, config.joint_limit_margin_deg)
         self._nq = self._kin.plant.num_positions()
         self._catalog = loaded.catalog
         self._models = {
@@ -680,16 +690,14 @@ class ReactiveController(LeafSystem):
             reachable=lambda p_pre, p_grasp, axis: self._reach.reachable(
                 [(p_pre, axis), (p_grasp, axis)], memory.q))
         if choice.clearance < c.min_grasp_clearance:
-            unreachable = (f"; {choice.passed_over} clearer ones out of the arm's reach"
-                           if choice.passed_over else "")
             raise _Fault(f"no clear grasp: the tool would come within "
                          f"{1000 * max(choice.clearance, -1.0):.0f} mm of the bin or the "
                          f"clutter at every allowable grasp point tried (best: "
-                         f"{choice.surface.name}{unreachable})", code="no_clear_grasp")
-        if not choice.reachable:
-            raise _Fault(f"target out of reach: the arm cannot take the tool to any clear "
-                         f"grasp point tried within its joint limits (first: "
-                         f"{choice.surface.name})", code="out_of_reach")
+                         f"{choice.surface.name})", code="no_clear_grasp")
+        # Where inverse kinematics reaches none of the candidates asked, the approach
+        # still aims at the first: its grasp point slides as it goes, and may end
+        # where the arm reaches (a lying can's side, 26 degrees round); where it does
+        # not, a joint stops at its limit and `_check_limit_stall` says so.
         surface, features = choice.surface, choice.features
         p_end = X_WO.multiply(augmented_point(surface, features, c.approach_margin))
         if np.linalg.norm(p_end - self._kin.shoulder) > self._kin.reach:
@@ -944,6 +952,8 @@ class ReactiveController(LeafSystem):
         if not solution.success:
             return _stopped(memory, f"QP failed: {solution.status}", solver_ok=False)
         v, dt = solution.v, c.period
+        at_limit_since = self._check_limit_stall(
+            memory, approach and moving > 0.0, float(v[sl["sdot"]][0]), context.get_time())
         new_s = _path_variable(s + dt * float(v[sl["sdot"]][0]))
         features = memory.features + dt * v[sl["fdot"]]
         # Monitor "end_reached": at the end of the path with the tool on it (and, for an
@@ -971,7 +981,28 @@ class ReactiveController(LeafSystem):
             chi=memory.chi + dt * v[sl["chidot"]], features=features,
             X_WO_followed=X_WO if approach else memory.X_WO_followed,
             alpha=memory.alpha + dt * float(v[sl["alphadot"]][0]), tick=memory.tick + 1,
-            events=events, status=status, warm_start=solution.warm_start)
+            events=events, status=status, warm_start=solution.warm_start,
+            at_limit_since=at_limit_since)
+
+    def _check_limit_stall(self, memory: _Memory, watched: bool, sdot: float,
+                           t: float) -> float:
+        """Since when the motion has stood at a joint limit (NaN: not now), or the
+        out-of-reach fault once it has for `LIMIT_STALL_TIME`."""
+        c = self._config
+        q = memory.q
+        near = np.minimum(q - self._q_lower, self._q_upper - q) < LIMIT_STALL_MARGIN
+        # The speed s would have: the nominal, or less near the end (the path-end damper).
+        expected = min(c.nominal_sdot, c.limit_gain * (1.0 - memory.s))
+        if not (watched and near.any() and sdot < LIMIT_STALL_SDOT * expected
+                and memory.s < 1.0 - END_OF_PATH):
+            return math.nan
+        since = t if math.isnan(memory.at_limit_since) else memory.at_limit_since
+        if t - since >= LIMIT_STALL_TIME:
+            joint = int(np.argmax(near))
+            raise _Fault(f"target out of reach: joint {joint + 1} stands at its limit at s = "
+                         f"{memory.s:.2f} (the grasp needs the arm beyond it)",
+                         code="out_of_reach")
+        return since
 
     def _clearance_rows(self, memory: _Memory, rows, sl, ahead, distinct: int,
                         grasp_centers: np.ndarray) -> typing.Tuple[float, np.ndarray]:

@@ -17,12 +17,14 @@ candidate clear enough wins, at its clear candidate nearest to the warm start;
 where nothing is clear enough the approach is not started (the sequencer tries other
 items first, and this one again once the bin has changed).
 
-A candidate must also be one the arm can take: given a `reachable` test
-(`reach.ReachCheck`), the candidates are asked in order (the clear ones in the facing
-order, then the others, clearest first), at most `MAX_REACH_CHECKS` of them, and the
-first reachable one wins. A ball near the bin's
-wall on the robot's side is then taken with the cup tilted away from the robot,
-instead of an approach that stops at the elbow's limit.
+Given a `reachable` test (`reach.ReachCheck`), the clear candidates are also asked
+whether the arm can take them, in order, at most `MAX_REACH_CHECKS` of them, and the
+first reachable one wins: an item between two others by the bin's wall on the robot's
+side is taken where the arm reaches it, not with the cup tilted towards the robot,
+which folds the elbow onto its limit. Where none of those asked is reachable the
+first clear one is still the grasp (`reachable` False): the grasp point slides during
+the approach and may end where the arm reaches it; where it does not, the controller
+stops the approach at the joint's limit (`controller.LIMIT_STALL_TIME`).
 """
 
 import dataclasses as dc
@@ -44,6 +46,11 @@ THETA_TURNS_DEG = (-60.0, -30.0, 0.0, 30.0, 60.0)
 # Inverse kinematics solves per choice, at a few milliseconds each (the choice is made
 # in the tick that starts an approach).
 MAX_REACH_CHECKS = 6
+# A candidate this near one the arm could not reach (its grasp point, and its normal's
+# angle) is passed over without asking: the checks go to other orientations.
+SAME_POSE_DISTANCE = 0.03
+SAME_AXIS_DEG = 5.0
+_SAME_AXIS_COS = math.cos(math.radians(SAME_AXIS_DEG))
 
 
 @dc.dataclass(frozen=True)
@@ -55,10 +62,8 @@ class GraspChoice:
     features: np.ndarray
     clearance: float
     facing: float  # cos of the angle between the normal and the direction to the tool
-    # False when the arm reaches none of the candidates asked; how many of those
-    # asked before this one it could not reach.
+    # False when the arm reaches none of the clear candidates asked.
     reachable: bool = True
-    passed_over: int = 0
 
 
 def candidate_features(surface: GraspSurface, f0: np.ndarray) -> np.ndarray:
@@ -102,10 +107,10 @@ def choose_clear_grasp(surfaces: typing.Sequence[GraspSurface], X_WO, p_W_from: 
             None: every pose counts as reachable.
 
     Returns:
-        the first clear enough candidate in the facing order; if none is, the clearest
-        (its `clearance` then below what is needed: the caller decides). With
-        `reachable`, the first of these that the arm reaches; if none of those asked
-        is, the first asked, with `reachable` False.
+        the first clear enough candidate in the facing order (with `reachable`: the
+        first the arm reaches, else the first, with `reachable` False); if none is
+        clear, the clearest (its `clearance` then below what is needed: the caller
+        decides).
     """
     R_WO = X_WO.rotation().matrix()
     p_WO = X_WO.translation()
@@ -117,9 +122,10 @@ def choose_clear_grasp(surfaces: typing.Sequence[GraspSurface], X_WO, p_W_from: 
     ranked.sort(key=lambda entry: -entry[0])
     min_facing = min(ranked[0][0], math.cos(math.radians(MAX_ALTERNATIVE_ANGLE_DEG)))
 
-    def in_order() -> typing.Iterator[GraspChoice]:
-        """The clear candidates, surface by surface in the facing order (each nearest
-        its warm start first); then the others, clearest first."""
+    def in_order() -> typing.Iterator[typing.Tuple[GraspChoice, bool]]:
+        """(candidate, whether it is clear): the clear ones, surface by surface in the
+        facing order (each nearest its warm start first); then the others, clearest
+        first."""
         rest = []
         for _, surface, f0 in ranked:
             candidates = candidate_features(surface, f0)
@@ -135,28 +141,33 @@ def choose_clear_grasp(surfaces: typing.Sequence[GraspSurface], X_WO, p_W_from: 
             clearance = np.minimum(pre, grasp)
             choices = [GraspChoice(surface, f, float(d), float(score))
                        for f, d, score in zip(candidates, clearance, scores)]
-            yield from (choices[i] for i in np.flatnonzero(clear))
+            yield from ((choices[i], True) for i in np.flatnonzero(clear))
             rest.extend(choices[i] for i in np.flatnonzero(~clear))
-        yield from sorted(rest, key=lambda choice: -choice.clearance)
+        yield from ((choice, False) for choice in sorted(rest, key=lambda c: -c.clearance))
 
-    first: typing.Optional[GraspChoice] = None
-    asked = 0  # candidates the arm was asked to reach, and could not
-    for choice in in_order():
-        if reachable is None:
-            return choice
+    first: typing.Optional[GraspChoice] = None  # the first clear one
+    asked = 0  # clear candidates the arm was asked to reach, and could not
+    unreachable = []  # their grasp points and normals
+    for choice, clear in in_order():
+        if reachable is None or not clear:
+            return choice if first is None else first
         if first is None:
-            first = choice
+            first = dc.replace(choice, reachable=False)
         if asked == MAX_REACH_CHECKS:
             break
         n_W = R_WO @ choice.surface.normal(choice.features)
         p_W = R_WO @ choice.surface.point(choice.features) + p_WO
+        if any(n_W @ n >= _SAME_AXIS_COS and np.linalg.norm(p_W - p) <= SAME_POSE_DISTANCE
+               for p, n in unreachable):
+            continue  # as near one the arm cannot reach: no solve spent on it
         if reachable(p_W + margin * n_W, p_W, -n_W):
-            return dc.replace(choice, passed_over=asked)
+            return choice
         asked += 1
-    if first is None:  # nothing faces the tool: the best-facing warm start
-        _, surface, f0 = ranked[0]
-        return GraspChoice(surface, f0, -np.inf, ranked[0][0])
-    return dc.replace(first, reachable=False, passed_over=asked)
+        unreachable.append((p_W, n_W))
+    if first is not None:
+        return first
+    _, surface, f0 = ranked[0]  # nothing faces the tool: the best-facing warm start
+    return GraspChoice(surface, f0, -np.inf, ranked[0][0])
 
 
 def _tool_clearances(surface, candidates, R_WO, p_WO, field, tool_centers_T, tool_radii,

@@ -242,11 +242,28 @@ def test_walls_not_sensed_the_approach_never_touches_a_wall():
     assert trace.contacts == []
 
 
+def test_an_approach_to_a_grasp_the_arm_cannot_take_stops_at_the_joint_limit_at_once():
+    # A parcel on the floor 0.28 m in front of the base, between it and the bin: inside
+    # the reach sphere, but its top face folds the elbow past its limit. The approach
+    # slows as joint 4's limit damper closes; half a second after the path has all but
+    # stopped there, the controller stops the arm as out of reach (the sequencer's
+    # watchdog would have waited 5 s with nothing said).
+    parcel = RigidTransform([0.0, -0.28, 0.025])
+    loaded = _scenario([_item("target_can", "parcel", parcel)])
+    trace = _approach(loaded, duration=6.0)
+    final = trace.final
+    assert final.phase == "stopped" and final.fault == "out_of_reach", final
+    assert "joint 4 stands at its limit" in final.message, final.message
+    s = np.array([status.s for status in trace.statuses])
+    period = loaded.scenario.controller.period
+    slow = np.flatnonzero(np.diff(s) < 0.1 * loaded.scenario.controller.nominal_sdot * period)
+    moving_until = slow[slow > 10][0] * period  # past the features' first ticks
+    assert len(s) * period - moving_until < 1.0, (moving_until, len(s) * period)
+    assert trace.contacts == []
+
+
 @pytest.mark.parametrize("case, expected, fault", [
     ("out_of_reach", "target out of reach", "out_of_reach"),
-    # Inside the reach sphere, but the elbow would fold past its limit (a vertical grasp
-    # 0.2 m in front of the base): refused at once, not an approach that stalls.
-    ("folded", "within its joint limits", "out_of_reach"),
     ("unknown_type", "unknown object type 'teapot'", "fault"),
     ("empty_cloud", "the point cloud is empty", "fault"),
     ("nan_points", "non-finite points", "fault"),
@@ -276,9 +293,6 @@ def test_bad_situations_stop_the_arm_with_a_clear_status(tmp_path, case, expecte
     X_WO, type_name = CAN_POSE, "can"
     if case == "out_of_reach":
         X_WO = RigidTransform([1.6, 0.0, 0.1])
-    if case == "folded":
-        X_WO = RigidTransform(CAN_POSE.rotation(), [0.0, -0.20, 0.053])
-        cloud.mutable_xyzs()[1] += 0.32  # the clutter around it
     if case == "unknown_type":
         type_name = "teapot"
     if case == "empty_cloud":

@@ -144,14 +144,29 @@ def test_a_grasp_point_the_arm_cannot_take_is_passed_over_for_the_next_clear_one
     np.testing.assert_allclose(p, p_grasp, atol=1e-12)
 
 
-def test_when_the_arm_reaches_no_grasp_point_the_choice_says_so_after_a_bounded_search():
+def test_when_the_arm_reaches_no_clear_grasp_point_the_first_stays_after_a_bounded_search():
     floor = np.array([[x, y, 0.0] for x in np.linspace(-0.2, 0.2, 20)
                       for y in np.linspace(-0.8, -0.4, 20)])
     X_WO = RigidTransform(RotationMatrix.MakeXRotation(math.pi / 2), [0.0, -0.6, 0.033])
     reach = _Reach(x_max=-1.0)
     choice = choose(floor, X_WO, reachable=reach)
-    assert not choice.reachable
-    assert len(reach.asked) == MAX_REACH_CHECKS
     free = choose(floor, X_WO)
+    assert not choice.reachable and free.reachable
     assert choice.surface.name == free.surface.name
     np.testing.assert_allclose(choice.features, free.features)
+    # Each asked at most once, none near one refused before, MAX_REACH_CHECKS at most.
+    assert 2 <= len(reach.asked) <= MAX_REACH_CHECKS
+    for i, (_, p_i, axis_i) in enumerate(reach.asked):
+        for _, p_j, axis_j in reach.asked[:i]:
+            assert (np.linalg.norm(p_i - p_j) > 0.03
+                    or axis_i @ axis_j < math.cos(math.radians(5.0)))
+
+
+def test_reachability_is_asked_of_clear_candidates_only():
+    X_WO = RigidTransform([0.0, -0.5, 0.06])
+    u = np.linspace(-0.15, 0.15, 61)
+    U, V = np.meshgrid(u, u)
+    lid = np.stack([U.ravel(), -0.5 + V.ravel(), np.full(U.size, 0.14)], axis=1)
+    reach = _Reach(x_max=1.0)
+    choice = choose(lid, X_WO, reachable=reach)
+    assert choice.clearance < 0.0 and reach.asked == []
