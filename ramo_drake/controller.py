@@ -421,9 +421,9 @@ class ReactiveController(LeafSystem):
 
     def _warm_up(self, loaded: LoadedScenario) -> None:
         """Two ticks of an approach and two of a depart (its retreat, then its learned
-        motion), on a context of its own, to an item on the bin's floor: they load the tick's compiled kernels (`ramo_drake.jit`,
-        about 0.1 s in a new process), which the first real tick would otherwise wait
-        for. Nothing of them stays but the kernels: their state is in that context, and
+        motion), on a context of its own, to an item on the bin's floor: they load the
+        tick's compiled kernels (`ramo_drake.jit`, about 0.1 s in a new process), which
+        the first real tick would otherwise wait for. Nothing of them stays but the kernels: their state is in that context, and
         the programs start the first real tick from x = 0, as before any."""
         X_WI, half = container_interior(loaded.scenario.workcell.bin)
         u, v = np.meshgrid(np.linspace(-half[0], half[0], 12), np.linspace(-half[1], half[1], 8))
@@ -706,6 +706,7 @@ class ReactiveController(LeafSystem):
                          f"shoulder, the arm reaches {self._kin.reach:.2f} m",
                          code="out_of_reach")
         return _replaced(memory, phase="approach", s=0.0, tick=0, events={}, warm_start=None,
+                         at_limit_since=math.nan,
                          R_start=X_WT.rotation().matrix(), held_type="", X_WO_followed=X_WO,
                          chi=model.condition_on_endpoint(p_end, s=1.0),
                          features=np.array(features, dtype=float), alpha=0.0,
