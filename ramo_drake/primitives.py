@@ -18,7 +18,8 @@ cylinder   "side"                              (theta, h): theta free,
 box        "+x", "-x", "+y", "-y", "+z", "-z"   (u, v) on the face, face shrunk by D/2
 sphere     "cap" (a cone about a direction d)   (a, b) tangent-plane coordinates:
                                                |a|, |b| <= tan(half angle)
-envelope   "+z", "-z" (its two large faces)     (u, v) along (x, y), shrunk by D/2
+envelope   "+z", "-z" (its two large faces)     (u, v) along (x, y), shrunk by D/2,
+                                               |u| <= L/4 (the middle half)
 =========  ==================================  ===================================
 
 All limits are *box* limits on the features, so that the controller can impose them as
@@ -54,6 +55,13 @@ from ramo_drake.objects import (
 )
 
 DEFAULT_SPHERE_HALF_ANGLE = math.radians(45.0)
+# An envelope is taken within the middle half of its length (|u| <= this fraction of
+# its half-length). Taken near an end, the rest of it is a lever twice as long: what
+# touches its far end (a bin wall, a neighbour, an item lying on it) peels it off the
+# cup. Over seeds 300 to 372 of the default scenario (a7787c1, faces shrunk by the cup
+# radius only), envelopes taken within 3 cm of the middle reached the box 56 times in
+# 58, those taken 6 cm or more from it once in 11.
+ENVELOPE_GRASP_LENGTH_FRACTION = 0.5
 # Below this, a normal's direction is ill-defined (e.g. a query point on the axis).
 _TINY = 1e-12
 
@@ -315,9 +323,11 @@ def default_surface_names(shape: ObjectShape) -> tuple[str, ...]:
     return _NAMES[primitive_name(shape)]
 
 
-def _face(name: str, half_extents: np.ndarray, cup_radius: float) -> PlanarSurface | None:
-    """The box face `name` ("+x", ...) shrunk by the cup radius, None if the face is
-    narrower than the cup in both directions."""
+def _face(name: str, half_extents: np.ndarray, cup_radius: float,
+          max_half=(np.inf, np.inf, np.inf)) -> PlanarSurface | None:
+    """The box face `name` ("+x", ...) shrunk by the cup radius, and to at most
+    `max_half` (per axis of the box) about its centre; None if the face is narrower
+    than the cup in both directions."""
     axis = "xyz".index(name[1])
     sign = 1.0 if name[0] == "+" else -1.0
     # (u, v) along the next two axes in cyclic order: +-x -> (y, z), +-y -> (z, x),
@@ -327,7 +337,7 @@ def _face(name: str, half_extents: np.ndarray, cup_radius: float) -> PlanarSurfa
     shrunk = np.array([half_extents[iu], half_extents[iv]]) - cup_radius
     if np.all(shrunk < 0):
         return None
-    half_u, half_v = np.maximum(shrunk, 0.0)
+    half_u, half_v = np.minimum(np.maximum(shrunk, 0.0), [max_half[iu], max_half[iv]])
     return PlanarSurface(name, sign * half_extents[axis] * eye[axis], sign * eye[axis],
                          eye[iu], eye[iv], half_u, half_v)
 
@@ -352,13 +362,16 @@ def _all_surfaces(shape: ObjectShape, cup_diameter: float, sphere_direction_O,
     if isinstance(shape, SphereShape):
         return {"cap": SphereCapSurface(shape.diameter / 2, sphere_direction_O,
                                         sphere_half_angle)}
+    max_half = np.full(3, np.inf)
     if isinstance(shape, BoxShape):
         half = np.asarray(shape.size, dtype=float) / 2
     elif isinstance(shape, EnvelopeShape):
         half = np.array([shape.length, shape.width, shape.thickness]) / 2
+        max_half[0] = ENVELOPE_GRASP_LENGTH_FRACTION * half[0]
     else:
         raise RamoInputError(f"grasp surfaces: unknown shape primitive {shape!r}")
-    return {name: _face(name, half, cup_radius) for name in _NAMES[primitive_name(shape)]}
+    return {name: _face(name, half, cup_radius, max_half)
+            for name in _NAMES[primitive_name(shape)]}
 
 
 def grasp_surfaces(

@@ -148,11 +148,14 @@ def test_box_faces_shrink_by_the_cup_radius_and_tiny_faces_are_skipped():
         grasp_surfaces(stick, D, ["+z", "-z"])
 
 
-def test_envelope_has_its_two_large_faces():
+def test_envelope_has_its_two_large_faces_taken_within_the_middle_half_of_its_length():
     envelope = EnvelopeShape(length=0.22, width=0.11, thickness=0.01)
     up, down = grasp_surfaces(envelope, CUP)
     assert (up.name, down.name) == ("+z", "-z")
-    np.testing.assert_allclose(up.upper, [0.11 - CUP / 2, 0.055 - CUP / 2], atol=1e-15)
+    # Along its length, the middle half (not the face shrunk by the cup radius, to
+    # 0.11 - D/2); across it, the face shrunk by the cup radius.
+    np.testing.assert_allclose(up.upper, [0.055, 0.055 - CUP / 2], atol=1e-15)
+    np.testing.assert_allclose(down.lower, [-0.055, -(0.055 - CUP / 2)], atol=1e-15)
     np.testing.assert_allclose(up.point([0, 0]), [0, 0, 0.005], atol=1e-15)
     np.testing.assert_allclose(down.normal([0, 0]), [0, 0, -1], atol=1e-15)
     with pytest.raises(RamoInputError, match=r"'\+x'.*valid names: \['\+z', '-z'\]"):
