@@ -105,4 +105,5 @@ task:
   command: pick_and_place
 sequencer:
   start_after: 2.0  # the clutter's settle time
-  time_limit: 90.0
+  # About 14 s per pick, and time for an item put aside to be taken again.
+  time_limit: 120.0

@@ -220,6 +220,9 @@ class SequencerConfig:
 
     # The first pick waits this long (s), e.g. for dropped clutter to come to rest.
     start_after: float = 0.0
+    # Items another item rests on (`ramo_drake.pile`) are taken after the others: a
+    # held item with clutter on it is dragged, peeled off the cup or caught.
+    uncovered_first: bool = True
     # Stop after this many attempted picks, or this many simulated seconds.
     max_picks: int = 10
     time_limit: float = 120.0
@@ -231,8 +234,9 @@ class SequencerConfig:
     release_time: float = 0.8
     # A failed seal is retried this many times before the item is skipped.
     max_retries: int = 1
-    # An approach that stalls puts its item aside this many times (it is tried again
-    # once another pick has changed the bin) before the stall fails the pick.
+    # An approach that stalls, or a depart that stalls or loses its item while over
+    # the bin (the item falls back into it), puts its item aside this many times (it
+    # is tried again once another pick has changed the bin) before it fails the pick.
     max_put_asides: int = 1
     # An approach or a depart whose path variable s has not grown by 0.01 in this long
     # (s) is given up as stalled (e.g. a held item caught under clutter); the cup lets

@@ -18,6 +18,7 @@ from pydrake.systems.framework import BasicVector, Context, LeafSystem, State
 
 from ramo_drake.controller import ControllerStatus, DepartSpin, depart_end_turn
 from ramo_drake.objects import half_extent_along
+from ramo_drake.pile import Pile
 from ramo_drake.scenario import SequencerConfig
 from ramo_drake.scene import Scene, container_interior
 
@@ -50,7 +51,8 @@ class PickRecord:
     # From the approach command to the first motion of the arm.
     first_motion_s: float = float("nan")
     min_clearance_m: float = float("inf")
-    # Seals retried, and earlier approaches of this item that stalled (it was put aside).
+    # Seals retried, and earlier motions of this item that failed (it was put aside: an
+    # approach stalled, a depart over the bin stalled or lost it).
     retries: int = 0
     # When the pick began (its target chosen), in simulated time.
     start_s: float = float("nan")
@@ -80,8 +82,9 @@ class _Plan:
     records: typing.Tuple[PickRecord, ...] = ()
     finished: typing.FrozenSet[str] = frozenset()
     # Items put aside: their approach was not started (the controller's fault is one
-    # of DEFERRING_FAULTS) or stalled for the first time. Per item: the reason, how
-    # many picks had been recorded then, and how many of its approaches have stalled.
+    # of DEFERRING_FAULTS), or a motion of theirs failed for the first time (an
+    # approach stalled, a depart over the bin stalled or lost the item). Per item: the
+    # reason, how many picks had been recorded then, and how many of its motions failed.
     # Each is tried again once another pick has changed the bin.
     deferred: typing.Tuple[typing.Tuple[str, str, int, int], ...] = ()
     # The item of the pick in progress, or of the last one while the arm goes home:
@@ -135,6 +138,7 @@ class PickSequencer(LeafSystem):
         self._types = dict(scene.object_types)
         self._shapes = {name: loaded.catalog.types[t].shape for name, t in self._types.items()}
         self._bodies = {name: int(body.index()) for name, body in scene.objects.items()}
+        self._pile = Pile(self._shapes)
         self._first = loaded.scenario.task.target  # picked first when named
         self._bin = container_interior(loaded.scenario.workcell.bin)
         self._box = container_interior(loaded.scenario.workcell.box)
@@ -237,12 +241,13 @@ class PickSequencer(LeafSystem):
             return plan
         if plan.phase == "depart":
             if held != plan.target:
-                return self._record(plan, t, False, "lost during depart")
+                return self._failed_depart(context, plan, t, "lost during depart")
             if status.phase == "stopped":
                 return self._record(plan, t, False, status.message or "controller stopped")
             plan = self._watch_progress(plan, status, t)
             if t - plan.progress_time > c.stall_time:
-                return self._record(plan, t, False, f"stalled in depart at s = {status.s:.2f}")
+                return self._failed_depart(context, plan, t,
+                                           f"stalled in depart at s = {status.s:.2f}")
             if status.phase == "departed":
                 return dc.replace(plan, phase="release", since=t)
             return plan
@@ -298,13 +303,23 @@ class PickSequencer(LeafSystem):
                           records=plan.records + (record,),
                           finished=plan.finished | {plan.target}, grasp=("", ()))
 
+    def _failed_depart(self, context: Context, plan: _Plan, t: float, outcome: str) -> _Plan:
+        """A held item lost or stuck while it is still over the bin falls back into it
+        (the cup lets go): it is put aside like an item whose approach stalled, and
+        tried again once (`SequencerConfig.max_put_asides`). Elsewhere the pick fails."""
+        if (self._stalls(plan, plan.target) < self._config.max_put_asides
+                and self._over_bin(context, plan.target)):
+            return self._defer(plan, t, outcome, stalled=True)
+        return self._record(plan, t, False, outcome)
+
     def _defer(self, plan: _Plan, t: float, reason: str, stalled: bool = False) -> _Plan:
         """Puts the target aside without a record; the arm goes home (the cup off) and
         the next target is chosen."""
         stalls = self._stalls(plan, plan.target) + int(stalled)
         deferred = tuple(entry for entry in plan.deferred if entry[0] != plan.target)
         return dc.replace(plan, phase="homing", since=t, target="", retries=0,
-                          grasp_time=float("nan"), grasp=("", ()),
+                          grasp_time=float("nan"), grasp=("", ()), drop=(),
+                          depart_start=float("nan"),
                           deferred=deferred + ((plan.target, reason, len(plan.records),
                                                 stalls),))
 
@@ -324,19 +339,25 @@ class PickSequencer(LeafSystem):
                 or self._highest(context, plan.finished | (waiting - stalled)))
 
     def _highest(self, context: Context, excluded: typing.AbstractSet[str]) -> str:
+        """The scenario's task.target if it is in the bin and not excluded; else the
+        highest item in the bin and not excluded, among those nothing rests on when
+        there are any (`SequencerConfig.uncovered_first`); "" for none."""
         X_WB = self.body_poses_input.Eval(context)
         X_WI, half = self._bin
-        best, best_z = "", -np.inf
+        in_bin = {}
         for name, index in self._bodies.items():
-            if name in excluded:
-                continue
             p_I = X_WI.inverse().multiply(X_WB[index].translation())
             if np.all(np.abs(p_I[:2]) <= half[:2]) and -0.01 <= p_I[2] <= 2 * half[2]:
-                if name == self._first:
-                    return name
-                if p_I[2] > best_z:
-                    best, best_z = name, p_I[2]
-        return best
+                in_bin[name] = X_WB[index]
+        candidates = [name for name in in_bin if name not in excluded]
+        if self._first in candidates:
+            return self._first
+        if self._config.uncovered_first:
+            covered = self._pile.covered(in_bin)
+            candidates = [name for name in candidates if name not in covered] or candidates
+        heights = [X_WI.inverse().multiply(in_bin[name].translation())[2]
+                   for name in candidates]
+        return candidates[int(np.argmax(heights))] if candidates else ""
 
     def _drop_point(self, context: Context, plan: _Plan) -> typing.Tuple[float, ...]:
         """Where the tool lets go of the held item over the box: this pick's drop
@@ -363,6 +384,13 @@ class PickSequencer(LeafSystem):
         wanted[:2] = np.clip(wanted[:2], -room, room)
         placed = X_WX.multiply(wanted) - p_TO_W
         return (float(placed[0]), float(placed[1]), float(p_nominal[2]))
+
+    def _over_bin(self, context: Context, name: str) -> bool:
+        """Whether the item is inside the bin's walls, at any height."""
+        X_WI, half = self._bin
+        p = X_WI.inverse().multiply(self.body_poses_input.Eval(context)[
+            self._bodies[name]].translation())
+        return bool(np.all(np.abs(p[:2]) <= half[:2]))
 
     def _in_box(self, context: Context, name: str) -> bool:
         X_WX, half = self._box

@@ -114,8 +114,10 @@ def test_a_seal_that_fails_once_is_retried():
     assert pick["retries"] == 1 and pick["success"], pick
 
 
-def test_an_item_slipping_off_during_the_depart_is_lost_and_the_next_is_picked():
+def test_an_item_slipping_off_over_the_bin_is_put_aside_and_picked_after_the_next():
     loaded = _with_picks(ENVELOPE_NEAR_WALL, 2)
+    loaded = dc.replace(loaded, scenario=dc.replace(loaded.scenario, sequencer=dc.replace(
+        loaded.scenario.sequencer, time_limit=60.0)))
     departs = []
 
     def leak_during_first_depart(watcher, gripper, context, phase, t):
@@ -125,11 +127,14 @@ def test_an_item_slipping_off_during_the_depart_is_lost_and_the_next_is_picked()
             [p for p, _ in watcher.phases if p == "depart"]) == 1
         gripper.set_vacuum_pressure(context, 0.0 if leaking else 90e3)
 
-    report, _ = run_pick_and_place(loaded, observer=Watcher(leak_during_first_depart))
+    report, run = run_pick_and_place(loaded, observer=Watcher(leak_during_first_depart))
+    # The envelope fell back into the bin 1 s into its depart: put aside, no record.
+    # Another item is taken, then the envelope again, its failed depart counted.
     first, second = report["picks"]
-    assert first["object"] == "envelope" and first["outcome"] == "lost during depart", first
-    assert not first["success"]
-    assert second["object"] != "envelope" and second["success"], second
+    assert first["object"] != "envelope" and first["success"], first
+    assert second["object"] == "envelope" and second["success"], second
+    assert second["retries"] == 1, second
+    assert _in_box(run, loaded, "envelope")
 
 
 CASES = DEFAULT_SCENARIO.parent / "cases"
@@ -186,3 +191,14 @@ def test_an_item_the_arm_cannot_take_is_put_aside_at_the_joint_limit_not_by_the_
     reasons = {entry["object"]: entry["reason"]
                for entry in report["summary"]["not_attempted"]}
     assert "target out of reach: joint 4 stands at its limit" in reasons["ball_3"], reasons
+
+
+def test_an_envelope_with_another_lying_on_it_is_taken_after_that_one():
+    # Seed 302: envelope_3 is the highest item, but envelope_4 lies across it. Taken
+    # first, envelope_3 dragged envelope_4 along as the depart lifted it, and stalled
+    # at s = 0.01. Now the one on top goes first, then the one it lay on.
+    report, run = run_pick_and_place(_with_picks(CASES / "seed_302_settled.yaml", 2))
+    first, second = report["picks"]
+    assert (first["object"], second["object"]) == ("envelope_4", "envelope_3")
+    assert first["success"] and second["success"], report["picks"]
+    assert first["arm_tool_contacts"] == second["arm_tool_contacts"] == 0, report["picks"]

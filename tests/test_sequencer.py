@@ -6,10 +6,12 @@ import dataclasses as dc
 import numpy as np
 import pytest
 from pydrake.common.value import AbstractValue
+from pydrake.math import RigidTransform, RollPitchYaw
 from pydrake.systems.analysis import Simulator
 
 from helpers import placed
 from ramo_drake.controller import ControllerStatus
+from ramo_drake.scenario import SequencerConfig
 from ramo_drake.sequencer import PickSequencer
 from ramo_drake.station import build_station
 
@@ -18,15 +20,14 @@ ITEMS = [placed("low_can", "can", [0.1, -0.6, 0.053], [90, 0, 0]),
          placed("boxed", "parcel", [0.0, 0.55, 0.035])]  # already in the box
 
 
-@pytest.mark.parametrize("target, expected", [("", "high_can"), ("low_can", "low_can"),
-                                              ("boxed", "high_can")])
-def test_target_is_the_named_item_or_the_highest_left_in_the_bin(default_scenario, target,
-                                                                 expected):
-    scenario = dc.replace(default_scenario.scenario, objects=ITEMS, clutter=None,
+def _first_target(default_scenario, items, target="", **sequencer):
+    """The target a sequencer over `items` at rest (named `target` first, with the
+    default `SequencerConfig` but for the `sequencer` fields) takes first, after checking it only holds the arm meanwhile."""
+    scenario = dc.replace(default_scenario.scenario, objects=items, clutter=None,
                           task=dc.replace(default_scenario.scenario.task, target=target))
     loaded = dc.replace(default_scenario, scenario=scenario)
     station = build_station(loaded)
-    dut = PickSequencer(station.scene, loaded)
+    dut = PickSequencer(station.scene, loaded, SequencerConfig(**sequencer))
     context = dut.CreateDefaultContext()
     plant = station.scene.plant
     poses = plant.get_body_poses_output_port().Eval(plant.CreateDefaultContext())
@@ -38,14 +39,35 @@ def test_target_is_the_named_item_or_the_highest_left_in_the_bin(default_scenari
     dut.estimated_object_input.FixValue(context, AbstractValue.Make(""))
     simulator = Simulator(dut, context)
     simulator.AdvanceTo(0.02)
-    assert dut.target_object_output.Eval(context) == expected
     # Until the pose estimator reports that item, the arm is only told to hold.
     assert dut.task_command_output.Eval(context) == "hold"
     assert dut.suction_on_output.Eval(context)[0] == 0.0
+    return dut.target_object_output.Eval(context)
+
+
+@pytest.mark.parametrize("target, expected", [("", "high_can"), ("low_can", "low_can"),
+                                              ("boxed", "high_can")])
+def test_target_is_the_named_item_or_the_highest_left_in_the_bin(default_scenario, target,
+                                                                 expected):
+    assert _first_target(default_scenario, ITEMS, target) == expected
+
+
+@pytest.mark.parametrize("uncovered_first, expected", [(True, "ball"), (False, "envelope")])
+def test_an_item_something_rests_on_is_taken_after_it_though_higher(default_scenario,
+                                                                    uncovered_first, expected):
+    # An envelope leaning at 36 degrees, its centre 6.5 cm up, a ball resting on its
+    # upper face near the lower end (the ball's centre 5 cm up): taken first, the
+    # envelope would drag the ball along, or peel off the cup under it.
+    X_WE = RigidTransform(RollPitchYaw(0.0, np.radians(36.0), 0.0), [0.0, -0.5, 0.066])
+    p_WB = X_WE.multiply([0.08, 0.0, 0.005 + 0.035 - 0.0005])
+    assert p_WB[2] < X_WE.translation()[2]
+    items = [placed("envelope", "envelope", X_WE.translation(), [0.0, 36.0, 0.0]),
+             placed("ball", "ball", p_WB)]
+    assert _first_target(default_scenario, items, uncovered_first=uncovered_first) == expected
 
 
 @pytest.mark.parametrize("stuck_in, put_asides", [("approach", 0), ("approach", 1),
-                                                  ("depart", 1)])
+                                                  ("depart", 0), ("depart", 1)])
 def test_a_motion_that_stops_making_progress_is_given_up_and_the_item_let_go(
         default_scenario, stuck_in, put_asides):
     dut, context, config, _, simulator = _driven_sequencer(
@@ -76,10 +98,10 @@ def test_a_motion_that_stops_making_progress_is_given_up_and_the_item_let_go(
     simulator.AdvanceTo(t + config.stall_time + 0.1)
     assert dut.phase(context) == "homing"
     assert dut.suction_on_output.Eval(context)[0] == 0.0  # a held item is let go
-    if stuck_in == "approach" and put_asides:  # put aside, to be tried again later
+    if put_asides:  # put aside (a held item falls back into the bin), tried again later
         assert dut.report_output.Eval(context) == ()
         assert dut.skipped_output.Eval(context) == (("high_can",
-                                                     "stalled in approach at s = 0.30"),)
+                                                     f"stalled in {stuck_in} at s = 0.30"),)
         return
     record, = dut.report_output.Eval(context)
     assert record.object == "high_can" and not record.success
@@ -200,6 +222,40 @@ def test_an_approach_that_stalls_is_tried_once_more_when_nothing_else_is_left(de
     run(ControllerStatus(phase="home"), "")
     assert dut.done_output.Eval(context)[0] == 1.0
     assert dut.skipped_output.Eval(context) == (("low_can", "no clear grasp"),)
+
+
+@pytest.mark.parametrize("over_bin", [True, False])
+def test_an_item_lost_over_the_bin_is_put_aside_and_taken_again_one_lost_beyond_it_fails(
+        default_scenario, over_bin):
+    dut, context, config, run, _ = _driven_sequencer(default_scenario)
+    run(ControllerStatus(phase="hold"), "", config.start_after + 0.05)
+    assert dut.target_object_output.Eval(context) == "high_can"
+    dut.seal_input.FixValue(context, [1.0])
+    dut.held_object_input.FixValue(context, AbstractValue.Make("high_can"))
+    run(ControllerStatus(phase="at_grasp", s=1.0), "high_can", 0.1)
+    run(ControllerStatus(phase="depart", s=0.05), "high_can", config.seal_time + 0.1)
+    assert dut.phase(context) == "depart"
+    if not over_bin:  # on its way to the box, beyond the bin's +y wall (y = -0.37)
+        poses = list(dut.body_poses_input.Eval(context))
+        index = int(dut._bodies["high_can"])
+        poses[index] = RigidTransform(poses[index].rotation(), [-0.1, -0.2, 0.4])
+        dut.body_poses_input.FixValue(context, AbstractValue.Make(poses))
+    dut.held_object_input.FixValue(context, AbstractValue.Make(""))
+    run(ControllerStatus(phase="depart", s=0.06), "high_can")
+    assert dut.phase(context) == "homing"
+    if not over_bin:
+        record, = dut.report_output.Eval(context)
+        assert (record.object, record.success) == ("high_can", False)
+        assert record.outcome == "lost during depart"
+        return
+    assert dut.report_output.Eval(context) == ()
+    assert dut.skipped_output.Eval(context) == (("high_can", "lost during depart"),)
+    # The next pick is another item; then the lost one again, a last time.
+    run(ControllerStatus(phase="home"), "")
+    assert dut.target_object_output.Eval(context) == "low_can"
+    run(ControllerStatus(phase="stopped", message="QP failed", fault="fault"), "low_can")
+    run(ControllerStatus(phase="home"), "")
+    assert dut.target_object_output.Eval(context) == "high_can"
 
 
 def test_a_target_the_pose_estimator_never_reports_is_recorded_not_waited_for(
