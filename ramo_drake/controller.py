@@ -423,8 +423,9 @@ class ReactiveController(LeafSystem):
         """Two ticks of an approach and two of a depart (its retreat, then its learned
         motion), on a context of its own, to an item on the bin's floor: they load the
         tick's compiled kernels (`ramo_drake.jit`, about 0.1 s in a new process), which
-        the first real tick would otherwise wait for. Nothing of them stays but the kernels: their state is in that context, and
-        the programs start the first real tick from x = 0, as before any."""
+        the first real tick would otherwise wait for. Nothing of them stays but the
+        kernels: their state is in that context, and the programs start the first real
+        tick from x = 0, as before any."""
         X_WI, half = container_interior(loaded.scenario.workcell.bin)
         u, v = np.meshgrid(np.linspace(-half[0], half[0], 12), np.linspace(-half[1], half[1], 8))
         cloud = X_WI.multiply(np.vstack([u.ravel(), v.ravel(), np.zeros(u.size)]))

@@ -343,20 +343,16 @@ class PickSequencer(LeafSystem):
         highest item in the bin and not excluded, among those nothing rests on when
         there are any (`SequencerConfig.uncovered_first`); "" for none."""
         X_WB = self.body_poses_input.Eval(context)
-        X_WI, half = self._bin
-        in_bin = {}
-        for name, index in self._bodies.items():
-            p_I = X_WI.inverse().multiply(X_WB[index].translation())
-            if np.all(np.abs(p_I[:2]) <= half[:2]) and -0.01 <= p_I[2] <= 2 * half[2]:
-                in_bin[name] = X_WB[index]
+        in_bin = {name: self._position_in(self._bin, X_WB, name) for name in self._bodies}
+        in_bin = {name: p_I for name, p_I in in_bin.items()
+                  if _inside(p_I, self._bin[1])}
         candidates = [name for name in in_bin if name not in excluded]
         if self._first in candidates:
             return self._first
         if self._config.uncovered_first:
-            covered = self._pile.covered(in_bin)
+            covered = self._pile.covered({name: X_WB[self._bodies[name]] for name in in_bin})
             candidates = [name for name in candidates if name not in covered] or candidates
-        heights = [X_WI.inverse().multiply(in_bin[name].translation())[2]
-                   for name in candidates]
+        heights = [in_bin[name][2] for name in candidates]
         return candidates[int(np.argmax(heights))] if candidates else ""
 
     def _drop_point(self, context: Context, plan: _Plan) -> typing.Tuple[float, ...]:
@@ -385,18 +381,18 @@ class PickSequencer(LeafSystem):
         placed = X_WX.multiply(wanted) - p_TO_W
         return (float(placed[0]), float(placed[1]), float(p_nominal[2]))
 
+    def _position_in(self, container, X_WB, name: str) -> np.ndarray:
+        """The item's position in the frame of a container's interior (`_bin`, `_box`)."""
+        return container[0].inverse().multiply(X_WB[self._bodies[name]].translation())
+
     def _over_bin(self, context: Context, name: str) -> bool:
         """Whether the item is inside the bin's walls, at any height."""
-        X_WI, half = self._bin
-        p = X_WI.inverse().multiply(self.body_poses_input.Eval(context)[
-            self._bodies[name]].translation())
-        return bool(np.all(np.abs(p[:2]) <= half[:2]))
+        p = self._position_in(self._bin, self.body_poses_input.Eval(context), name)
+        return bool(np.all(np.abs(p[:2]) <= self._bin[1][:2]))
 
     def _in_box(self, context: Context, name: str) -> bool:
-        X_WX, half = self._box
-        p = X_WX.inverse().multiply(self.body_poses_input.Eval(context)[
-            self._bodies[name]].translation())
-        return bool(np.all(np.abs(p[:2]) <= half[:2]) and -0.01 <= p[2] <= 2 * half[2])
+        return _inside(self._position_in(self._box, self.body_poses_input.Eval(context),
+                                         name), self._box[1])
 
     # ------------------------------------------------------------------ outputs
 
@@ -444,3 +440,9 @@ class PickSequencer(LeafSystem):
 
     def _calc_done(self, context: Context, output: BasicVector) -> None:
         output.SetFromVector([1.0 if self._plan_of(context).phase == "finished" else 0.0])
+
+
+def _inside(p_I: np.ndarray, half: np.ndarray) -> bool:
+    """Whether a position in a container's interior frame lies within its walls, from
+    1 cm below its floor up to twice its height."""
+    return bool(np.all(np.abs(p_I[:2]) <= half[:2]) and -0.01 <= p_I[2] <= 2 * half[2])
