@@ -1,10 +1,22 @@
-"""Shared fixtures: the default scenario, and scenario files to break on purpose."""
+"""Shared fixtures: the default scenario, and scenario files to break on purpose.
 
-from pathlib import Path
+The suite runs on two pytest-xdist workers (pyproject's addopts). Each is pinned to
+one thread per library, as every parallel run here is (`evaluation.PINNED_THREADS`):
+set before numpy, numba or open3d are loaded, so their pools start at one thread, and
+two workers on two cores do not spin against each other.
+"""
 
-import pytest
+import os
 
-from ramo_drake.scenario import DEFAULT_SCENARIO, load_scenario
+for _name in ("OMP_NUM_THREADS", "NUMBA_NUM_THREADS", "OPENBLAS_NUM_THREADS",
+              "MKL_NUM_THREADS", "VECLIB_MAXIMUM_THREADS", "NUMEXPR_NUM_THREADS"):
+    os.environ.setdefault(_name, "1")
+
+from pathlib import Path  # noqa: E402
+
+import pytest  # noqa: E402
+
+from ramo_drake.scenario import DEFAULT_SCENARIO, load_scenario  # noqa: E402
 
 
 @pytest.fixture(scope="session")

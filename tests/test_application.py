@@ -15,6 +15,7 @@ def default_run():
     return run_pick_and_place(load_scenario(DEFAULT_SCENARIO))
 
 
+@pytest.mark.xdist_group("default_run")
 def test_default_scenario_puts_at_least_four_of_five_items_in_the_box(default_run):
     report, run = default_run
     summary = report["summary"]
@@ -29,6 +30,7 @@ def test_default_scenario_puts_at_least_four_of_five_items_in_the_box(default_ru
         assert abs(p[0]) <= half[0] and abs(p[1]) <= half[1] and p[2] <= 2 * half[2], name
 
 
+@pytest.mark.xdist_group("default_run")
 def test_every_released_item_lands_in_the_box(default_run):
     # Drops are spread over the box (sequencer.drop_offsets): none piles up over the rim.
     report, _ = default_run
@@ -38,6 +40,7 @@ def test_every_released_item_lands_in_the_box(default_run):
     assert all(p["outcome"] == "in the box" for p in released), report["picks"]
 
 
+@pytest.mark.xdist_group("default_run")
 def test_no_robot_contact_with_the_bin_walls(default_run):
     report, _ = default_run
     robot = ("iiwa::", "suction_tool::")  # geometry names of the arm and the tool
@@ -46,6 +49,7 @@ def test_no_robot_contact_with_the_bin_walls(default_run):
     assert walls == []
 
 
+@pytest.mark.xdist_group("default_run")
 def test_report_has_every_field_and_is_written_whole(default_run, tmp_path):
     report, _ = default_run
     path = tmp_path / "report.json"

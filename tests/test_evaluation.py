@@ -138,6 +138,7 @@ def campaign(tmp_path_factory):
     return directory, summary
 
 
+@pytest.mark.xdist_group("campaign")
 def test_a_campaign_runs_every_seed_and_writes_its_summary_and_plots(campaign):
     directory, summary = campaign
     assert summary["seeds"] == [0, 1] and summary["runs"] == {"completed": 2}
@@ -154,6 +155,7 @@ def test_a_campaign_runs_every_seed_and_writes_its_summary_and_plots(campaign):
     assert not list(directory.glob(".*"))  # no scratch files left
 
 
+@pytest.mark.xdist_group("campaign")
 def test_resume_runs_only_what_is_missing_and_nothing_is_overwritten_silently(campaign):
     directory, _ = campaign
     before = {s: (directory / f"seed_{s}.json").read_text() for s in (0, 1)}
@@ -165,29 +167,38 @@ def test_resume_runs_only_what_is_missing_and_nothing_is_overwritten_silently(ca
     assert {s: (directory / f"seed_{s}.json").read_text() for s in (0, 1)} == before
 
 
-def test_a_seed_that_crashes_or_hangs_is_recorded_and_the_rest_finish(tmp_path, monkeypatch):
-    real = evaluation.worker_command
+@pytest.mark.xdist_group("campaign")
+def test_a_seed_that_crashes_or_hangs_is_recorded_and_the_rest_finish(campaign, tmp_path,
+                                                                      monkeypatch):
+    # Seed 0's worker hands back the report a real run of it wrote (the campaign
+    # fixture's), so that the only seed the timeout stops is the one that hangs, however
+    # busy the machine is.
+    ran, _ = campaign
+    written = json.loads((ran / "seed_0.json").read_text())
+    del written["seed"]
 
     def command(scenario, seed, report, assignments):
         if seed == 1:
             return [sys.executable, "-c", "raise SystemExit('boom: a bug in seed 1')"]
         if seed == 2:
             return [sys.executable, "-c", "import time; time.sleep(120)"]
-        return real(scenario, seed, report, assignments)
+        return [sys.executable, "-c", f"import pathlib, sys; pathlib.Path(sys.argv[1])"
+                f".write_text(sys.argv[2])", str(report), json.dumps(written)]
 
     monkeypatch.setattr(evaluation, "worker_command", command)
     summary = run_campaign(DEFAULT_SCENARIO, [0, 1, 2], tmp_path, workers=3, assignments=SHORT,
-                           quiet=True, timeout=40)
+                           quiet=True, timeout=20)
     assert summary["runs"] == {"completed": 1, "crashed": 1, "timeout": 1}
     assert summary["failed_runs"]["1"] == "exit code 1: boom: a bug in seed 1"
     assert "killed" in summary["failed_runs"]["2"]
     # --resume runs the failed seeds again, not the complete one.
     monkeypatch.setattr(evaluation, "worker_command", lambda *a: [sys.executable, "-c", "1"])
     summary = run_campaign(DEFAULT_SCENARIO, [0, 1, 2], tmp_path, assignments=SHORT,
-                           quiet=True, resume=True, timeout=40)
+                           quiet=True, resume=True, timeout=20)
     assert summary["campaign"]["seeds_run"] == 2
 
 
+@pytest.mark.xdist_group("campaign")
 def test_the_same_seed_gives_the_same_report_in_one_process_and_in_two(campaign,
                                                                        default_scenario):
     directory, _ = campaign

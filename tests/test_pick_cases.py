@@ -72,6 +72,7 @@ def envelope_run():
     return loaded, report, run, watcher
 
 
+@pytest.mark.xdist_group("envelope_run")
 def test_envelope_near_a_wall_is_picked_without_touching_the_wall(envelope_run):
     loaded, report, run, _ = envelope_run
     (pick,) = report["picks"]
@@ -80,6 +81,7 @@ def test_envelope_near_a_wall_is_picked_without_touching_the_wall(envelope_run):
     assert [c for c in pick["contacts"] if "wall" in c] == []
 
 
+@pytest.mark.xdist_group("envelope_run")
 def test_depart_first_moves_away_from_the_wall(envelope_run):
     _, _, _, watcher = envelope_run
     path = np.array(watcher.paths["depart"])
@@ -95,6 +97,7 @@ def test_depart_first_moves_away_from_the_wall(envelope_run):
     assert np.min(low[:, 1]) > start[1] - 2e-3
 
 
+@pytest.mark.xdist_group("envelope_run")
 def test_a_released_item_lands_in_the_box(envelope_run):
     loaded, report, run, watcher = envelope_run
     phases = [phase for phase, _ in watcher.phases]

@@ -53,6 +53,7 @@ def _poses(snapshot):
     return {o.name: o.X_WO.GetDeterministicValue() for o in snapshot.scenario.objects}
 
 
+@pytest.mark.xdist_group("scene_snapshots")
 def test_settled_clutter_rests_inside_the_bin_below_the_rim(default_scenario, snapshots):
     for snapshot in snapshots:
         assert snapshot.scenario.clutter is None
@@ -60,6 +61,7 @@ def test_settled_clutter_rests_inside_the_bin_below_the_rim(default_scenario, sn
         assert items_not_in_bin(snapshot, _poses(snapshot)) == []
 
 
+@pytest.mark.xdist_group("scene_snapshots")
 def test_the_bin_check_sees_an_item_outside(default_scenario, snapshots):
     poses = _poses(snapshots[0])
     name = next(iter(poses))
@@ -67,6 +69,7 @@ def test_the_bin_check_sees_an_item_outside(default_scenario, snapshots):
     assert items_not_in_bin(snapshots[0], {**poses, name: lifted}) == [name]
 
 
+@pytest.mark.xdist_group("scene_snapshots")
 def test_same_seed_same_poses_other_seed_other_poses(snapshots):
     first, again, other = (_poses(s) for s in snapshots)
     assert first.keys() == again.keys()
@@ -79,6 +82,7 @@ def test_same_seed_same_poses_other_seed_other_poses(snapshots):
     assert first.keys() != other.keys() or min(moved) > 0.01
 
 
+@pytest.mark.xdist_group("scene_snapshots")
 def test_snapshot_loads_back_at_rest(snapshots):
     snapshot = snapshots[0]
     run = simulate(snapshot, 0.5)
