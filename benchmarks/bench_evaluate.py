@@ -4,7 +4,7 @@ run's controller tick median and p99 in both).
 
     .venv/bin/python benchmarks/bench_evaluate.py [--seeds 300:308] [--json FILE]
 
-Pinned threads (ramo_drake.evaluation.PINNED_THREADS) should keep the parallel runs'
+Pinned threads (ramo_drake.application.evaluation.PINNED_THREADS) should keep the parallel runs'
 ticks within 2x of the sequential ones. Takes about 15 minutes for 8 seeds.
 """
 
@@ -13,9 +13,9 @@ import json
 import tempfile
 from pathlib import Path
 
-from ramo_drake.evaluation import parse_seeds, read_reports, run_campaign
-from ramo_drake.files import write_text_atomically
-from ramo_drake.scenario import DEFAULT_SCENARIO
+from ramo_drake.application.evaluation import parse_seeds, read_reports, run_campaign
+from ramo_drake.config.files import write_text_atomically
+from ramo_drake.config.scenario import DEFAULT_SCENARIO
 
 
 def main() -> None:

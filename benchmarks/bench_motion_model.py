@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ramo_drake.motion_model import MotionModel
+from ramo_drake.learning.motion_model import MotionModel
 
 REPO = Path(__file__).resolve().parents[1]
 

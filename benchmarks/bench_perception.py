@@ -12,9 +12,9 @@ import argparse
 import json
 from pathlib import Path
 
-from ramo_drake.files import write_text_atomically
-from ramo_drake.perception import benchmark_perception
-from ramo_drake.scenario import DEFAULT_SCENARIO, load_scenario
+from ramo_drake.application.bench_perception import benchmark_perception
+from ramo_drake.config.files import write_text_atomically
+from ramo_drake.config.scenario import DEFAULT_SCENARIO, load_scenario
 
 
 def main() -> None:

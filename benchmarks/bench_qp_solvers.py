@@ -24,9 +24,10 @@ import time
 
 import numpy as np
 import scipy.sparse
-from ramo_drake.bench import record_binding_ticks
-from ramo_drake.scenario import load_scenario
-from ramo_drake.task import DEFAULT_OSQP_OPTIONS
+
+from ramo_drake.application.bench_controller import record_binding_ticks
+from ramo_drake.config.scenario import load_scenario
+from ramo_drake.control.task import DEFAULT_OSQP_OPTIONS
 
 INFINITY = 1e20  # what counts as an unbounded side for the solvers that take one
 

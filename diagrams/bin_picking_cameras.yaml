@@ -3,7 +3,7 @@
 # refreshes lost and the bin's walls not sensed (as the paper's sensor did not see
 # them), and the items' poses fitted to the cameras' points (`pose_estimation: fit`)
 # instead of read from the plant.
-# Every field is documented in ramo_drake/scenario.py; omitted fields keep defaults.
+# Every field is documented in ramo_drake/config/scenario.py; omitted fields keep defaults.
 robot:
   model: package://ramo_drake/iiwa14_primitive.sdf
   tool_model: package://ramo_drake/suction_tool.sdf
@@ -91,7 +91,7 @@ perception:
   dropout_probability: 0.05
   walls_sensed: false
 pose_estimation:
-  # Fitted once, then tracked from refresh to refresh (ramo_drake/pose_tracking.py),
+  # Fitted once, then tracked from refresh to refresh (ramo_drake/perception/pose_tracking.py),
   # at the cameras' 10 frames per second.
   mode: fit
   period: 0.1

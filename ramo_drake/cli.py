@@ -14,9 +14,10 @@ from pathlib import Path
 
 import numpy as np
 
-from ramo_drake.errors import RamoInputError
-from ramo_drake.guard import EXIT_DIVERGED, Divergence, SimulationDiverged
-from ramo_drake.scenario import DEFAULT_SCENARIO, LoadedScenario, load_scenario, with_seed
+from ramo_drake.cell.guard import EXIT_DIVERGED, Divergence, SimulationDiverged
+from ramo_drake.config.errors import RamoInputError
+from ramo_drake.config.scenario import (DEFAULT_SCENARIO, LoadedScenario, load_scenario,
+                                        with_seed)
 
 EXIT_USER_ERROR = 2
 # Recorded tool trajectories are sampled at this period (s).
@@ -188,7 +189,7 @@ def _refuse_existing(*paths: typing.Optional[Path], hint: str = "") -> None:
 
 
 def _load(args) -> LoadedScenario:
-    from ramo_drake.overrides import with_overrides
+    from ramo_drake.config.overrides import with_overrides
 
     loaded = with_overrides(load_scenario(args.scenario), getattr(args, "set", []))
     return loaded if args.seed is None else with_seed(loaded, args.seed)
@@ -197,7 +198,8 @@ def _load(args) -> LoadedScenario:
 def _simulate(args) -> None:
     from pydrake.geometry import StartMeshcat
 
-    from ramo_drake.simulation import commander_for, simulate, write_replay
+    from ramo_drake.application.commanders import commander_for
+    from ramo_drake.cell.simulation import simulate, write_replay
 
     loaded = _load(args)
     duration = loaded.scenario.simulation_duration if args.duration is None else args.duration
@@ -237,8 +239,8 @@ def _simulate(args) -> None:
 def _pick_and_place(args, loaded, meshcat) -> typing.Optional[int]:
     import dataclasses as dc
 
-    from ramo_drake.report import run_pick_and_place, write_report
-    from ramo_drake.simulation import write_replay
+    from ramo_drake.application.report import run_pick_and_place, write_report
+    from ramo_drake.cell.simulation import write_replay
 
     if args.duration is not None:
         loaded = dc.replace(loaded, scenario=dc.replace(loaded.scenario, sequencer=dc.replace(
@@ -309,13 +311,13 @@ class _RunProgress:
 
 
 def _evaluate(args) -> None:
-    from ramo_drake import evaluation
+    from ramo_drake.application import evaluation
 
     if args.compare:
         if len(args.compare) != 3 or args.compare[0] != "compare":
             raise RamoInputError(f"evaluate {' '.join(args.compare)}: expected "
                                  f"'evaluate compare DIR_A DIR_B' or options only")
-        from ramo_drake.evaluation_plots import plot_comparison
+        from ramo_drake.visualization.evaluation_plots import plot_comparison
 
         _, a, b = args.compare
         for directory in (a, b):
@@ -326,7 +328,7 @@ def _evaluate(args) -> None:
         if args.output:
             import json
 
-            from ramo_drake.files import write_text_atomically
+            from ramo_drake.config.files import write_text_atomically
 
             args.output.mkdir(parents=True, exist_ok=True)
             write_text_atomically(args.output / "compare.json", json.dumps(result, indent=2))
@@ -354,7 +356,7 @@ def _evaluate(args) -> None:
 def _teleop(args) -> None:
     from pydrake.geometry import StartMeshcat
 
-    from ramo_drake.recording import STOP_BUTTON, teleoperate
+    from ramo_drake.application.recording import STOP_BUTTON, teleoperate
 
     loaded = _load(args)
     _require_positive_duration(args.duration)
@@ -367,7 +369,7 @@ def _teleop(args) -> None:
 
 
 def _save_demo(run, path: Path, source: str) -> None:
-    from ramo_drake.demonstrations import save_demonstration
+    from ramo_drake.learning.demonstrations import save_demonstration
 
     demo = run.recorded_demonstration(source)
     save_demonstration(demo, path)
@@ -380,8 +382,8 @@ def _require_positive_duration(duration: float) -> None:
 
 
 def _synthesize(args) -> None:
-    from ramo_drake.demonstrations import write_synthetic_demo_set
-    from ramo_drake.recording import cell_demo_geometry
+    from ramo_drake.application.recording import cell_demo_geometry
+    from ramo_drake.learning.demonstrations import write_synthetic_demo_set
 
     if args.per_corner < 1:
         raise RamoInputError(f"--per-corner: expected 1 or more, got {args.per_corner}")
@@ -396,17 +398,17 @@ def _synthesize(args) -> None:
 def _bench(args) -> None:
     import json
 
-    from ramo_drake.files import write_text_atomically
+    from ramo_drake.config.files import write_text_atomically
 
     loaded = load_scenario(args.scenario)
     if args.name == "perception":
-        from ramo_drake.bench import benchmark_pose_estimation
-        from ramo_drake.perception import benchmark_perception
+        from ramo_drake.application.bench_perception import (benchmark_perception,
+                                                             benchmark_pose_estimation)
 
         result = benchmark_perception(loaded)
         result["pose_estimation"] = benchmark_pose_estimation(loaded)
     else:
-        from ramo_drake.bench import benchmark_controller
+        from ramo_drake.application.bench_controller import benchmark_controller
 
         if args.cloud_refresh < 0 or args.load < 0:
             raise RamoInputError("bench controller: --cloud-refresh and --load must not be "
@@ -420,8 +422,8 @@ def _bench(args) -> None:
 
 
 def _learn(args) -> None:
-    from ramo_drake.demonstrations import load_demonstrations
-    from ramo_drake.motion_model import MotionModel
+    from ramo_drake.learning.demonstrations import load_demonstrations
+    from ramo_drake.learning.motion_model import MotionModel
 
     if not args.force:
         _refuse_existing(args.output, args.plot, hint=" (or pass --force)")
@@ -435,8 +437,8 @@ def _learn(args) -> None:
           f"(explained variance {model.explained_variance_ratio.sum():.3f}, noise sigma "
           f"{1000 * model.noise_variance ** 0.5:.1f} mm): {args.output}")
     if args.plot:
-        from ramo_drake.model_plot import plot_motion_model
-        from ramo_drake.recording import cell_demo_geometry
+        from ramo_drake.application.recording import cell_demo_geometry
+        from ramo_drake.learning.model_plot import plot_motion_model
 
         plot_motion_model(model, args.plot, cell_demo_geometry(load_scenario(args.scenario)),
                           overwrite=args.force)
@@ -444,9 +446,9 @@ def _learn(args) -> None:
 
 
 def _settle(args) -> None:
-    from ramo_drake.scene import items_not_in_bin
-    from ramo_drake.simulation import settle
-    from ramo_drake.yaml_io import dump_typed_yaml
+    from ramo_drake.cell.scene import items_not_in_bin
+    from ramo_drake.cell.simulation import settle
+    from ramo_drake.config.yaml_io import dump_typed_yaml
 
     _refuse_existing(args.output)
     snapshot = settle(_load(args))
@@ -459,8 +461,8 @@ def _settle(args) -> None:
 
 
 def _diagram(args) -> None:
-    from ramo_drake.files import write_text_atomically
-    from ramo_drake.simulation import MakeRamoStation
+    from ramo_drake.application.commanders import MakeRamoStation
+    from ramo_drake.config.files import write_text_atomically
 
     dot = shutil.which("dot")
     if dot is None:

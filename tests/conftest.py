@@ -1,9 +1,10 @@
 """Shared fixtures: the default scenario, and scenario files to break on purpose.
 
 The suite runs on two pytest-xdist workers (pyproject's addopts). Each is pinned to
-one thread per library, as every parallel run here is (`evaluation.PINNED_THREADS`):
-set before numpy, numba or open3d are loaded, so their pools start at one thread, and
-two workers on two cores do not spin against each other.
+one thread per library, as every parallel run here is (`PINNED_THREADS` of
+`ramo_drake.application.evaluation`): set before numpy, numba or open3d are loaded,
+so their pools start at one thread, and two workers on two cores do not spin against
+each other.
 """
 
 import os
@@ -16,7 +17,7 @@ from pathlib import Path  # noqa: E402
 
 import pytest  # noqa: E402
 
-from ramo_drake.scenario import DEFAULT_SCENARIO, load_scenario  # noqa: E402
+from ramo_drake.config.scenario import DEFAULT_SCENARIO, load_scenario  # noqa: E402
 
 
 @pytest.fixture(scope="session")

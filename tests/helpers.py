@@ -4,7 +4,7 @@ import numpy as np
 from pydrake.common.schema import Transform
 from pydrake.math import RigidTransform, RollPitchYaw
 
-from ramo_drake.scenario import ObjectInstance
+from ramo_drake.config.scenario import ObjectInstance
 
 
 def placed(name: str, type_name: str, xyz, rpy_deg=(0.0, 0.0, 0.0)) -> ObjectInstance:

@@ -6,8 +6,8 @@ import json
 
 import pytest
 
-from ramo_drake.report import run_pick_and_place, write_report
-from ramo_drake.scenario import DEFAULT_SCENARIO, load_scenario
+from ramo_drake.application.report import run_pick_and_place, write_report
+from ramo_drake.config.scenario import DEFAULT_SCENARIO, load_scenario
 
 
 @pytest.fixture(scope="module")
@@ -22,7 +22,7 @@ def test_default_scenario_puts_at_least_four_of_five_items_in_the_box(default_ru
     assert summary["attempted"] == 5
     assert summary["picked"] >= 4, report["picks"]
     in_box = [p["object"] for p in report["picks"] if p["success"]]
-    from ramo_drake.scene import container_interior
+    from ramo_drake.cell.scene import container_interior
 
     X_WX, half = container_interior(load_scenario(DEFAULT_SCENARIO).scenario.workcell.box)
     for name in in_box:  # "success" means the item really lies in the box
@@ -68,7 +68,7 @@ def test_report_has_every_field_and_is_written_whole(default_run, tmp_path):
 
 
 def test_make_ramo_station_wires_the_whole_application_into_one_diagram():
-    from ramo_drake.simulation import MakeRamoStation
+    from ramo_drake.application.commanders import MakeRamoStation
 
     diagram = MakeRamoStation(load_scenario(DEFAULT_SCENARIO))
     names = {system.get_name() for system in diagram.GetSystems()}

@@ -5,9 +5,9 @@ import re
 
 import pytest
 
+from ramo_drake.cell.scene import clutter_drop_poses
 from ramo_drake.cli import main
-from ramo_drake.scenario import DEFAULT_SCENARIO, load_scenario
-from ramo_drake.scene import clutter_drop_poses
+from ramo_drake.config.scenario import DEFAULT_SCENARIO, load_scenario
 
 
 def _replay_payload(path) -> bytes:

@@ -15,12 +15,12 @@ from pydrake.common.value import Value
 from pydrake.math import RigidTransform, RollPitchYaw
 from pydrake.systems.framework import LeafSystem
 
-from ramo_drake.controller import ControllerStatus
-from ramo_drake.perception import save_cloud_file
-from ramo_drake.reactive import reactive_commander
-from ramo_drake.report import unwanted_contacts
-from ramo_drake.scenario import DEFAULT_SCENARIO, ObjectInstance, load_scenario
-from ramo_drake.simulation import SimulationRun, build_simulation, settle
+from ramo_drake.application.pipeline import reactive_commander
+from ramo_drake.application.report import unwanted_contacts
+from ramo_drake.cell.simulation import SimulationRun, build_simulation, settle
+from ramo_drake.config.scenario import DEFAULT_SCENARIO, ObjectInstance, load_scenario
+from ramo_drake.control.controller import ControllerStatus
+from ramo_drake.perception.cloud_files import save_cloud_file
 
 APPROACH = DEFAULT_SCENARIO.parent / "approach.yaml"
 # The obstacle test puts a ball of points on the predicted path this far along s.
@@ -172,7 +172,7 @@ def test_obstacle_appearing_on_the_path_is_avoided(tmp_path):
     perception = dc.replace(loaded.scenario.perception, source="file", file="",
                             file_sequence=[])
     scenario = dc.replace(loaded.scenario, perception=perception)
-    from ramo_drake.perception import TimedCloudFile
+    from ramo_drake.config.perception import TimedCloudFile
 
     scenario.perception.file_sequence = [TimedCloudFile(0.0, str(tmp_path / "bin.npy")),
                                          TimedCloudFile(1.2, str(tmp_path / "obstacle.npy"))]
@@ -276,8 +276,8 @@ def test_bad_situations_stop_the_arm_with_a_clear_status(tmp_path, case, expecte
     from pydrake.systems.framework import DiagramBuilder
     from pydrake.systems.primitives import ConstantValueSource
 
-    from ramo_drake.reactive import AddReactiveController
-    from ramo_drake.station import build_station
+    from ramo_drake.cell.station import build_station
+    from ramo_drake.control.reactive import AddReactiveController
 
     loaded = _scenario()
     builder = DiagramBuilder()
@@ -354,8 +354,8 @@ def test_depart_starts_at_the_pick_up_point_moves_away_from_the_wall_first_and_e
     from pydrake.systems.framework import DiagramBuilder
     from pydrake.systems.primitives import ConstantVectorSource
 
-    from ramo_drake.reactive import AddReactivePipeline
-    from ramo_drake.station import build_station
+    from ramo_drake.application.pipeline import AddReactivePipeline
+    from ramo_drake.cell.station import build_station
 
     near_wall = RigidTransform(RollPitchYaw(0, np.pi / 2, 0), [0.0, -0.62, 0.053])
     loaded = _scenario([_item("target_can", "can", near_wall)],
@@ -423,9 +423,9 @@ def test_the_arm_holds_still_while_the_grasp_features_initialise():
     # does not move; then it follows the trajectory.
     from pydrake.systems.analysis import Simulator
 
-    from ramo_drake.bench import bin_cloud
-    from ramo_drake.controller import ReactiveController
-    from ramo_drake.obstacle_field import build_obstacle_field
+    from ramo_drake.application.bench_controller import bin_cloud
+    from ramo_drake.control.controller import ReactiveController
+    from ramo_drake.control.obstacle_field import build_obstacle_field
 
     loaded = load_scenario(APPROACH)
     config = dc.replace(loaded.scenario.controller, init_ticks=3)
@@ -459,11 +459,11 @@ from pydrake.math import RigidTransform, RollPitchYaw
 from pydrake.perception import PointCloud
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
-from ramo_drake import jit
-from ramo_drake.bench import bin_cloud
-from ramo_drake.reactive import AddReactiveController
-from ramo_drake.scenario import load_scenario
-from ramo_drake.scene import container_interior
+from ramo_drake.geometry import jit
+from ramo_drake.application.bench_controller import bin_cloud
+from ramo_drake.control.reactive import AddReactiveController
+from ramo_drake.config.scenario import load_scenario
+from ramo_drake.cell.scene import container_interior
 
 loaded = load_scenario()
 builder = DiagramBuilder()
@@ -511,9 +511,9 @@ def test_the_ticks_load_no_compiled_code_the_controller_has_not_loaded_when_buil
 
 
 def test_the_depart_spin_brings_the_last_joint_back_towards_the_middle_of_its_range():
-    from ramo_drake.controller import MAX_DEPART_SPIN, DepartSpin
-    from ramo_drake.kinematics import RobotKinematics
-    from ramo_drake.motion_model import MotionModel
+    from ramo_drake.cell.kinematics import RobotKinematics
+    from ramo_drake.control.controller import MAX_DEPART_SPIN, DepartSpin
+    from ramo_drake.learning.motion_model import MotionModel
 
     loaded = load_scenario(DEFAULT_SCENARIO)
     kin = RobotKinematics(loaded)
@@ -596,9 +596,9 @@ def test_a_tick_depends_on_its_context_alone_not_on_the_solver_history():
     from pydrake.systems.analysis import InitializeParams, Simulator
     from pydrake.systems.framework import DiagramBuilder
 
-    from ramo_drake.bench import _Fixed, bin_cloud
-    from ramo_drake.perception import make_point_cloud
-    from ramo_drake.reactive import AddReactiveController
+    from ramo_drake.application.bench_controller import _Fixed, bin_cloud
+    from ramo_drake.control.reactive import AddReactiveController
+    from ramo_drake.perception.sources import make_point_cloud
 
     loaded = load_scenario(APPROACH)
     builder = DiagramBuilder()
@@ -638,11 +638,11 @@ def test_homing_from_the_box_keeps_clear_of_a_tall_obstacle_on_the_way_to_the_bi
     from pydrake.systems.analysis import Simulator
     from pydrake.systems.framework import DiagramBuilder
 
-    from ramo_drake.bench import _Fixed, bin_cloud
-    from ramo_drake.controller import _Memory
-    from ramo_drake.kinematics import RobotKinematics
-    from ramo_drake.perception import make_point_cloud
-    from ramo_drake.reactive import AddReactiveController
+    from ramo_drake.application.bench_controller import _Fixed, bin_cloud
+    from ramo_drake.cell.kinematics import RobotKinematics
+    from ramo_drake.control.controller import _Memory
+    from ramo_drake.control.reactive import AddReactiveController
+    from ramo_drake.perception.sources import make_point_cloud
 
     loaded = load_scenario(DEFAULT_SCENARIO)
     config = loaded.scenario.controller
@@ -701,7 +701,7 @@ def test_where_the_arms_dampers_bind_the_answer_meets_them_and_agrees_with_inter
     # The ticks of `bench controller --scene binding` (a ball of points where the arm
     # passes) where a hard row binds: each tick's answer meets its rows within 1e-5
     # and its velocities are within 1e-3 of Clarabel's at tight tolerances.
-    from ramo_drake.bench import record_binding_ticks
+    from ramo_drake.application.bench_controller import record_binding_ticks
 
     ticks, nv = record_binding_ticks(load_scenario(), n_points=5000, ticks=200)
     assert len(ticks) >= 20, len(ticks)

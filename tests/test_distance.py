@@ -7,21 +7,13 @@ import numpy as np
 import pytest
 from pydrake.math import RigidTransform, RollPitchYaw
 
-from ramo_drake.distance import (
-    CUP_RADIUS,
-    CloudDistance,
-    Sphere,
-    exclude_points,
-    points_in_approach_zone,
-    points_near_shape,
-    shape_clearance,
-    shape_seeds,
-    signed_distance_to_shape,
-    sphere_arrays,
-    suction_tool_spheres,
-)
-from ramo_drake.errors import RamoInputError
-from ramo_drake.objects import BoxShape, CylinderShape, EnvelopeShape, SphereShape
+from ramo_drake.config.catalog import BoxShape, CylinderShape, EnvelopeShape, SphereShape
+from ramo_drake.config.errors import RamoInputError
+from ramo_drake.geometry.distance import (CUP_RADIUS, CloudDistance, Sphere, exclude_points,
+                                          points_in_approach_zone, points_near_shape,
+                                          shape_clearance, shape_seeds,
+                                          signed_distance_to_shape, sphere_arrays,
+                                          suction_tool_spheres)
 
 
 def _brute(points, centers, radii):

@@ -6,13 +6,14 @@ import sys
 
 import pytest
 
-from ramo_drake import evaluation
+from ramo_drake.application import evaluation
+from ramo_drake.application.evaluation import compare, parse_seeds, run_campaign, summarize
+from ramo_drake.application.report import run_pick_and_place
+from ramo_drake.application.statistics import (mcnemar_exact, paired_bootstrap_interval,
+                                               wilson_interval)
 from ramo_drake.cli import main
-from ramo_drake.evaluation import compare, parse_seeds, run_campaign, summarize
-from ramo_drake.overrides import with_overrides
-from ramo_drake.report import run_pick_and_place
-from ramo_drake.scenario import DEFAULT_SCENARIO, with_seed
-from ramo_drake.statistics import mcnemar_exact, paired_bootstrap_interval, wilson_interval
+from ramo_drake.config.overrides import with_overrides
+from ramo_drake.config.scenario import DEFAULT_SCENARIO, with_seed
 
 # One item in the bin: a whole pick in about 12 simulated seconds.
 SHORT = ["clutter.count=1", "clutter.types=[can, parcel]", "sequencer.time_limit=30"]

@@ -6,11 +6,12 @@ import numpy as np
 import pytest
 from pydrake.math import RigidTransform, RotationMatrix
 
-from ramo_drake.distance import CloudDistance, suction_tool_spheres
-from ramo_drake.grasp_choice import MAX_REACH_CHECKS, candidate_features, choose_clear_grasp
-from ramo_drake.objects import CylinderShape
-from ramo_drake.primitives import choose_surface, grasp_surfaces
-from ramo_drake.rotations import tool_rotation
+from ramo_drake.config.catalog import CylinderShape
+from ramo_drake.control.grasp_choice import (MAX_REACH_CHECKS, candidate_features,
+                                             choose_clear_grasp)
+from ramo_drake.geometry.distance import CloudDistance, suction_tool_spheres
+from ramo_drake.geometry.primitives import choose_surface, grasp_surfaces
+from ramo_drake.geometry.rotations import tool_rotation
 
 CUP = 0.035
 MARGIN = 0.03

@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 from pydrake.multibody.math import SpatialVelocity
 
+from ramo_drake.application.report import run_pick_and_place
+from ramo_drake.cell.guard import EXIT_DIVERGED, SimulationDiverged
+from ramo_drake.cell.simulation import build_simulation, simulate
 from ramo_drake.cli import main
-from ramo_drake.guard import EXIT_DIVERGED, SimulationDiverged
-from ramo_drake.report import run_pick_and_place
-from ramo_drake.simulation import build_simulation, simulate
 from tests.helpers import placed
 
 

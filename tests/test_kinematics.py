@@ -3,7 +3,7 @@
 import numpy as np
 from pydrake.multibody.tree import JacobianWrtVariable
 
-from ramo_drake.kinematics import RobotKinematics
+from ramo_drake.cell.kinematics import RobotKinematics
 
 
 def test_sphere_jacobians_match_drakes_per_link_jacobians(default_scenario):

@@ -5,10 +5,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ramo_drake.demonstrations import load_demonstrations, resample
-from ramo_drake.errors import RamoInputError
-from ramo_drake.model_plot import plot_motion_model
-from ramo_drake.motion_model import MotionModel, TrajectoryGenerator
+from ramo_drake.config.errors import RamoInputError
+from ramo_drake.learning.demonstrations import load_demonstrations, resample
+from ramo_drake.learning.model_plot import plot_motion_model
+from ramo_drake.learning.motion_model import MotionModel, TrajectoryGenerator
 
 REPO = Path(__file__).resolve().parents[1]
 SHIPPED = REPO / "models" / "demos"

@@ -6,10 +6,10 @@ from pydrake.math import RigidTransform, RollPitchYaw
 from pydrake.perception import PointCloud
 from pydrake.systems.analysis import Simulator
 
-from ramo_drake.bench import bin_cloud
-from ramo_drake.obstacle_field import (CLOUD_TOLERANCE, TARGET_TOLERANCE, ObstacleFieldBuilder,
-                                       build_obstacle_field)
-from ramo_drake.scenario import DEFAULT_SCENARIO, load_scenario
+from ramo_drake.application.bench_controller import bin_cloud
+from ramo_drake.config.scenario import DEFAULT_SCENARIO, load_scenario
+from ramo_drake.control.obstacle_field import (CLOUD_TOLERANCE, TARGET_TOLERANCE,
+                                               ObstacleFieldBuilder, build_obstacle_field)
 
 APPROACH = DEFAULT_SCENARIO.parent / "approach.yaml"
 CAN_POSE = RigidTransform(RollPitchYaw(0, np.pi / 2, 0), [0.02, -0.52, 0.053])
@@ -106,8 +106,9 @@ def test_the_field_built_a_tick_late_leaves_the_motion_within_a_millimetre():
     # refresh rebuilds the field. Built by its own system, the field reaches the tick
     # one tick later than when the tick built it; refreshing the cloud one tick
     # earlier gives the tick the timing it had then. The tool's paths stay within 1 mm.
-    from ramo_drake.bench import _ball_on_the_arm_path, _run_controller_bench
-    from ramo_drake.kinematics import RobotKinematics
+    from ramo_drake.application.bench_controller import (_ball_on_the_arm_path,
+                                                         _run_controller_bench)
+    from ramo_drake.cell.kinematics import RobotKinematics
 
     loaded = load_scenario(DEFAULT_SCENARIO)
     ball = _ball_on_the_arm_path(loaded, 10_000, 250)

@@ -7,6 +7,7 @@ import dataclasses as dc
 import numpy as np
 import open3d as o3d
 import pytest
+from helpers import placed
 from pydrake.common.yaml import yaml_load_typed
 from pydrake.geometry import Cylinder, Meshcat
 from pydrake.math import RigidTransform
@@ -14,17 +15,18 @@ from pydrake.systems.analysis import InitializeParams, Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource
 
-from ramo_drake.cloud_visualization import PointCloudVisualizer
-from ramo_drake.errors import RamoInputError
-from ramo_drake.perception import (AddPointCloudSource, CameraPointCloudSource, CameraRays,
-                                   FilePointCloudSource, GeometryPointCloudSource,
-                                   PerceptionConfig, TimedCloudFile, bin_wall_solids,
-                                   distance_to_solids, load_cloud_file, save_cloud_file,
-                                   signed_distance, snapshot_cameras, voxel_downsample,
-                                   work_volume)
-from ramo_drake.scenario import check_scenario
-from ramo_drake.station import build_station
-from helpers import placed
+from ramo_drake.cell.station import build_station
+from ramo_drake.config.errors import RamoInputError
+from ramo_drake.config.perception import PerceptionConfig, TimedCloudFile
+from ramo_drake.config.scenario import check_scenario
+from ramo_drake.perception.cloud_files import load_cloud_file, save_cloud_file
+from ramo_drake.perception.self_filter import (bin_wall_solids, distance_to_solids,
+                                               signed_distance, work_volume)
+from ramo_drake.perception.sources import (AddPointCloudSource, CameraPointCloudSource,
+                                           CameraRays, FilePointCloudSource,
+                                           GeometryPointCloudSource, snapshot_cameras,
+                                           voxel_downsample)
+from ramo_drake.visualization.clouds import PointCloudVisualizer
 
 # The arm reaching over the bin with the tool 0.4 m above the floor, in both cameras'
 # view (found with Drake's InverseKinematics: T at (0.05, -0.50, 0.42), cup down).

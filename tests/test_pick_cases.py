@@ -9,8 +9,8 @@ import dataclasses as dc
 import numpy as np
 import pytest
 
-from ramo_drake.report import run_pick_and_place
-from ramo_drake.scenario import DEFAULT_SCENARIO, load_scenario
+from ramo_drake.application.report import run_pick_and_place
+from ramo_drake.config.scenario import DEFAULT_SCENARIO, load_scenario
 
 HIDDEN_CYLINDER = DEFAULT_SCENARIO.parent / "hidden_cylinder.yaml"
 ENVELOPE_NEAR_WALL = DEFAULT_SCENARIO.parent / "envelope_near_wall.yaml"
@@ -45,7 +45,7 @@ def _with_picks(path, max_picks):
 
 
 def _in_box(run, loaded, name):
-    from ramo_drake.scene import container_interior
+    from ramo_drake.cell.scene import container_interior
 
     X_WX, half = container_interior(loaded.scenario.workcell.box)
     p = X_WX.inverse().multiply(run.object_poses()[name].translation())

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 from pydrake.math import RigidTransform, RollPitchYaw
 
-from ramo_drake.objects import BoxShape, CylinderShape, EnvelopeShape, SphereShape
-from ramo_drake.pile import CONTACT_DISTANCE, Pile
+from ramo_drake.config.catalog import BoxShape, CylinderShape, EnvelopeShape, SphereShape
+from ramo_drake.geometry.pile import CONTACT_DISTANCE, Pile
 
 ENVELOPE = EnvelopeShape(length=0.22, width=0.11, thickness=0.01)
 CAN = CylinderShape(diameter=0.066, height=0.12)

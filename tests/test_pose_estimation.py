@@ -4,20 +4,19 @@ import dataclasses as dc
 
 import numpy as np
 import pytest
+from helpers import placed
 from pydrake.common.schema import Transform
 from pydrake.math import RigidTransform, RotationMatrix
-
 from pydrake.systems.analysis import InitializeParams, Simulator
 
-from ramo_drake.errors import RamoInputError
-from ramo_drake.objects import BoxShape, CylinderShape, SphereShape
-from ramo_drake.perception import snapshot_cameras
-from ramo_drake.pose_estimation import (ObjectObservation, ObjectPoseEstimator,
-                                        PoseEstimationConfig, rotation_error_deg,
-                                        select_target)
-from ramo_drake.scenario import check_scenario
-from helpers import placed
-
+from ramo_drake.config.catalog import BoxShape, CylinderShape, SphereShape
+from ramo_drake.config.errors import RamoInputError
+from ramo_drake.config.perception import PoseEstimationConfig
+from ramo_drake.config.scenario import check_scenario
+from ramo_drake.perception.pose_estimation import (ObjectObservation, ObjectPoseEstimator,
+                                                   select_target)
+from ramo_drake.perception.primitive_fit import rotation_error_deg
+from ramo_drake.perception.sources import snapshot_cameras
 
 # Apart on the bin floor (top at z = 0.02), each in full view.
 APART = [placed("can", "can", [-0.1, -0.6, 0.08], [0, 0, 0]),
@@ -219,8 +218,8 @@ def test_tracked_poses_of_every_primitive_type_are_within_3_mm_and_3_degrees_at_
 
 
 def test_no_symmetric_primitive_flips_over_50_refreshes_of_a_resting_pile(default_scenario):
-    from ramo_drake.scenario import with_seed
-    from ramo_drake.simulation import settle
+    from ramo_drake.cell.simulation import settle
+    from ramo_drake.config.scenario import with_seed
     loaded = noisy(settle(with_seed(default_scenario, 1)), 0.002)
     snapshot = snapshot_cameras(loaded)
     dut, context = estimator(loaded, snapshot, PoseEstimationConfig(period=0.1))

@@ -5,11 +5,12 @@ import numpy as np
 import pytest
 from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
 
-from ramo_drake.objects import BoxShape, CylinderShape, EnvelopeShape, SphereShape, drake_shape
-from ramo_drake.perception import surface_samples
-from ramo_drake.pose_estimation import rotation_error_deg
-from ramo_drake.pose_tracking import (TrackingLimits, pose_jump, refine_pose, same_branch,
-                                      track)
+from ramo_drake.config.catalog import BoxShape, CylinderShape, EnvelopeShape, SphereShape
+from ramo_drake.geometry.sampling import surface_samples
+from ramo_drake.geometry.shapes import drake_shape
+from ramo_drake.perception.pose_tracking import (TrackingLimits, pose_jump, refine_pose,
+                                                 same_branch, track)
+from ramo_drake.perception.primitive_fit import rotation_error_deg
 
 CAN = CylinderShape(diameter=0.066, height=0.12)
 PARCEL = BoxShape(size=[0.15, 0.10, 0.05])
@@ -121,8 +122,8 @@ def test_a_flipped_estimate_is_no_jump():
 
 @pytest.mark.parametrize("shape", [CAN, PARCEL, BALL], ids=type)
 def test_closed_form_distances_and_normals_match_the_signed_distance(shape):
-    from ramo_drake.perception import signed_distance
-    from ramo_drake.pose_tracking import distance_and_normal
+    from ramo_drake.perception.pose_tracking import distance_and_normal
+    from ramo_drake.perception.self_filter import signed_distance
     shape_G = drake_shape(shape)
     p = np.random.default_rng(3).uniform(-0.12, 0.12, (3, 500))
     d, n = distance_and_normal(p, shape_G)

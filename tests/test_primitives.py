@@ -6,16 +6,12 @@ import numpy as np
 import pytest
 from pydrake.math import RigidTransform, RollPitchYaw
 
-from ramo_drake.distance import signed_distance_to_shape
-from ramo_drake.errors import RamoInputError
-from ramo_drake.objects import BoxShape, CylinderShape, EnvelopeShape, SphereShape
-from ramo_drake.primitives import (
-    augmented_point,
-    augmented_point_jacobian,
-    choose_surface,
-    default_surface_names,
-    grasp_surfaces,
-)
+from ramo_drake.config.catalog import BoxShape, CylinderShape, EnvelopeShape, SphereShape
+from ramo_drake.config.errors import RamoInputError
+from ramo_drake.geometry.distance import signed_distance_to_shape
+from ramo_drake.geometry.primitives import (augmented_point, augmented_point_jacobian,
+                                            choose_surface, default_surface_names,
+                                            grasp_surfaces)
 
 CUP = 0.035
 SHAPES = [

@@ -5,9 +5,9 @@ import math
 import numpy as np
 import pytest
 
-from ramo_drake.kinematics import RobotKinematics
-from ramo_drake.reach import AXIS_TOLERANCE_DEG, POSITION_TOLERANCE, ReachCheck
-from ramo_drake.scenario import load_scenario
+from ramo_drake.cell.kinematics import RobotKinematics
+from ramo_drake.config.scenario import load_scenario
+from ramo_drake.control.reach import AXIS_TOLERANCE_DEG, POSITION_TOLERANCE, ReachCheck
 
 DOWN = np.array([0.0, 0.0, -1.0])
 

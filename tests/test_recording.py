@@ -6,13 +6,14 @@ from pydrake.geometry import StartMeshcat
 from pydrake.multibody.inverse_kinematics import InverseKinematics
 from pydrake.solvers import Solve
 
+from ramo_drake.application.recording import (cell_demo_geometry, home_tool_pose,
+                                              teleop_commander)
+from ramo_drake.cell.simulation import build_simulation
+from ramo_drake.cell.station import make_robot_plant
 from ramo_drake.cli import main
-from ramo_drake.demonstrations import DemoGeometry, load_demonstration
-from ramo_drake.motion_model import MotionModel
-from ramo_drake.recording import cell_demo_geometry, home_tool_pose, teleop_commander
-from ramo_drake.scenario import MODELS_DIR
-from ramo_drake.simulation import build_simulation
-from ramo_drake.station import make_robot_plant
+from ramo_drake.config.scenario import MODELS_DIR
+from ramo_drake.learning.demonstrations import DemoGeometry, load_demonstration
+from ramo_drake.learning.motion_model import MotionModel
 
 APPROACH_DEMOS = sorted(str(p) for p in (MODELS_DIR / "demos" / "approach").glob("*.csv"))
 

@@ -5,7 +5,8 @@ import pytest
 from pydrake.common.eigen_geometry import AngleAxis
 from pydrake.math import RollPitchYaw, RotationMatrix
 
-from ramo_drake.rotations import log_rotation, rotations_along, skew, tool_rotation, tool_turn
+from ramo_drake.geometry.rotations import (log_rotation, rotations_along, skew, tool_rotation,
+                                           tool_turn)
 
 
 def _drake_tool_rotation(z, alpha, R_start: RotationMatrix) -> np.ndarray:

@@ -3,13 +3,12 @@
 import shutil
 
 import numpy as np
-
 import pytest
 
 from ramo_drake.cli import main
-from ramo_drake.errors import RamoInputError
-from ramo_drake.objects import BoxShape, CylinderShape, EnvelopeShape, SphereShape
-from ramo_drake.scenario import DEFAULT_SCENARIO, MODELS_DIR, load_scenario, with_seed
+from ramo_drake.config.catalog import BoxShape, CylinderShape, EnvelopeShape, SphereShape
+from ramo_drake.config.errors import RamoInputError
+from ramo_drake.config.scenario import DEFAULT_SCENARIO, MODELS_DIR, load_scenario, with_seed
 
 
 def test_default_scenario_loads_with_every_primitive(default_scenario):
@@ -116,8 +115,8 @@ def test_library_callers_get_the_same_errors(scenario_file):
 
 
 def test_the_dense_bin_settles_twelve_items_of_all_four_types_inside_the_bin():
-    from ramo_drake.scene import items_not_in_bin
-    from ramo_drake.simulation import settle
+    from ramo_drake.cell.scene import items_not_in_bin
+    from ramo_drake.cell.simulation import settle
 
     loaded = load_scenario(DEFAULT_SCENARIO.parent / "dense_bin.yaml")
     assert loaded.scenario.sequencer.max_picks >= 12
@@ -127,7 +126,7 @@ def test_the_dense_bin_settles_twelve_items_of_all_four_types_inside_the_bin():
     assert {o.type for o in objects} == {"can", "parcel", "envelope", "ball"}
     poses = {o.name: o.X_WO.GetDeterministicValue() for o in objects}
     # Settled: every item within the bin's footprint, none fallen out of it.
-    from ramo_drake.scene import container_interior
+    from ramo_drake.cell.scene import container_interior
     X_WI, half = container_interior(loaded.scenario.workcell.bin)
     for name, X_WO in poses.items():
         p = X_WI.inverse().multiply(X_WO.translation())

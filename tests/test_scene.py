@@ -5,15 +5,14 @@ import dataclasses as dc
 
 import numpy as np
 import pytest
+from pydrake.math import RigidTransform
 from pydrake.systems.framework import Diagram
 
-from pydrake.math import RigidTransform
-
-from ramo_drake.objects import SphereShape
-from ramo_drake.scene import items_not_in_bin
-from ramo_drake.scenario import DEFAULT_SCENARIO, load_scenario, with_seed
-from ramo_drake.simulation import build_simulation, settle, simulate
-from ramo_drake.station import build_station
+from ramo_drake.cell.scene import items_not_in_bin
+from ramo_drake.cell.simulation import build_simulation, settle, simulate
+from ramo_drake.cell.station import build_station
+from ramo_drake.config.catalog import SphereShape
+from ramo_drake.config.scenario import DEFAULT_SCENARIO, load_scenario, with_seed
 
 
 def _all_systems(diagram):
@@ -160,7 +159,7 @@ def test_a_dropped_envelope_lands_on_the_bin_floor(default_scenario, monkeypatch
     # hydroelastic pressure pushes it through.
     import dataclasses as dc
 
-    import ramo_drake.scene as scene_module
+    import ramo_drake.cell.scene as scene_module
     from tests.helpers import placed
 
     loaded = default_scenario
@@ -178,8 +177,8 @@ def test_a_dropped_envelope_lands_on_the_bin_floor(default_scenario, monkeypatch
 
 
 def test_a_time_step_too_long_for_a_thin_item_to_land_is_refused(default_scenario):
-    from ramo_drake.errors import RamoInputError
-    from ramo_drake.station import build_station
+    from ramo_drake.cell.station import build_station
+    from ramo_drake.config.errors import RamoInputError
 
     with pytest.raises(RamoInputError, match=r"plant_config.time_step: 0.01 s is too long "
                                              r"for a envelope .* expected at most 0.003"):
@@ -188,7 +187,7 @@ def test_a_time_step_too_long_for_a_thin_item_to_land_is_refused(default_scenari
 
 def test_the_landing_speed_covers_the_fall_from_the_release_point_to_the_box_floor(
         default_scenario):
-    from ramo_drake.scene import landing_speed
+    from ramo_drake.cell.scene import landing_speed
 
     scenario = default_scenario.scenario
     fall = scenario.workcell.box.inner_size[2] + scenario.sequencer.drop_height
@@ -204,8 +203,8 @@ def test_an_envelope_released_over_the_box_comes_to_rest_in_it(default_scenario,
     # floor, it was thrown out at metres per second onto the wall's rim, and spun up.
     import dataclasses as dc
 
-    import ramo_drake.scene as scene_module
-    from ramo_drake.scene import container_interior
+    import ramo_drake.cell.scene as scene_module
+    from ramo_drake.cell.scene import container_interior
     from tests.helpers import placed
 
     loaded = default_scenario
@@ -230,10 +229,10 @@ def test_an_envelope_released_over_the_box_comes_to_rest_in_it(default_scenario,
 
 
 def test_an_item_is_in_the_box_when_inside_its_walls_even_pressed_into_one():
+    from helpers import placed
     from pydrake.math import RollPitchYaw
 
-    from helpers import placed
-    from ramo_drake.scene import container_interior, items_outside
+    from ramo_drake.cell.scene import container_interior, items_outside
 
     loaded = load_scenario(DEFAULT_SCENARIO)
     loaded = dc.replace(loaded, scenario=dc.replace(

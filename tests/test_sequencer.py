@@ -5,15 +5,15 @@ import dataclasses as dc
 
 import numpy as np
 import pytest
+from helpers import placed
 from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform, RollPitchYaw
 from pydrake.systems.analysis import Simulator
 
-from helpers import placed
-from ramo_drake.controller import ControllerStatus
-from ramo_drake.scenario import SequencerConfig
-from ramo_drake.sequencer import PickSequencer
-from ramo_drake.station import build_station
+from ramo_drake.application.sequencer import PickSequencer
+from ramo_drake.cell.station import build_station
+from ramo_drake.config.scenario import SequencerConfig
+from ramo_drake.control.controller import ControllerStatus
 
 ITEMS = [placed("low_can", "can", [0.1, -0.6, 0.053], [90, 0, 0]),
          placed("high_can", "can", [-0.1, -0.45, 0.08]),
@@ -118,10 +118,10 @@ def test_a_held_item_is_let_go_where_it_hangs_clear_of_the_box_walls(default_sce
     # offsets; meeting the rim as it fell, it tumbled and was thrown out of the box.
     from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
 
-    from ramo_drake.controller import DepartSpin, depart_end_turn
-    from ramo_drake.objects import half_extent_along
-    from ramo_drake.scene import container_interior
-    from ramo_drake.sequencer import DROP_WALL_CLEARANCE, _Plan
+    from ramo_drake.application.sequencer import DROP_WALL_CLEARANCE, _Plan
+    from ramo_drake.cell.scene import container_interior
+    from ramo_drake.control.controller import DepartSpin, depart_end_turn
+    from ramo_drake.geometry.shapes import half_extent_along
 
     scenario = dc.replace(default_scenario.scenario, clutter=None, objects=[
         placed("envelope", "envelope", [0.0, -0.52, 0.03])])

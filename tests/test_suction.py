@@ -18,13 +18,15 @@ from pydrake.systems.primitives import (ConstantVectorSource, SharedPointerSyste
                                         TrajectorySource)
 from pydrake.trajectories import PiecewisePolynomial
 
-from ramo_drake.errors import RamoInputError
-from ramo_drake.objects import ObjectCatalog, extents, half_extent_along
-from ramo_drake.scenario import MODELS_DIR, ObjectInstance
-from ramo_drake.scene import AddBinPickingScene
-from ramo_drake.station import make_robot_plant
-from ramo_drake.suction import (AddSuctionGripper, SuctionConfig, SuctionGripper,
-                                check_suction_config, max_suction_force, suction_items)
+from ramo_drake.cell.scene import AddBinPickingScene
+from ramo_drake.cell.station import make_robot_plant
+from ramo_drake.cell.suction import (AddSuctionGripper, SuctionGripper, max_suction_force,
+                                     suction_items)
+from ramo_drake.config.catalog import ObjectCatalog
+from ramo_drake.config.errors import RamoInputError
+from ramo_drake.config.scenario import MODELS_DIR, ObjectInstance
+from ramo_drake.config.suction import SuctionConfig, check_suction_config
+from ramo_drake.geometry.shapes import extents, half_extent_along
 
 F_MAX = 90e3 * math.pi * 0.0175**2  # 86.59 N: the default pressure on the 35 mm cup
 BIN_FLOOR_Z = 0.02  # top of the default bin's floor

@@ -5,8 +5,8 @@ import time
 import numpy as np
 import pytest
 
-from ramo_drake.errors import RamoInputError
-from ramo_drake.task import TaskSpec
+from ramo_drake.config.errors import RamoInputError
+from ramo_drake.control.task import TaskSpec
 
 TOL = 1e-3  # OSQP without polishing: about eps_abs/eps_rel = 1e-5 relative, with margin
 
@@ -212,7 +212,7 @@ def test_non_finite_inputs_stop_with_a_status_and_no_exception():
 
 @pytest.mark.parametrize("solver", ["daqp", "osqp"])
 def test_when_the_solver_fails_the_interior_point_fallback_answers(solver, monkeypatch):
-    import ramo_drake.task as task_module
+    import ramo_drake.control.task as task_module
 
     spec = TaskSpec({"v": 1})
     spec.add_soft_equality("track", 1, 1.0, 1.0)

@@ -1,0 +1,105 @@
+"""The reactive pipeline as a commander of the station: point cloud -> target pose ->
+reactive controller -> the arm's desired state, with Meshcat drawing.
+
+`reactive_commander(loaded)` is what `simulate` uses when the scenario's task is an
+approach (see `ramo_drake.cell.simulation` for commanders).
+"""
+
+import typing
+
+from pydrake.common.value import AbstractValue
+from pydrake.geometry import Meshcat
+from pydrake.systems.framework import DiagramBuilder, OutputPort
+from pydrake.systems.primitives import ConstantValueSource
+
+from ramo_drake.cell.station import Station
+from ramo_drake.config.errors import RamoInputError
+from ramo_drake.config.scenario import LoadedScenario
+from ramo_drake.control.controller import ReactiveController
+from ramo_drake.control.obstacle_field import ObstacleFieldBuilder
+from ramo_drake.control.reactive import AddReactiveController
+from ramo_drake.perception.pose_estimation import ObjectPoseEstimator
+from ramo_drake.perception.sources import AddPointCloudSource
+from ramo_drake.visualization.clouds import AddPointCloudVisualizer
+from ramo_drake.visualization.controller import ControllerVisualizer
+
+
+class ReactiveSystems(typing.NamedTuple):
+    """The systems a reactive commander added, for tests and reports."""
+
+    point_cloud_source: object
+    pose_estimator: ObjectPoseEstimator
+    obstacle_field: ObstacleFieldBuilder
+    controller: ReactiveController
+
+
+def AddReactivePipeline(builder: DiagramBuilder, station: Station, loaded: LoadedScenario,
+                        meshcat: typing.Optional[Meshcat] = None,
+                        command: typing.Optional[str] = None,
+                        sequenced: bool = False) -> ReactiveSystems:
+    """Adds perception, pose estimation and the reactive controller for the scenario's
+    task, wired to the station's outputs. A constant `command` (default: the
+    scenario's task.command) feeds the controller's task_command and the scenario's
+    task.target the estimator's target_object, unless `sequenced`: then the caller
+    connects both (a sequencer). The caller connects robot_desired_state."""
+    scenario = loaded.scenario
+    scene = station.scene
+    diagram = station.diagram
+    target = scenario.task.target
+    if target and target not in scene.objects:
+        raise RamoInputError(f"{loaded.source}: task.target: no item named '{target}'; the "
+                             f"items are {sorted(scene.objects)}")
+    source = AddPointCloudSource(builder, station, loaded, scenario.perception)
+
+    cameras = [c for c in scenario.cameras if c.depth and c.label]
+    if scenario.pose_estimation.mode == "ground_truth":
+        cameras = []
+    estimator = builder.AddNamedSystem(
+        "object_pose_estimator", ObjectPoseEstimator(scene, loaded, cameras,
+                                                     scenario.pose_estimation))
+    for camera, depth, label in zip(cameras, estimator.depth_image_inputs,
+                                    estimator.label_image_inputs):
+        builder.Connect(diagram.GetOutputPort(f"{camera.name}_depth_image"), depth)
+        builder.Connect(diagram.GetOutputPort(f"{camera.name}_label_image"), label)
+    builder.Connect(diagram.GetOutputPort("body_poses"), estimator.GetInputPort("body_poses"))
+    if not sequenced:
+        _constant(builder, "target_object", target, estimator.GetInputPort("target_object"))
+
+    controller, field = AddReactiveController(builder, loaded, scenario.controller)
+    builder.Connect(diagram.GetOutputPort("robot_state"), controller.robot_state_input)
+    builder.Connect(source.GetOutputPort("point_cloud_W"), field.point_cloud_input)
+    for system in (field, controller):
+        builder.Connect(estimator.GetOutputPort("X_WO"), system.X_WO_input)
+        builder.Connect(estimator.GetOutputPort("type_name"), system.target_type_input)
+    if not sequenced:
+        task_command = _constant(builder, "task_command", command or scenario.task.command)
+        builder.Connect(task_command, controller.task_command_input)
+        builder.Connect(task_command, field.task_command_input)
+
+    if meshcat is not None:
+
+        AddPointCloudVisualizer(builder, source, meshcat)
+        drawing = builder.AddSystem(ControllerVisualizer(meshcat, controller))
+        for name in ("trajectory_W", "virtual_tools_W", "grasp_surface", "status"):
+            builder.Connect(controller.GetOutputPort(name), drawing.GetInputPort(name))
+        builder.Connect(estimator.GetOutputPort("X_WO"), drawing.GetInputPort("X_WO"))
+    return ReactiveSystems(point_cloud_source=source, pose_estimator=estimator,
+                           obstacle_field=field, controller=controller)
+
+
+def reactive_commander(loaded: LoadedScenario, command: typing.Optional[str] = None):
+    """A commander (see `ramo_drake.cell.simulation`) running the reactive pipeline."""
+
+    def add(builder: DiagramBuilder, station: Station,
+            meshcat: typing.Optional[Meshcat]) -> OutputPort:
+        systems = AddReactivePipeline(builder, station, loaded, meshcat, command)
+        return systems.controller.desired_state_output
+
+    return add
+
+
+def _constant(builder: DiagramBuilder, name: str, value: str, port=None) -> OutputPort:
+    source = builder.AddNamedSystem(name, ConstantValueSource(AbstractValue.Make(value)))
+    if port is not None:
+        builder.Connect(source.get_output_port(), port)
+    return source.get_output_port()

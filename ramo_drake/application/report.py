@@ -1,0 +1,309 @@
+"""Running the whole application and reporting it: every pick, the robot's unwanted
+contacts, the real-time rate and the controller's tick times, as one JSON report.
+"""
+
+import dataclasses as dc
+import json
+import math
+import time
+import typing
+from pathlib import Path
+
+import numpy as np
+from pydrake.geometry import Meshcat
+
+from ramo_drake.application.pick_and_place import pick_and_place_commander
+from ramo_drake.application.sequencer import PickRecord
+from ramo_drake.cell.guard import SimulationDiverged
+from ramo_drake.cell.scene import Scene, items_outside
+from ramo_drake.cell.simulation import SimulationRun, build_simulation
+from ramo_drake.config.files import write_text_atomically
+from ramo_drake.config.scenario import LoadedScenario
+from ramo_drake.geometry.primitives import grasp_surfaces
+
+
+def contact_pairs(scene: Scene, results) -> typing.Set[typing.Tuple[int, int]]:
+    """The pairs of geometries in contact (point and hydroelastic contacts), by id."""
+    pairs = set()
+    for i in range(results.num_point_pair_contacts()):
+        pair = results.point_pair_contact_info(i).point_pair()
+        pairs.add((pair.id_A, pair.id_B))
+    for i in range(results.num_hydroelastic_contacts()):
+        surface = results.hydroelastic_contact_info(i).contact_surface()
+        pairs.add((surface.id_M(), surface.id_N()))
+    return pairs
+
+
+def unwanted_contacts(scene: Scene, results, target: str, held: str,
+                      geometries: typing.Optional[typing.Dict] = None) -> typing.Set[
+        typing.Tuple[str, str]]:
+    """Contacts of the robot (arm and tool) with anything but the target, and of the
+    held item with the walls of the bin or the box or with other items, as pairs of
+    geometry names. (The held item leaving the floor it rested on is not one.)
+
+    `geometries`, a dict kept by the caller across calls, holds what each geometry id
+    stands for once it has been looked up: this runs at every controller tick."""
+    geometries = {} if geometries is None else geometries
+    found = set()
+    for a, b in contact_pairs(scene, results):
+        info = {g: geometries.get(g) or geometries.setdefault(g, _geometry_info(scene, g))
+                for g in (a, b)}
+        for mine, other in ((a, b), (b, a)):
+            (mine_body, mine_robot, mine_name, _), (other_body, other_robot, other_name,
+                                                    other_wall) = info[mine], info[other]
+            if other_robot:
+                continue
+            if mine_robot:
+                counts = other_body != target
+            else:
+                counts = mine_body == held and (other_body in scene.objects or other_wall)
+            if counts:
+                found.add((mine_name, other_name))
+    return found
+
+
+def _geometry_info(scene: Scene, geometry) -> typing.Tuple[str, bool, str, bool]:
+    """(body name, whether the body is the robot's or the tool's, geometry name,
+    whether the geometry is a wall)."""
+    plant = scene.plant
+    inspector = scene.scene_graph.model_inspector()
+    body = plant.GetBodyFromFrameId(inspector.GetFrameId(geometry))
+    name = inspector.GetName(geometry)
+    return (body.name(), body.model_instance() in (scene.robot, scene.tool), name,
+            "wall" in name)
+
+
+def run_pick_and_place(loaded: LoadedScenario, *, meshcat: typing.Optional[Meshcat] = None,
+                       realtime: bool = False,
+                       observer: typing.Optional[typing.Callable[[SimulationRun, float],
+                                                                 None]] = None,
+                       ) -> typing.Tuple[dict, SimulationRun]:
+    """Runs the application until the sequencer is done, its time limit, or the
+    plant's simulation diverges, and returns the report (see `write_report`) and the
+    run. A divergence ends the run at once; the report says when, on which body and
+    what was seen (summary.outcome "diverged", summary.diverged).
+
+    `observer(run, t)`, if given, is called after every control tick at time t: to
+    watch the run, or to change it (a fault injected into a Context)."""
+    run = build_simulation(loaded, meshcat=meshcat,
+                           commander=pick_and_place_commander(loaded))
+    if not realtime:
+        run.simulator.set_target_realtime_rate(0.0)
+    sequencer = run.diagram.GetSubsystemByName("pick_sequencer")
+    controller = run.diagram.GetSubsystemByName("reactive_controller")
+    gripper = run.diagram.GetSubsystemByName("suction_gripper")
+    estimator = run.diagram.GetSubsystemByName("object_pose_estimator")
+    context = run.simulator.get_context()
+    contexts = {system: system.GetMyContextFromRoot(context)
+                for system in (sequencer, controller, gripper, estimator)}
+    scene = run.station.scene
+    period = loaded.scenario.controller.period
+    limit = loaded.scenario.sequencer.time_limit
+    contact_log = _ContactLog(scene, sequencer, gripper, context)
+    run.guard.after_step.append(contact_log.on_step)
+    ticks: typing.List[typing.Tuple[float, bool]] = []  # (tick time, whether a QP was solved)
+    refreshes: typing.Dict[int, float] = {}  # the pose estimator's: number -> wall time
+    if meshcat is not None:
+        meshcat.StartRecording(set_visualizations_while_recording=realtime)
+    run.simulator.Initialize()
+    start = time.perf_counter()
+    tick = 0
+    diverged = None
+    while True:
+        tick += 1
+        try:
+            run.advance_to(tick * period)
+        except SimulationDiverged as e:
+            diverged = e.divergence
+            break
+        if observer is not None:
+            observer(run, tick * period)
+        status = controller.status_output.Eval(contexts[controller])
+        ticks.append((status.tick_time_s, status.solve_time_s > 0))
+        count, seconds = estimator.refresh_stats_output.Eval(contexts[estimator])
+        refreshes[int(count)] = seconds
+        if sequencer.done_output.Eval(contexts[sequencer])[0] > 0.5 or tick * period >= limit:
+            break
+    # Simulated time of the sequence (a divergence: up to the last whole tick).
+    simulated = (tick - 1 if diverged else tick) * period
+    if diverged is None:  # the last items let go may still roll: wait for them to rest
+        diverged = _wait_for_rest(run, simulated)
+    wall = time.perf_counter() - start
+    if meshcat is not None:
+        meshcat.StopRecording()
+        meshcat.PublishRecording()
+    records = list(sequencer.report_output.Eval(contexts[sequencer]))
+    done = sequencer.done_output.Eval(contexts[sequencer])[0] > 0.5
+    unfinished = sequencer.target_object_output.Eval(contexts[sequencer])
+    if unfinished:  # stopped by the time limit or a divergence in the middle of a pick
+        records.append(PickRecord(
+            object=unfinished, type=scene.object_types.get(unfinished, ""), success=False,
+            outcome="unfinished: " + ("the simulation diverged" if diverged else
+                                      "the time limit was reached"),
+            start_s=sequencer.pick_start(contexts[sequencer])))
+    settled = _settled_in_box(loaded, run) if not diverged else {}
+    final = {name: X.translation() for name, X in run.object_poses().items()}
+    picks = []
+    for record in records:
+        pick = dc.asdict(record)
+        # Where the item is at the end of the run (world, m): in the box, or where not.
+        pick["final_p_W"] = [round(float(x), 4) if math.isfinite(x) else None
+                             for x in final[record.object]]
+        if record.success and not settled.get(record.object, False):
+            pick["success"] = False  # it came to rest outside the box, or is still moving
+            pick["outcome"] = "left the box after its release"
+        pick["grasp_features"] = dict(zip(_feature_names(scene, loaded, record),
+                                          record.grasp_features))
+        found = contact_log.contacts.get(record.object, {})
+        pick["contacts"] = sorted(f"{a}-{b}" for a, b in found)
+        pick["contact_phases"] = sorted(f"{phase}: {a}-{b}" for (a, b), phase in found.items())
+        held = record.object + "::"
+        pick["held_item_contacts"] = sum(1 for a, _ in found if a.startswith(held))
+        pick["arm_tool_contacts"] = len(found) - pick["held_item_contacts"]
+        pick["robot_contacts"] = len(found)
+        picks.append({k: _json_number(v) for k, v in pick.items()})
+    attempted = {record.object for record in records}
+    end = "the simulation diverged" if diverged else (
+        "the time limit was reached" if not done else "the sequencer found no more to pick")
+    skipped = dict(sequencer.skipped_output.Eval(contexts[sequencer]))
+    not_attempted = [{"object": name, "reason": skipped.get(name, end)}
+                     for name in scene.objects if name not in attempted]
+    for entry in not_attempted:  # an approach put aside may have touched something
+        found = contact_log.contacts.get(entry["object"], {})
+        if found:
+            entry["contact_phases"] = sorted(f"{phase}: {a}-{b}"
+                                             for (a, b), phase in found.items())
+            entry["arm_tool_contacts"] = sum(1 for a, _ in found
+                                             if not a.startswith(entry["object"] + "::"))
+    summary = {
+        # "completed" (the sequencer finished), "time limit" or "diverged".
+        "outcome": "diverged" if diverged else "completed" if done else "time limit",
+        "diverged": dc.asdict(diverged) if diverged else None,
+        "items": len(scene.objects),
+        "attempted": len(picks),
+        "picked": sum(1 for p in picks if p["success"]),
+        "not_attempted": not_attempted,
+        "robot_contacts": sum(p["robot_contacts"] for p in picks) + sum(
+            entry.get("arm_tool_contacts", 0) for entry in not_attempted),
+        "arm_tool_contacts": sum(p["arm_tool_contacts"] for p in picks) + sum(
+            entry.get("arm_tool_contacts", 0) for entry in not_attempted),
+        "held_item_contacts": sum(p["held_item_contacts"] for p in picks),
+        "simulated_s": simulated,
+        "wall_s": wall,
+        "realtime_rate": simulated / wall,
+        # Controller ticks: all of them, and those that solved a QP (a motion's ticks).
+        "tick_ms": _tick_stats([t for t, _ in ticks[1:]]),
+        "qp_tick_ms": _tick_stats([t for t, qp in ticks[1:] if qp]),
+        # The pose estimator's refreshes (with fitted poses: segmenting, tracking and
+        # fitting every seen item).
+        "pose_refresh_ms": _tick_stats([t for n, t in sorted(refreshes.items())
+                                        if n > 1 and not math.isnan(t)]),
+    }
+    return {"picks": picks, "summary": summary}, run
+
+
+# An item moving slower than this (m/s) at the end of a run is at rest.
+AT_REST_SPEED = 0.02
+# After the sequence, the items are given up to this long (simulated s) to come to
+# rest before the report judges where they are: the last item let go lands 0.8 s
+# (`sequencer.release_time`) before the sequence ends, and a can may still roll.
+MAX_REST_WAIT = 3.0
+
+
+def _wait_for_rest(run: SimulationRun, t: float):
+    """Advances the simulation until every item is at rest, or MAX_REST_WAIT; returns
+    the divergence met on the way, if any."""
+    bodies = list(run.station.scene.objects.values())
+    end = t + MAX_REST_WAIT
+    while t < end - 1e-9:
+        if all(np.linalg.norm(body.EvalSpatialVelocityInWorld(run.plant_context)
+                              .translational()) < AT_REST_SPEED for body in bodies):
+            return None
+        t = min(end, t + 0.1)
+        try:
+            run.advance_to(t)
+        except SimulationDiverged as e:
+            return e.divergence
+    return None
+
+
+class _ContactLog:
+    """The robot's unwanted contacts (see `unwanted_contacts`), read from the plant's
+    contact results after every plant step, in every phase of the sequence; each pick
+    gets those seen from its start to the start of the next one (its homing included,
+    where its item is still its target: the cup leaving the item it let go of is not
+    counted), with the phase each was first seen in."""
+
+    def __init__(self, scene: Scene, sequencer, gripper, root_context):
+        self._scene, self._sequencer, self._gripper = scene, sequencer, gripper
+        self._contexts = (sequencer.GetMyContextFromRoot(root_context),
+                          gripper.GetMyContextFromRoot(root_context))
+        self._plant_context = scene.plant.GetMyContextFromRoot(root_context)
+        self._geometries: typing.Dict = {}  # what each geometry id stands for
+        # The held item's contacts as it is picked up (it may rest against a wall or
+        # another item): not caused by the robot, so not counted.
+        self._resting: typing.Dict[str, typing.Set] = {}
+        # item -> {(geometry, other geometry): phase first seen in}; an item has one
+        # pick record at most, and its approaches put aside before it count with it.
+        self.contacts: typing.Dict[str, typing.Dict[typing.Tuple[str, str], str]] = {}
+
+    def on_step(self, root_context) -> None:
+        sequencer_context, gripper_context = self._contexts
+        sequencer = self._sequencer
+        # The pick in progress, or the last one while the arm goes home after it: its
+        # item is still the target (the cup leaving the item it let go of is expected).
+        target = sequencer.attributed_item(sequencer_context)
+        if not target:
+            return  # before the first pick: the arm has not moved
+        held = self._gripper.GetOutputPort("held_object").Eval(gripper_context)
+        results = self._scene.plant.get_contact_results_output_port().Eval(self._plant_context)
+        found = unwanted_contacts(self._scene, results, target, held, self._geometries)
+        if held and held not in self._resting:
+            self._resting[held] = {pair for pair in found if pair[0].startswith(held)}
+        found -= self._resting.get(held, set())
+        if found:
+            pick = self.contacts.setdefault(target, {})
+            phase = sequencer.phase(sequencer_context)
+            for pair in found:
+                pick.setdefault(pair, phase)
+
+
+def _settled_in_box(loaded: LoadedScenario, run: SimulationRun) -> typing.Dict[str, bool]:
+    """Whether each item lies wholly inside the box's interior and is at rest."""
+    poses = run.object_poses()
+    outside = set(items_outside(loaded, loaded.scenario.workcell.box, poses))
+    context = run.plant_context
+    return {name: name not in outside and np.linalg.norm(
+        body.EvalSpatialVelocityInWorld(context).translational()) < AT_REST_SPEED
+        for name, body in run.station.scene.objects.items()}
+
+
+def _tick_stats(ticks_s: typing.Sequence[float]) -> typing.Dict[str, float]:
+    ms = 1e3 * np.asarray(ticks_s or [0.0])
+    return {"median": float(np.median(ms)), "p99": float(np.percentile(ms, 99)),
+            "max": float(ms.max()), "count": len(ticks_s)}
+
+
+def write_report(report: dict, path: Path) -> None:
+    """Writes the report as JSON to a new file that is then renamed over `path`, so an
+    earlier report is never left half-overwritten."""
+    write_text_atomically(Path(path), json.dumps(report, indent=2) + "\n")
+
+
+def _feature_names(scene: Scene, loaded: LoadedScenario, record) -> typing.Sequence[str]:
+    shape = loaded.catalog.types[record.type].shape if record.type else None
+    if shape is None or not record.grasp_surface:
+        return [f"f{i}" for i in range(len(record.grasp_features))]
+    for surface in grasp_surfaces(shape, loaded.scenario.controller.cup_diameter):
+        if surface.name == record.grasp_surface:
+            return list(surface.feature_names)
+    return [f"f{i}" for i in range(len(record.grasp_features))]
+
+
+def _json_number(value):
+    if isinstance(value, float) and not math.isfinite(value):
+        return None  # JSON has no NaN or infinity
+    if isinstance(value, tuple):
+        return list(value)
+    return value
+

@@ -1,0 +1,1260 @@
+"""`ReactiveController`: the learned motion adapted on-line, one QP per tick (eTaSL style).
+
+Each tick solves for the velocities v = [qdot, sdot, chidot, fdot, alphadot]: joint
+rates, path speed, rates of the latent variables of the motion model
+f(s, chi) = W(s) chi + b(s), rates of the grasp-surface features (for a can's side:
+theta, h) and of the cup's spin alpha about its axis. The rows (DESIGN.md section 4.2):
+
+1. the tool tracks f(s, chi); its orientation tracks R(s), the axis-angle
+   interpolation from the start orientation (s = 0) to the one fixed by the surface
+   normal at the grasp point and alpha (s = 1);
+2. the trajectory's end f(1, chi) lies on the augmented surface P(f) + m n(f);
+3. the features stay within the grasp limits, near the preferred point at low weight;
+4. chi stays within its prior (|chi_j| <= c) with a weak pull to 0;
+5. virtual tools placed at (f(s_i, chi), R(s_i)) ahead of s, and spheres on the arm,
+   keep their clearance to the point cloud (velocity dampers);
+6. joint position and velocity limits; sdot pulled to a nominal speed, s <= 1.
+
+The program is compiled once per motion model (`ramo_drake.control.task`); per tick only its
+coefficients change. Phases: ``approach`` -> ``contact`` (straight along -n onto the
+surface) -> ``at_grasp``; ``depart`` runs the same rows with the depart model and
+f(0, chi) pinned to the pick-up position instead of row 2, ending at ``departed``.
+``stopped`` holds the arm after a fault, with the reason on the status port: no
+exception leaves a tick and no NaN leaves the controller.
+"""
+
+import dataclasses as dc
+import math
+import time
+import typing
+
+import numpy as np
+from pydrake.common.eigen_geometry import AngleAxis
+from pydrake.common.value import AbstractValue, Value
+from pydrake.math import RigidTransform, RotationMatrix
+from pydrake.systems.framework import BasicVector, Context, LeafSystem, State
+
+from ramo_drake.cell.kinematics import RobotKinematics
+from ramo_drake.cell.scene import container_interior
+from ramo_drake.config.catalog import ObjectType
+from ramo_drake.config.scenario import ControllerConfig, LoadedScenario
+from ramo_drake.control.grasp_choice import choose_clear_grasp
+from ramo_drake.control.obstacle_field import ObstacleField, build_obstacle_field
+from ramo_drake.control.reach import ReachCheck
+from ramo_drake.control.task import CompiledTask, TaskSpec, WarmStart
+from ramo_drake.control.threads import pin_to_one_thread
+from ramo_drake.geometry.distance import (CloudDistance, Sphere, crowding, shape_clearance,
+                                          shape_seeds, signed_distance_to_shape,
+                                          suction_tool_spheres)
+from ramo_drake.geometry.jit import kernel
+from ramo_drake.geometry.primitives import GraspSurface, augmented_point, grasp_surfaces
+from ramo_drake.geometry.rotations import (log_rotation, rotations_along, skew, tool_rotation,
+                                           tool_turn)
+from ramo_drake.learning.motion_model import MotionModel
+
+COMMANDS = ("hold", "approach", "depart", "home")
+# Crowding (m^2, see `distance.crowding`) of a few points a centimetre deep: the unit
+# of the grasp-clearance rows.
+CROWDING_SCALE = 0.03
+# An approach starts on a field whose target is this near the estimate (m, rotation
+# matrix entry, about 2 degrees): an item that still slides (up to 0.3 m/s) moves by
+# more than the field's own tolerance in the tick the field lags.
+START_TOLERANCE = (3e-3, math.sin(math.radians(2.0)))
+# A move home held by the dampers this long without getting 0.5 deg closer stops (s).
+HOMING_STALL_TIME = 2.0
+# Where an arm's sphere comes this near its clearance to the cloud (m), the move home
+# also lifts the tool at this speed (m/s), with this weight against the joint rows.
+HOMING_LIFT_NEAR = 0.05
+HOMING_LIFT_SPEED = 0.2
+HOMING_LIFT_WEIGHT = 10.0
+# The path damper slows s exponentially towards 1; this close counts as the end.
+END_OF_PATH = 1e-3
+# An approach whose path speed has fallen below LIMIT_STALL_SDOT of what it would be
+# (the nominal, or the path-end damper's bound near s = 1) while a joint is within
+# LIMIT_STALL_MARGIN of its limit, for LIMIT_STALL_TIME, is aiming
+# at a grasp the arm cannot take: it stops as out of reach, instead of standing
+# there until the sequencer's watchdog (5 s) gives it up.
+LIMIT_STALL_MARGIN = math.radians(1.0)
+LIMIT_STALL_SDOT = 0.1
+LIMIT_STALL_TIME = 0.5
+VARIABLES = ("qdot", "sdot", "chidot", "fdot", "alphadot")
+LIMIT_DAMPERS = ("feature_limits", "chi_limits", "joint_limits", "path_end")
+# A depart ends with the cup pointing down over the box.
+DEPART_END_AXIS = np.array([0.0, 0.0, -1.0])
+
+
+# The largest spin (rad) a depart gives the cup on its way to the box (see
+# `DepartSpin`): with the turn to cup-down, the path's rotation stays short of a half
+# turn, where its direction would be ambiguous.
+MAX_DEPART_SPIN = math.radians(150.0)
+
+
+def depart_end_turn(R_start: np.ndarray, spin: float = 0.0):
+    """R_end at the end of a depart that starts at tool rotation R_start (the smallest
+    turn to cup-down, then `spin` about the cup's axis), and the turn
+    a = log(R_end R_start^T) (`tool_turn`)."""
+    return tool_turn(DEPART_END_AXIS, spin, R_start)
+_EYE2 = np.eye(2)
+
+
+def mean_swing(kin: RobotKinematics, model: MotionModel, s: np.ndarray) -> np.ndarray:
+    """The bearing (rad, unwrapped) of the model's mean path f(s, 0) about the first
+    joint's axis (vertical through the shoulder), at each of `s`."""
+    path = model.evaluate(s, np.zeros(model.n_components))
+    return np.unwrap(np.arctan2(path[:, 1] - kin.shoulder[1], path[:, 0] - kin.shoulder[0]))
+
+
+@dc.dataclass(frozen=True)
+class SwingProgress:
+    """sigma(s) in [0, 1]: the share of a depart's swing about the first joint's axis
+    done at path value s, along the depart model's mean path. The depart's spin
+    (`DepartSpin`) follows it: turning the held item about the vertical from the start
+    swept a long one round inside the bin, into its walls, while it was still being
+    lifted out; with the swing, the last joint hardly turns."""
+
+    s: np.ndarray  # (n,) a grid of s over [0, 1]
+    sigma: np.ndarray  # (n,) sigma there, non-decreasing from 0 to 1
+    dsigma: np.ndarray  # (n,) d sigma / ds there
+
+    @classmethod
+    def of(cls, kin: RobotKinematics, model: MotionModel,
+           min_swing: float = math.radians(10.0)) -> "SwingProgress":
+        """From the model's mean path; sigma = s for a path that swings less than
+        `min_swing`."""
+        grid = np.linspace(0.0, 1.0, 201)
+        swing = mean_swing(kin, model, grid)
+        total = swing[-1] - swing[0]
+        if abs(total) < min_swing:
+            return cls(grid, grid.copy(), np.ones_like(grid))
+        sigma = np.maximum.accumulate(np.clip((swing - swing[0]) / total, 0.0, 1.0))
+        sigma[-1] = 1.0
+        return cls(grid, sigma, np.gradient(sigma, grid))
+
+    def __call__(self, s):
+        """sigma and d sigma / ds at s (a number or an array)."""
+        return np.interp(s, self.s, self.sigma), np.interp(s, self.s, self.dsigma)
+
+
+def _spun_down(angle) -> np.ndarray:
+    """The rotation(s) by `angle` (rad, a number or (n,)) about DEPART_END_AXIS, the
+    vertical pointing down: (3, 3) or (n, 3, 3)."""
+    c, s = np.cos(angle), np.sin(angle)
+    R = np.zeros(np.shape(angle) + (3, 3))
+    # About -z: a rotation by -angle about z.
+    R[..., 0, 0], R[..., 0, 1], R[..., 1, 0], R[..., 1, 1] = c, s, -s, c
+    R[..., 2, 2] = 1.0
+    return R
+
+
+@dc.dataclass(frozen=True)
+class DepartSpin:
+    """The cup's spin over a depart, chosen for the arm's last joint.
+
+    A depart holds the cup's spin in the world (`depart_end_turn` without spin) while
+    the arm swings from the bin to the box, so the last joint turns by about the
+    swing, half a turn in the shipped cell: from a wrist already turned that way it
+    runs into its limit and the depart stalls. The cup is round, so the spin is free:
+    the depart ends spun by the amount that brings the last joint back towards the
+    middle of its range, within MAX_DEPART_SPIN.
+
+    `wrist_turn` (rad) is how far the last joint turns over a depart without spin (the
+    swing about the first joint's axis along the depart model's mean path, against the
+    last joint's share of the cup's spin, at home with the cup down); `sign` is +1 or
+    -1 as the last joint's axis is the cup's axis or its opposite, 0 where the last
+    joint does not spin the cup (then the depart gets no spin)."""
+
+    wrist_turn: float
+    sign: float
+
+    @classmethod
+    def of(cls, kin: RobotKinematics, depart: MotionModel) -> "DepartSpin":
+        kin.set_positions(kin.home_q)
+        J_w = kin.tool_jacobian()[:3]
+        cup_axis = kin.tool_pose().rotation().col(2)
+        first_axis, last_axis = J_w[:, 0], J_w[:, -1]
+        if abs(last_axis @ cup_axis) < 0.99 or abs(first_axis[2]) < 0.99:
+            return cls(0.0, 0.0)
+        swing = mean_swing(kin, depart, np.linspace(0.0, 1.0, 50))
+        # The cup's spin about world z: the first joint adds the swing (its axis is
+        # +-z), the last last_axis[2] per radian; holding it takes this turn.
+        return cls(float(-(swing[-1] - swing[0]) / last_axis[2]),
+                   float(np.sign(last_axis @ cup_axis)))
+
+    def spin(self, q_last: float) -> float:
+        """The spin for a depart that starts with the last joint at `q_last` (rad): it
+        turns the last joint by about wrist_turn + sign * spin, to end near 0."""
+        if self.sign == 0.0:
+            return 0.0
+        return float(np.clip(-self.sign * (q_last + self.wrist_turn),
+                             -MAX_DEPART_SPIN, MAX_DEPART_SPIN))
+
+
+@dc.dataclass(frozen=True)
+class ControllerStatus:
+    """What the controller reports each tick."""
+
+    phase: str = "idle"
+    solver_ok: bool = True
+    message: str = ""
+    s: float = 0.0
+    # Distance of f(1, chi) from the augmented surface (approach), of f(0, chi) from
+    # the pick-up point (depart), or of the cup lip from the surface (contact), in m.
+    endpoint_distance: float = float("nan")
+    # Smallest clearance of the virtual tools and the arm to the point cloud (m).
+    min_clearance: float = float("inf")
+    # The target's type, the surface of it the grasp point is on, and the point's features.
+    target_type: str = ""
+    grasp_surface: str = ""
+    grasp_features: typing.Tuple[float, ...] = ()
+    solve_time_s: float = 0.0
+    # The last QP solver's iterations, and how many of its hard rows (the arm's
+    # dampers) held at their bound: diagnostics.
+    qp_iterations: int = 0
+    binding_rows: int = 0
+    # Wall-clock time of the last tick (s), a diagnostic only.
+    tick_time_s: float = 0.0
+    # Events of the current motion and when they happened (s): "end_reached" (the
+    # tool at the end of the trajectory, aligned), "contact" (the rim on the item).
+    events: typing.Tuple[typing.Tuple[str, float], ...] = ()
+    # Why the arm stopped, for a sequencer to act on: "" (it did not), "no_clear_grasp"
+    # (no allowable grasp point the tool can reach clear of the bin and the clutter),
+    # "out_of_reach", "blocked" (a joint stayed behind its command: the arm stops where
+    # it is), or "fault" (any other reason; `message` says which).
+    fault: str = ""
+
+
+@dc.dataclass(frozen=True)
+class _Memory:
+    """The controller's discrete state; a new instance each tick."""
+
+    phase: str
+    q: np.ndarray  # commanded joint positions
+    qdot: np.ndarray
+    command: str = ""
+    s: float = 0.0
+    chi: np.ndarray = dc.field(default_factory=lambda: np.zeros(0))
+    features: np.ndarray = dc.field(default_factory=lambda: np.zeros(2))
+    # The features the preferred-point row pulls to: the grasp chosen at the start.
+    preferred: np.ndarray = dc.field(default_factory=lambda: np.zeros(2))
+    alpha: float = 0.0
+    surface: typing.Optional[GraspSurface] = None
+    R_start: np.ndarray = dc.field(default_factory=lambda: np.eye(3))  # tool at s = 0
+    p_pick: np.ndarray = dc.field(default_factory=lambda: np.zeros(3))
+    # Where the depart is to end (NaN: where the depart model's mean ends).
+    p_drop: np.ndarray = dc.field(default_factory=lambda: np.full(3, np.nan))
+    # While departing: the held item's catalog type ("": none) and its pose on the cup.
+    held_type: str = ""
+    X_TO: RigidTransform = dc.field(default_factory=RigidTransform)
+    # The target pose the approach and the contact follow (`_followed`); None before.
+    X_WO_followed: typing.Optional[RigidTransform] = None
+    # The task monitors' events of this motion: name -> time fired.
+    events: typing.Dict[str, float] = dc.field(default_factory=dict)
+    tick: int = 0
+    status: ControllerStatus = dc.field(default_factory=ControllerStatus)
+    # The distance field this tick's rows query (from the obstacle_field input).
+    field: typing.Optional[CloudDistance] = None
+    # Where this motion's next QP solve starts (None: from zero, a new motion).
+    warm_start: typing.Optional[WarmStart] = None
+    # Since when the approach has stood with a joint at its limit (NaN: it has not).
+    at_limit_since: float = math.nan
+
+    def __deepcopy__(self, memo):
+        # Drake copies abstract state values; this one is never mutated in place (each
+        # tick makes a new one), so a copy may share everything, the k-d tree included.
+        return self
+
+
+_FIELDS = {cls: frozenset(field.name for field in dc.fields(cls))
+           for cls in (ControllerStatus, _Memory)}
+
+
+class _Fault(Exception):
+    """A reason to stop the arm; reported on the status port, never raised out. Its
+    `code` (`ControllerStatus.fault`) names the reasons a sequencer acts on."""
+
+    def __init__(self, message: str, code: str = "fault"):
+        super().__init__(message)
+        self.code = code
+
+
+class ReactiveController(LeafSystem):
+    """Reactive approach and depart motions to an item seen in a point cloud.
+
+    .. pydrake_system::
+
+        name: reactive_controller
+        input_ports:
+        - robot_state
+        - obstacle_field
+        - X_WO
+        - target_type
+        - task_command
+        - drop_W (optional)
+        output_ports:
+        - robot_desired_state
+        - X_WT_target
+        - trajectory_W
+        - virtual_tools_W
+        - grasp_surface
+        - status
+
+    ``obstacle_field`` (an `ObstacleField`, from an `ObstacleFieldBuilder` fed the
+    point cloud, the target and the command this controller gets) is the cloud's
+    distance field without the target's own points: the tick only queries it, and
+    waits a tick for a new target's. ``X_WO`` (RigidTransform) and ``target_type``
+    (str, a catalog type name) name the item to pick; ``task_command`` (str) is
+    "hold", "approach", "depart" or "home" (back to the home configuration, the arm
+    kept clear of the cloud), and a new command starts that motion. ``robot_state`` is
+    read every tick: a joint farther from its command than
+    `ControllerConfig.max_joint_deviation_deg` stops the arm. ``drop_W`` (3-vector,
+    optional) is where a depart is to end, within the spread of the depart
+    demonstrations' drop points (the sequencer spreads items over the box);
+    unconnected, a depart ends where its model's mean does.
+    ``robot_desired_state`` goes to the station's PD joints. ``X_WT_target`` is the
+    grasp pose (lip on the surface, cup along -n);
+    ``trajectory_W`` (3, 50) samples the predicted trajectory f(s, chi) over s in
+    [0, 1]; ``virtual_tools_W`` lists the virtual tools as (X_WT, spheres);
+    ``grasp_surface`` is the target's allowable surface in use (a `GraspSurface`, in
+    the target's frame, or None); ``status`` is a `ControllerStatus`. Until the pose
+    estimator names a target (``target_type`` ""), an approach waits.
+    """
+
+    def __init__(self, loaded: LoadedScenario, config: typing.Optional[ControllerConfig] = None):
+        config = config if config is not None else ControllerConfig()
+        super().__init__()
+        self.set_name("reactive_controller")
+        self._config = config
+        # The tick's libraries run on one thread each (`ramo_drake.control.threads`).
+        self._threads = pin_to_one_thread()
+        self._kin = RobotKinematics(loaded)
+        self._reach = ReachCheck(self._kin, config.joint_limit_margin_deg)
+        self._nq = self._kin.plant.num_positions()
+        self._catalog = loaded.catalog
+        self._models = {
+            "approach": MotionModel.load(loaded.resolve(config.approach_model,
+                                                        "controller.approach_model")),
+            "depart": MotionModel.load(loaded.resolve(config.depart_model,
+                                                      "controller.depart_model")),
+        }
+        self._tool_spheres: typing.List[Sphere] = suction_tool_spheres()
+        self._tool_centers_T = np.array([sphere.center for sphere in self._tool_spheres])
+        self._tool_radii = np.array([sphere.radius for sphere in self._tool_spheres])
+        # Points on the cup's rim (lip) in the tool frame.
+        angles = np.linspace(0, 2 * np.pi, 24, endpoint=False)
+        radius = config.cup_diameter / 2
+        self._rim_T = np.vstack([radius * np.cos(angles), radius * np.sin(angles),
+                                 np.zeros_like(angles)])
+        # Where to look for the cloud points nearest to a held item, per catalog type.
+        self._held_seeds = {name: shape_seeds(object_type.shape)
+                            for name, object_type in self._catalog.types.items()}
+        self._tasks = {name: self._compile(model, name)
+                       for name, model in self._models.items()}
+        self._home_task = self._compile_home()
+        self._home_rows = {row: self._home_task.row(row)
+                           for row in self._home_task.row_names()}
+        self._slices = {name: {group: task.slice(group) for group in VARIABLES}
+                        for name, task in self._tasks.items()}
+        # Each tick writes its rows' numbers where the program keeps them.
+        self._rows = {name: {row: task.row(row) for row in task.row_names()}
+                      for name, task in self._tasks.items()}
+        self._dampers = {name: {limits: task.limit_damper(limits) for limits in LIMIT_DAMPERS}
+                         for name, task in self._tasks.items()}
+        self._lookahead = np.asarray(config.lookahead, dtype=float)
+        # The radii of the spheres a tick queries: those of n distinct virtual tools, the
+        # arm's, and (approaching) the tool's at the grasp pose; and which distinct tool
+        # each of the look-ahead values has (they repeat the last one where clamped at 1).
+        tools = len(self._lookahead)
+        self._query_radii = {
+            (n, grasp): np.concatenate([np.tile(self._tool_radii, n), self._kin.sphere_radii]
+                                       + ([self._tool_radii] if grasp else []))
+            for n in range(1, tools + 1) for grasp in (False, True)}
+        self._distinct_tool = {n: np.minimum(np.arange(tools), n - 1)
+                               for n in range(1, tools + 1)}
+        self._no_centers = np.zeros((0, 3))
+        margin = np.radians(config.joint_limit_margin_deg)
+        self._q_lower, self._q_upper = self._kin.q_lower + margin, self._kin.q_upper - margin
+        self._depart_spin = DepartSpin.of(self._kin, self._models["depart"])
+        self._swing = SwingProgress.of(self._kin, self._models["depart"])
+
+        nq = self._nq
+        self.robot_state_input = self.DeclareVectorInputPort("robot_state", 2 * nq)
+        self.obstacle_field_input = self.DeclareAbstractInputPort(
+            "obstacle_field", Value(ObstacleField()))
+        self.X_WO_input = self.DeclareAbstractInputPort("X_WO", Value(RigidTransform()))
+        self.target_type_input = self.DeclareAbstractInputPort("target_type", Value(""))
+        self.task_command_input = self.DeclareAbstractInputPort("task_command", Value("hold"))
+        self.drop_input = self.DeclareVectorInputPort("drop_W", 3)
+        self._memory = self.DeclareAbstractState(
+            Value(_Memory(phase="idle", q=self._kin.home_q.copy(), qdot=np.zeros(nq))))
+        self.DeclareInitializationUnrestrictedUpdateEvent(self._initialize)
+        self.DeclarePeriodicUnrestrictedUpdateEvent(config.period, 0.0, self._tick)
+        memory_ticket = {self.abstract_state_ticket(self._memory)}
+        self.desired_state_output = self.DeclareVectorOutputPort(
+            "robot_desired_state", 2 * nq, self._calc_desired_state, memory_ticket)
+        self.X_WT_target_output = self.DeclareAbstractOutputPort(
+            "X_WT_target", lambda: Value(RigidTransform()), self._calc_X_WT_target)
+        self.trajectory_output = self.DeclareAbstractOutputPort(
+            "trajectory_W", lambda: Value(np.zeros((3, 0))), self._calc_trajectory)
+        self.virtual_tools_output = self.DeclareAbstractOutputPort(
+            "virtual_tools_W", lambda: Value([]), self._calc_virtual_tools)
+        self.grasp_surface_output = self.DeclareAbstractOutputPort(
+            "grasp_surface", lambda: AbstractValue.Make(object()), self._calc_grasp_surface,
+            memory_ticket)
+        self.status_output = self.DeclareAbstractOutputPort(
+            "status", lambda: Value(ControllerStatus()), self._calc_status, memory_ticket)
+        self._warm_up(loaded)
+
+    @property
+    def config(self) -> ControllerConfig:
+        return self._config
+
+    @property
+    def threads(self) -> typing.Dict[str, int]:
+        """The thread count of each OpenMP and BLAS pool, as the controller set them."""
+        return dict(self._threads)
+
+    @property
+    def depart_spin(self) -> DepartSpin:
+        """How a depart spins the cup about its axis, for the arm's last joint."""
+        return self._depart_spin
+
+    def task(self, motion: str) -> CompiledTask:
+        """The compiled program of a motion ("approach" or "depart"), for inspection."""
+        return self._tasks[motion]
+
+    def _warm_up(self, loaded: LoadedScenario) -> None:
+        """Two ticks of an approach and two of a depart (its retreat, then its learned
+        motion), on a context of its own, to an item on the bin's floor: they load the
+        tick's compiled kernels (`ramo_drake.geometry.jit`, about 0.1 s in a new process), which
+        the first real tick would otherwise wait for. Nothing of them stays but the
+        kernels: their state is in that context, and the programs start the first real
+        tick from x = 0, as before any."""
+        X_WI, half = container_interior(loaded.scenario.workcell.bin)
+        u, v = np.meshgrid(np.linspace(-half[0], half[0], 12), np.linspace(-half[1], half[1], 8))
+        cloud = X_WI.multiply(np.vstack([u.ravel(), v.ravel(), np.zeros(u.size)]))
+        context = self.CreateDefaultContext()
+        self.robot_state_input.FixValue(context, np.concatenate([self._kin.home_q,
+                                                                 np.zeros(self._nq)]))
+        X_WO = X_WI @ RigidTransform([0.0, 0.0, 0.05])
+        target_type = sorted(self._catalog.types)[0]
+        self.X_WO_input.FixValue(context, X_WO)
+        self.target_type_input.FixValue(context, target_type)
+        memory = _Memory(phase="idle", q=self._kin.home_q.copy(), qdot=np.zeros(self._nq))
+        try:
+            for command in ("approach", "approach", "depart", "depart"):
+                departing = command == "depart"
+                self.obstacle_field_input.FixValue(context, build_obstacle_field(
+                    cloud, self._catalog, target_type, X_WO.GetAsMatrix4(),
+                    self._margin(departing), departing))
+                self.task_command_input.FixValue(context, command)
+                memory = self._step(context, memory)
+            if memory.phase == "retreat":
+                memory = self._start(context, memory, "depart",
+                                     held=(memory.held_type, memory.X_TO))
+                for _ in range(2):
+                    memory = self._step(context, memory)
+        except Exception:  # noqa: BLE001 -- a cell this item does not suit: the first
+            pass  # real ticks load the rest, and report what went wrong on `status`
+
+    # ------------------------------------------------------------------ the program
+
+    def _compile(self, model: MotionModel, motion: str) -> CompiledTask:
+        """The program of a motion. Each row group names the variables its Jacobian
+        depends on (the QP's sparsity); the rows whose Jacobian is constant (limits,
+        prior, path speed) get it here once, and per tick only their values."""
+        c = self._config
+        k = model.n_components
+        nq = self._nq
+        spec = TaskSpec({"qdot": nq, "sdot": 1, "chidot": k, "fdot": 2, "alphadot": 1})
+        spec.add_soft_equality("position", 3, c.tracking_weight, c.tracking_gain,
+                               columns=("qdot", "sdot", "chidot"))
+        spec.add_soft_equality("orientation", 3, c.orientation_weight, c.tracking_gain,
+                               columns=("qdot", "sdot", "fdot", "alphadot"))
+        spec.add_soft_equality("endpoint", 3, c.endpoint_weight, c.endpoint_gain,
+                               columns=("chidot", "fdot"))
+        spec.add_soft_equality("preferred", 2, c.preferred_weight, 1.0, columns=("fdot",))
+        spec.add_soft_equality("prior", k, c.prior_weight, 1.0, columns=("chidot",))
+        spec.add_soft_equality("speed", 1, c.speed_weight, 1.0, columns=("sdot",))
+        spec.add_limit_damper("feature_limits", "fdot", c.limit_gain)
+        spec.add_limit_damper("chi_limits", "chidot", c.limit_gain)
+        spec.add_limit_damper("joint_limits", "qdot", c.limit_gain)
+        spec.add_limit_damper("path_end", "sdot", c.limit_gain)
+        # Virtual tools are predictions: a soft damper, which also pushes the predicted
+        # path out of clutter that appears on it. The arm's own clearance is hard.
+        spec.add_soft_inequality("tool_clearance", len(c.lookahead) * len(self._tool_spheres),
+                                 c.virtual_tool_weight, c.damper_gain,
+                                 columns=("sdot", "chidot"))
+        if motion == "depart":  # its end at the drop point, the item on the cup clear
+            spec.add_soft_equality("drop", 3, c.drop_weight, c.endpoint_gain,
+                                   columns=("chidot",))
+            spec.add_soft_inequality("held_clearance", len(c.lookahead),
+                                     c.held_item_weight, c.damper_gain,
+                                     columns=("sdot", "chidot"))
+        spec.add_hard_inequality("robot_clearance", self._kin.num_spheres, c.damper_gain,
+                                 columns=("qdot",))
+        # The tool at the grasp pose itself (lip on the surface) must be clear of the
+        # clutter: its crowding is pulled to zero, sliding the grasp point out from
+        # under clutter.
+        spec.add_soft_equality("grasp_clearance", len(self._tool_spheres),
+                               c.grasp_clearance_weight, c.damper_gain, columns=("fdot",))
+        spec.add_monitor("end_reached", 1.0, "below")
+        # The features move only while approaching.
+        feature_speed = 2.0 if motion == "approach" else 0.0
+        spec.set_variable_limits("qdot", -self._kin.v_upper, self._kin.v_upper)
+        spec.set_variable_limits("sdot", [0.0], [3 * c.nominal_sdot])
+        spec.set_variable_limits("fdot", [-feature_speed] * 2, [feature_speed] * 2)
+        spec.set_variable_limits("alphadot", [-feature_speed], [feature_speed])
+        task = spec.compile(solver=c.qp_solver)
+
+        def constant_rows(name: str, group: str, blocks) -> None:
+            J = np.zeros((sum(len(b) for b in blocks), task.nv))
+            J[:, task.slice(group)] = np.vstack(blocks)
+            task.set_row(name, J, np.zeros(len(J)))
+
+        constant_rows("prior", "chidot", [np.eye(k)])
+        constant_rows("speed", "sdot", [[[1.0]]])
+        return task
+
+    def _compile_home(self) -> CompiledTask:
+        """The program of the move home: the joints towards the home configuration at
+        half their speed limits (a soft row), the arm's spheres clear of the cloud
+        (hard dampers, as in the approach) and the joint limits."""
+        c = self._config
+        nq = self._nq
+        spec = TaskSpec({"qdot": nq})
+        spec.add_soft_equality("homing", nq, 1.0, 1.0, columns=("qdot",))
+        # Up, where the arm's spheres come near the cloud: over what is in the way.
+        spec.add_soft_equality("lift", 1, HOMING_LIFT_WEIGHT, 1.0, columns=("qdot",))
+        spec.add_hard_inequality("robot_clearance", self._kin.num_spheres, c.damper_gain,
+                                 columns=("qdot",))
+        spec.add_limit_damper("joint_limits", "qdot", c.limit_gain)
+        spec.set_variable_limits("qdot", -self._kin.v_upper, self._kin.v_upper)
+        task = spec.compile(solver=c.qp_solver)
+        task.set_row("homing", np.eye(nq), np.zeros(nq))
+        return task
+
+    # ------------------------------------------------------------------ events
+
+    def _initialize(self, context: Context, state: State) -> None:
+        q = np.array(self.robot_state_input.Eval(context)[:self._nq])
+        state.get_mutable_abstract_state(self._memory).set_value(
+            _Memory(phase="idle", q=q, qdot=np.zeros(self._nq)))
+
+    def _tick(self, context: Context, state: State) -> None:
+        start = time.perf_counter()
+        memory: _Memory = context.get_abstract_state(self._memory).get_value()
+        try:
+            self._check_following(context, memory)
+            new = self._step(context, memory)
+        except _Fault as fault:
+            if fault.code == "blocked":  # stop where the arm is, not where it was sent
+                memory = _replaced(memory, q=self._measured_q(context))
+            new = _stopped(memory, str(fault), fault=fault.code)
+        except Exception as error:  # noqa: BLE001 -- the arm stops; the loop goes on
+            new = _stopped(memory, f"internal error: {type(error).__name__}: {error}")
+        new = _replaced(new, status=_replaced(new.status,
+                                              tick_time_s=time.perf_counter() - start))
+        state.get_mutable_abstract_state(self._memory).set_value(new)
+
+    def _measured_q(self, context: Context) -> np.ndarray:
+        """The arm's measured joint positions (robot_state), read every tick."""
+        return self.robot_state_input.Eval(context)[:self._nq]
+
+    def _kinematics_q(self, context: Context, memory: _Memory) -> np.ndarray:
+        """Where the rows take the arm's kinematics (`ControllerConfig.kinematics_at`):
+        at the command (default; the measured state is bounded against it by
+        `_check_following`) or at the measured state (the loop closed on the arm as it
+        is). The command integrates from the command either way: a smooth set-point
+        for the joints' servos."""
+        if self._config.kinematics_at == "measured":
+            return self._measured_q(context)
+        return memory.q
+
+    def _check_following(self, context: Context, memory: _Memory) -> None:
+        """Stops the arm when a joint is farther from its command than
+        `max_joint_deviation_deg`: something the cloud does not show holds it."""
+        if memory.phase in ("idle", "stopped"):
+            return
+        deviation = np.abs(memory.q - self._measured_q(context))
+        joint = int(np.argmax(deviation))
+        if deviation[joint] > math.radians(self._config.max_joint_deviation_deg):
+            raise _Fault(f"the arm does not follow its command: joint {joint + 1} is "
+                         f"{math.degrees(deviation[joint]):.1f} deg from it (blocked?)",
+                         code="blocked")
+
+    def _step(self, context: Context, memory: _Memory) -> _Memory:
+        command = self.task_command_input.Eval(context)
+        if command not in COMMANDS:
+            raise _Fault(f"unknown task command '{command}'; expected one of {COMMANDS}")
+        if command != memory.command:  # a new command starts its motion
+            if command == "approach" and self.target_type_input.Eval(context) == "":
+                return _holding(memory, "waiting", "waiting for a target")
+            if command == "approach" and not self._field_ready(context):
+                return _holding(memory, "waiting", "waiting for the target's distance field")
+            memory = _replaced(memory, command=command)
+            if command == "hold":
+                return _holding(memory, "hold", "holding")
+            if command == "home":
+                return _holding(_replaced(memory, warm_start=None, tick=0, events={}),
+                                "homing", "")
+            if command == "depart" and self._config.retreat_before_depart:
+                return self._start_retreat(context, memory)
+            memory = self._start(context, memory, command)
+        if memory.phase == "retreat":
+            return self._retreat_step(context, memory)
+        if memory.phase == "homing":
+            return self._home_step(context, memory)
+        if memory.phase in ("stopped", "hold", "idle", "waiting", "at_grasp", "departed",
+                            "home"):
+            return _holding(memory, memory.phase, memory.status.message)
+        if memory.phase == "contact":
+            return self._contact_step(context, memory)
+        return self._motion_step(context, memory)
+
+    def _held_item(self, context: Context, X_WT: RigidTransform
+                   ) -> typing.Tuple[str, RigidTransform]:
+        """The type of the item on the cup ("" for none) and its pose on the cup."""
+        held_type = self.target_type_input.Eval(context)
+        if not held_type:
+            return "", RigidTransform()
+        _, X_WO = self._target(context)
+        return held_type, X_WT.inverse() @ X_WO
+
+    def _start_retreat(self, context: Context, memory: _Memory) -> _Memory:
+        """The depart's first motion: straight back out along the cup's axis by the
+        approach margin, to where the approach ended (the augmented surface, whose tool
+        pose `grasp_choice` found clear of the clutter), orientation held; the learned
+        depart starts from there."""
+        self._kin.set_positions(self._kinematics_q(context, memory))
+        X_WT = self._kin.tool_pose()
+        held_type, X_TO = self._held_item(context, X_WT)
+        return _replaced(memory, phase="retreat", s=0.0, tick=0, events={},
+                         R_start=X_WT.rotation().matrix(), p_pick=X_WT.translation().copy(),
+                         held_type=held_type, X_TO=X_TO, surface=None,
+                         status=ControllerStatus(phase="retreat"))
+
+    def _retreat_step(self, context: Context, memory: _Memory) -> _Memory:
+        """One tick of the retreat, by resolved rates like the contact motion (along
+        the line through the pick-up point, out of the cup), then the depart."""
+        c = self._config
+        self._kin.set_positions(self._kinematics_q(context, memory))
+        X_WT = self._kin.tool_pose()
+        out = -memory.R_start[:, 2]  # the cup's axis points into the item
+        offset = X_WT.translation() - memory.p_pick
+        travelled = float(out @ offset)
+        if travelled >= c.approach_margin:
+            return self._start(context, _replaced(memory, qdot=np.zeros(self._nq)), "depart",
+                               held=(memory.held_type, memory.X_TO))
+        lateral = offset - travelled * out
+        v_des = -c.tracking_gain * lateral + c.contact_speed * out
+        w_des = -c.tracking_gain * log_rotation(X_WT.rotation().matrix() @ memory.R_start.T)
+        qdot = np.linalg.lstsq(self._kin.tool_jacobian(), np.concatenate([w_des, v_des]),
+                               rcond=1e-6)[0]
+        qdot = np.clip(qdot, -self._kin.v_upper, self._kin.v_upper)
+        return _replaced(memory, q=memory.q + c.period * qdot, qdot=qdot,
+                         tick=memory.tick + 1,
+                         status=_replaced(memory.status, phase="retreat",
+                                          endpoint_distance=c.approach_margin - travelled))
+
+    def _start(self, context: Context, memory: _Memory, command: str,
+               held: typing.Optional[typing.Tuple[str, RigidTransform]] = None) -> _Memory:
+        """Initial chi (and grasp point) of a new motion from the current tool pose; a
+        depart after a retreat is given the held item as it was taken (`held`)."""
+        self._kin.set_positions(self._kinematics_q(context, memory))
+        X_WT = self._kin.tool_pose()
+        model = self._models[command]
+        if command == "depart":
+            p = X_WT.translation()
+            held_type, X_TO = held if held is not None else self._held_item(context, X_WT)
+            p_drop = np.full(3, np.nan)
+            chi = model.condition_on_endpoint(p, s=0.0)
+            if self.drop_input.HasValue(context):
+                p_drop = np.array(self.drop_input.Eval(context), dtype=float)
+                if not np.all(np.isfinite(p_drop)):
+                    raise _Fault(f"the drop point {p_drop} is not finite")
+                chi = model.condition_on_points(np.array([0.0, 1.0]), np.vstack([p, p_drop]))
+            return _replaced(memory, phase="depart", s=0.0, tick=0, events={}, warm_start=None,
+                             R_start=X_WT.rotation().matrix(), chi=chi, p_pick=p.copy(),
+                             alpha=self._depart_spin.spin(memory.q[-1]),
+                             p_drop=p_drop, surface=None, held_type=held_type, X_TO=X_TO,
+                             status=ControllerStatus(phase="depart"))
+        object_type, X_WO = self._target(context)
+        c = self._config
+        # The learned approaches enter the bin vertically: the grasp starts on a
+        # surface facing up, at its top (a ball's cone of grasp directions points up),
+        # where the tool is clear of the bin and the clutter (`grasp_choice`).
+        up_O = X_WO.rotation().inverse().multiply(np.array([0.0, 0.0, 1.0]))
+        surfaces = grasp_surfaces(object_type.shape, c.cup_diameter, sphere_direction_O=up_O)
+        memory = _replaced(memory, field=self._field(context, False))
+        choice = choose_clear_grasp(
+            surfaces, X_WO, X_WO.translation() + np.array([0.0, 0.0, 1.0]), memory.field,
+            self._tool_centers_T, self._tool_radii, margin=c.approach_margin,
+            pre_grasp_clearance=c.tool_clearance, grasp_clearance=c.grasp_clearance,
+            R_start=X_WT.rotation().matrix(), max_distance=c.damper_influence_distance,
+            reachable=lambda p_pre, p_grasp, axis: self._reach.reachable(
+                [(p_pre, axis), (p_grasp, axis)], memory.q))
+        if choice.clearance < c.min_grasp_clearance:
+            raise _Fault(f"no clear grasp: the tool would come within "
+                         f"{1000 * max(choice.clearance, -1.0):.0f} mm of the bin or the "
+                         f"clutter at every allowable grasp point tried (best: "
+                         f"{choice.surface.name})", code="no_clear_grasp")
+        # Where inverse kinematics reaches none of the candidates asked, the approach
+        # still aims at the first: its grasp point slides as it goes, and may end
+        # where the arm reaches (a lying can's side, 26 degrees round); where it does
+        # not, a joint stops at its limit and `_check_limit_stall` says so.
+        surface, features = choice.surface, choice.features
+        p_end = X_WO.multiply(augmented_point(surface, features, c.approach_margin))
+        if np.linalg.norm(p_end - self._kin.shoulder) > self._kin.reach:
+            raise _Fault(f"target out of reach: its grasp point is "
+                         f"{np.linalg.norm(p_end - self._kin.shoulder):.2f} m from the "
+                         f"shoulder, the arm reaches {self._kin.reach:.2f} m",
+                         code="out_of_reach")
+        return _replaced(memory, phase="approach", s=0.0, tick=0, events={}, warm_start=None,
+                         at_limit_since=math.nan,
+                         R_start=X_WT.rotation().matrix(), held_type="", X_WO_followed=X_WO,
+                         chi=model.condition_on_endpoint(p_end, s=1.0),
+                         features=np.array(features, dtype=float), alpha=0.0,
+                         preferred=np.array(features, dtype=float),
+                         surface=surface, status=ControllerStatus(phase="approach"))
+
+    # ------------------------------------------------------------------ inputs
+
+    def _target(self, context: Context) -> typing.Tuple[ObjectType, RigidTransform]:
+        type_name = self.target_type_input.Eval(context)
+        X_WO = self.X_WO_input.Eval(context)
+        return self._check_target(type_name, X_WO), X_WO
+
+    def _followed(self, memory: _Memory, X_WO: RigidTransform) -> RigidTransform:
+        """The target pose this tick's rows use: the estimate X_WO, approached from the
+        one followed last tick at no more than `max_target_speed` and
+        `max_target_turn_rate_deg`. A jump of the estimate (an item pushed, a pose
+        re-fitted) then re-conditions chi and the grasp over several ticks, at speeds
+        the arm can follow, instead of moving f(s, chi) away from the tool at once."""
+        previous = memory.X_WO_followed
+        if previous is None:
+            return X_WO
+        c = self._config
+        p0, p1 = previous.translation(), X_WO.translation()
+        distance = float(np.linalg.norm(p1 - p0))
+        step = c.max_target_speed * c.period
+        p = p1 if distance <= step else p0 + (p1 - p0) * (step / distance)
+        turn = (X_WO.rotation() @ previous.rotation().inverse()).ToAngleAxis()
+        max_turn = np.radians(c.max_target_turn_rate_deg) * c.period
+        if turn.angle() <= max_turn:
+            R = X_WO.rotation()
+        else:
+            R = RotationMatrix(AngleAxis(max_turn, turn.axis())) @ previous.rotation()
+        return RigidTransform(R, p)
+
+    def _check_target(self, type_name: str, X_WO: RigidTransform) -> ObjectType:
+        if type_name not in self._catalog.types:
+            raise _Fault(f"unknown object type '{type_name}'; expected one of "
+                         f"{sorted(self._catalog.types)}")
+        if not np.all(np.isfinite(X_WO.GetAsMatrix34())):
+            raise _Fault("target pose X_WO is not finite")
+        return self._catalog.types[type_name]
+
+    def _margin(self, departing: bool) -> float:
+        """How far about the target its points are cut from the field: departing, what
+        touches the held item (what it lay on, what lies on it) goes with it."""
+        return self._config.held_item_margin if departing else self._config.target_margin
+
+    def _field_ready(self, context: Context) -> bool:
+        """Whether the obstacle field is the one a new approach to the current target
+        needs (its type, near its pose), or one that says why there is none."""
+        field: ObstacleField = self.obstacle_field_input.Eval(context)
+        if field.builds == 0:
+            return False
+        return field.problem != "" or (
+            field.serves(self.target_type_input.Eval(context), self._margin(False), False)
+            and field.near(self.X_WO_input.Eval(context).GetAsMatrix4(), START_TOLERANCE))
+
+    def _field(self, context: Context, departing: bool) -> typing.Optional[CloudDistance]:
+        """The distance field for this tick's rows; None while the builder has not yet
+        cut out what this motion needs (a new target's or the held item's field comes a
+        tick after the command). A cloud that cannot be used stops the arm."""
+        field: ObstacleField = self.obstacle_field_input.Eval(context)
+        if field.builds == 0:
+            return None
+        if field.problem:
+            raise _Fault(field.problem)
+        if not field.serves(self.target_type_input.Eval(context), self._margin(departing),
+                            departing):
+            return None
+        return field.distance
+
+    # ------------------------------------------------------------------ geometry
+
+    def _end_orientation(self, memory: _Memory, X_WO: typing.Optional[RigidTransform]):
+        """R_end (3, 3) at s = 1, the turn a = log(R_end R_start^T) that R(s) follows,
+        R_end's z axis and dz/dfeatures (3, 2); X_WO is the target's pose (unused when
+        departing)."""
+        if memory.phase == "depart":
+            # R_end with the spin; a, the turn to cup-down alone (the spin follows the
+            # swing, `_path_rotations`).
+            return (depart_end_turn(memory.R_start, memory.alpha)[0],
+                    depart_end_turn(memory.R_start)[1], DEPART_END_AXIS, np.zeros((3, 2)))
+        surface = memory.surface
+        R_WO = X_WO.rotation().matrix()
+        z = -R_WO @ surface.normal(memory.features)
+        dz_df = -R_WO @ surface.normal_jacobian(memory.features)
+        return (*tool_turn(z, memory.alpha, memory.R_start), z, dz_df)
+
+    def _path_rotations(self, memory: _Memory, a: np.ndarray, s_values: np.ndarray):
+        """R(s) at each of `s_values`: (n, 3, 3). Approaching, exp(s a) R_start;
+        departing, the same turn to cup-down, spun about the vertical by the share
+        sigma(s) of the depart's spin (`SwingProgress`)."""
+        R = rotations_along(a, s_values, memory.R_start)
+        if memory.phase != "depart" or memory.alpha == 0.0:
+            return R
+        return _spun_down(self._swing(s_values)[0] * memory.alpha) @ R
+
+    def _lookahead_s(self, s: float) -> np.ndarray:
+        """The values of s at which the virtual tools are, ahead of s."""
+        return np.minimum(1.0, s + self._lookahead)
+
+    def _virtual_tools(self, memory: _Memory, model: MotionModel, a: np.ndarray):
+        """Look-ahead values s_i and the virtual tool poses X_WT(s_i)."""
+        s_ahead = self._lookahead_s(memory.s)
+        f_ahead = model.evaluate(s_ahead, memory.chi)
+        R_ahead = self._path_rotations(memory, a, s_ahead)
+        poses = [RigidTransform(RotationMatrix(R), f) for R, f in zip(R_ahead, f_ahead)]
+        return s_ahead, poses
+
+    # ------------------------------------------------------------------ per tick
+
+    def _motion_step(self, context: Context, memory: _Memory) -> _Memory:
+        """One tick of an approach or a depart: this tick's numbers into the rows of
+        the motion's program (written in place, `CompiledTask.row`), one solve, the
+        velocities integrated over the period."""
+        c = self._config
+        approach = memory.phase == "approach"
+        model = self._models[memory.phase]
+        task = self._tasks[memory.phase]
+        sl = self._slices[memory.phase]
+        rows = self._rows[memory.phase]
+        type_name = self.target_type_input.Eval(context)
+        X_WO = self.X_WO_input.Eval(context)
+        field = self._field(context, not approach)
+        if field is None:  # its field comes next tick; the arm waits at rest
+            return _replaced(memory, qdot=np.zeros(self._nq), status=_replaced(
+                memory.status, message="waiting for the distance field"))
+        memory = _replaced(memory, field=field)
+        if approach:
+            self._check_target(type_name, X_WO)
+            X_WO = self._followed(memory, X_WO)
+
+        self._kin.set_positions(self._kinematics_q(context, memory))
+        X_WT = self._kin.tool_pose()
+        p_WT, R_WT = X_WT.translation(), X_WT.rotation().matrix()
+        J_WT = self._kin.tool_jacobian()
+        s = memory.s
+        # One pass of the motion model: at s, at the end that row 2 holds (s = 1 when
+        # approaching, 0 when departing), at the virtual tools' look-ahead values and
+        # at s = 1 (a depart's drop point).
+        s_ahead = self._lookahead_s(s)
+        f, df, W = model.evaluate_all(
+            np.concatenate([[s, 1.0 if approach else 0.0], s_ahead, [1.0]]), memory.chi)
+        f_s = f[0]
+        tracking_error = p_WT - f_s
+        if math.sqrt(tracking_error @ tracking_error) > c.max_tracking_error:
+            raise _Fault(f"the arm cannot follow the trajectory (tool "
+                         f"{np.linalg.norm(tracking_error):.3f} m from f(s, chi))")
+
+        # 1. Position tracking, e = p_WT - f(s, chi).
+        J, e = rows["position"]
+        J[:, sl["qdot"]] = J_WT[3:]
+        J[:, sl["sdot"]] = -df[0][:, None]
+        J[:, sl["chidot"]] = -W[0]
+        e[:] = tracking_error
+
+        # 1b. Orientation tracking of R(s) (`_path_rotations`); R_end turns with the
+        # surface normal (features) and with alpha about the cup axis. R(s) at the
+        # look-ahead values orients the virtual tools.
+        R_end, a, z_end, dz_df = self._end_orientation(memory, X_WO)
+        R_path = self._path_rotations(memory, a, np.concatenate([[s], s_ahead]))
+        J, e = rows["orientation"]
+        J[:, sl["qdot"]] = J_WT[:3]
+        if approach or memory.alpha == 0.0:
+            J[:, sl["sdot"]] = -a[:, None]
+        else:  # dR/ds: the spin's rate about the vertical, then the turn, spun
+            sigma, dsigma = self._swing(s)
+            J[:, sl["sdot"]] = -(dsigma * memory.alpha * DEPART_END_AXIS
+                                 + _spun_down(sigma * memory.alpha) @ a)[:, None]
+        J[:, sl["fdot"]] = -s * (skew(z_end) @ dz_df)  # z_end x dz/df
+        J[:, sl["alphadot"]] = -s * z_end[:, None]
+        e[:] = log_rotation(R_WT @ R_path[0].T)
+
+        # 2. The end on the augmented surface (approach), or the start pinned (depart).
+        J, e_end = rows["endpoint"]
+        J[:, sl["chidot"]] = W[1]
+        if approach:
+            # The grasp point P(f) in W and dP/df; its point on the augmented surface
+            # P + m n = P - m z_end.
+            surface = memory.surface
+            p_grasp = X_WO.multiply(surface.point(memory.features))
+            dp_df = X_WO.rotation().matrix() @ surface.point_jacobian(memory.features)
+            m = c.approach_margin
+            J[:, sl["fdot"]] = m * dz_df - dp_df
+            e_end[:] = f[1] - p_grasp + m * z_end
+        else:
+            e_end[:] = f[1] - memory.p_pick
+            # The end at this pick's drop point, when one is given.
+            J, e = rows["drop"]
+            if np.all(np.isfinite(memory.p_drop)):
+                J[:, sl["chidot"]] = W[-1]
+                e[:] = f[-1] - memory.p_drop
+            else:
+                J[:] = 0.0
+                e[:] = 0.0
+
+        # 3. Grasp limits and the preferred point (approach only; features fixed else).
+        dampers = self._dampers[memory.phase]
+        if approach:
+            J, e = rows["preferred"]
+            weight = surface.preferred_weight
+            J[:, sl["fdot"]] = weight * _EYE2
+            e[:] = weight * (memory.features - memory.preferred)
+            lower, upper = dampers["feature_limits"]
+            np.subtract(memory.features, surface.lower, out=lower)  # inf: no limit
+            np.subtract(surface.upper, memory.features, out=upper)
+
+        # 4. Latent prior.
+        rows["prior"][1][:] = memory.chi
+        lower, upper = dampers["chi_limits"]
+        np.add(c.chi_limit, memory.chi, out=lower)
+        np.subtract(c.chi_limit, memory.chi, out=upper)
+
+        # 5. Clearance of the virtual tools ahead, of the arm, and of the tool at the
+        # grasp pose (its crowding only where a point is near).
+        grasp_centers = self._no_centers
+        if approach:
+            grasp_centers = p_grasp + self._tool_centers_T @ R_end.T
+        min_clearance, d_grasp = self._clearance_rows(
+            memory, rows, sl, (f[2:-1], df[2:-1], W[2:-1], R_path[1:]),
+            min(len(s_ahead), int(np.count_nonzero(s_ahead < 1.0)) + 1), grasp_centers)
+        if approach:
+            J, e = rows["grasp_clearance"]
+            if d_grasp.min() < c.grasp_clearance:
+                crowd, grad = crowding(memory.field, grasp_centers,
+                                       self._tool_radii + c.grasp_clearance)
+                J[:, sl["fdot"]] = (grad @ dp_df) / CROWDING_SCALE
+                e[:] = crowd / CROWDING_SCALE
+            else:
+                J[:] = 0.0
+                e[:] = 0.0
+
+        # 6. Joint limits, path speed. While the features initialise, the arm is frozen:
+        # its limit dampers' e = 0 hold qdot at 0, and s is not pulled along.
+        moving = 0.0 if memory.tick < c.init_ticks else 1.0
+        lower, upper = dampers["joint_limits"]
+        np.multiply(moving, memory.q - self._q_lower, out=lower)
+        np.multiply(moving, self._q_upper - memory.q, out=upper)
+        rows["speed"][1][0] = -c.nominal_sdot * moving
+        dampers["path_end"][1][0] = 1.0 - s
+
+        solution = task.solve(memory.warm_start or task.cold_start)
+        if not solution.success:
+            return _stopped(memory, f"QP failed: {solution.status}", solver_ok=False)
+        v, dt = solution.v, c.period
+        at_limit_since = self._check_limit_stall(
+            memory, approach and moving > 0.0, float(v[sl["sdot"]][0]), context.get_time())
+        new_s = _path_variable(s + dt * float(v[sl["sdot"]][0]))
+        features = memory.features + dt * v[sl["fdot"]]
+        # Monitor "end_reached": at the end of the path with the tool on it (and, for an
+        # approach, aligned with the surface normal). Its events live in the memory.
+        phase = memory.phase
+        task.reset_monitors(memory.events)
+        end_error = np.inf
+        if s >= 1.0 - END_OF_PATH:
+            angle = np.degrees(np.linalg.norm(log_rotation(R_WT @ R_end.T)))
+            end_error = max(np.linalg.norm(tracking_error) / c.converged_distance,
+                            angle / c.converged_angle_deg if approach else 0.0)
+        if task.update_monitor("end_reached", end_error, context.get_time()):
+            phase = "contact" if approach else "departed"
+        events = task.monitors()
+        status = ControllerStatus(
+            phase=phase, s=new_s, endpoint_distance=math.sqrt(e_end @ e_end),
+            min_clearance=min_clearance, grasp_surface=surface.name if approach else "",
+            target_type=type_name if approach else "",
+            grasp_features=tuple(features.tolist()) if approach else (),
+            solve_time_s=solution.solve_time_s, events=tuple(sorted(events.items())),
+            qp_iterations=solution.iterations, binding_rows=solution.binding)
+        qdot = v[sl["qdot"]]
+        return _replaced(
+            memory, phase=phase, q=memory.q + dt * qdot, qdot=qdot, s=new_s,
+            chi=memory.chi + dt * v[sl["chidot"]], features=features,
+            X_WO_followed=X_WO if approach else memory.X_WO_followed,
+            alpha=memory.alpha + dt * float(v[sl["alphadot"]][0]), tick=memory.tick + 1,
+            events=events, status=status, warm_start=solution.warm_start,
+            at_limit_since=at_limit_since)
+
+    def _check_limit_stall(self, memory: _Memory, watched: bool, sdot: float,
+                           t: float) -> float:
+        """Since when the motion has stood at a joint limit (NaN: not now), or the
+        out-of-reach fault once it has for `LIMIT_STALL_TIME`."""
+        c = self._config
+        q = memory.q
+        near = np.minimum(q - self._q_lower, self._q_upper - q) < LIMIT_STALL_MARGIN
+        # The speed s would have: the nominal, or less near the end (the path-end damper).
+        expected = min(c.nominal_sdot, c.limit_gain * (1.0 - memory.s))
+        if not (watched and near.any() and sdot < LIMIT_STALL_SDOT * expected
+                and memory.s < 1.0 - END_OF_PATH):
+            return math.nan
+        since = t if math.isnan(memory.at_limit_since) else memory.at_limit_since
+        if t - since >= LIMIT_STALL_TIME:
+            joint = int(np.argmax(near))
+            raise _Fault(f"target out of reach: joint {joint + 1} stands at its limit at s = "
+                         f"{memory.s:.2f} (the grasp needs the arm beyond it)",
+                         code="out_of_reach")
+        return since
+
+    def _clearance_rows(self, memory: _Memory, rows, sl, ahead, distinct: int,
+                        grasp_centers: np.ndarray) -> typing.Tuple[float, np.ndarray]:
+        """Dampers d_i - d_safe >= 0 for the virtual tools and the arm's spheres.
+
+        `ahead` holds f, df/ds, W = df/dchi and R at the look-ahead values of s, of
+        which the first `distinct` differ: the look-ahead values clamped at s = 1
+        repeat the last virtual tool, which is queried once and its clearances copied
+        (the same program, fewer queries near the end of a motion). Returns the
+        smallest of the clearances, and the clearances of the tool's spheres at
+        `grasp_centers` (one k-d tree query answers all)."""
+        c = self._config
+        field = memory.field
+        f_ahead, df_ahead, W_ahead, R_ahead = ahead
+        tool = self._distinct_tool[distinct]
+        # (distinct tools, spheres, 3): f(s_i) + R(s_i) offset.
+        centers = (f_ahead[:distinct, None, :]
+                   + (R_ahead[:distinct] @ self._tool_centers_T.T).transpose(0, 2, 1))
+        centers_arm, _, J_arm = self._kin.sphere_kinematics()
+        n_tools = centers.shape[0] * centers.shape[1]
+        n_robot = n_tools + len(centers_arm)
+        d_all, grad_all, _ = field.query(
+            np.concatenate([centers.reshape(-1, 3), centers_arm, grasp_centers]),
+            self._query_radii[distinct, len(grasp_centers) > 0],
+            max_distance=c.damper_influence_distance)
+        J, e = rows["tool_clearance"]
+        _tool_damper_rows(grad_all, d_all, tool, len(self._tool_spheres), df_ahead, W_ahead,
+                          c.tool_clearance, J[:, sl["sdot"].start], J[:, sl["chidot"]], e)
+        if memory.phase == "depart":  # the held item at each virtual tool's pose
+            J, e = rows["held_clearance"]
+            if memory.held_type:
+                R_X, p_X = memory.X_TO.rotation().matrix(), memory.X_TO.translation()
+                d_held, grad_held = shape_clearance(
+                    field, R_ahead[:distinct] @ R_X, f_ahead[:distinct] + R_ahead[:distinct] @ p_X,
+                    self._catalog.types[memory.held_type].shape,
+                    self._held_seeds[memory.held_type], max_distance=c.damper_influence_distance)
+                _tool_damper_rows(grad_held, d_held, tool, 1, df_ahead, W_ahead,
+                                  c.tool_clearance, J[:, sl["sdot"].start], J[:, sl["chidot"]], e)
+            else:  # nothing on the cup: the rows stay inactive
+                J[:] = 0.0
+                e[:] = np.inf
+        J, e = rows["robot_clearance"]
+        _arm_damper_rows(grad_all[n_tools:n_robot], d_all[n_tools:n_robot], J_arm,
+                         c.robot_clearance, J[:, sl["qdot"]], e)
+        return float(d_all[:n_robot].min(initial=np.inf)), d_all[n_robot:]
+
+    def _contact_step(self, context: Context, memory: _Memory) -> _Memory:
+        """The last motion: straight along -n onto the grasp point, orientation held,
+        by resolved rates (a few centimetres in a straight line need none of the
+        approach's rows), until the cup's rim touches the item."""
+        c = self._config
+        object_type, X_WO = self._target(context)
+        X_WO = self._followed(memory, X_WO)
+        surface = memory.surface
+        self._kin.set_positions(self._kinematics_q(context, memory))
+        X_WT = self._kin.tool_pose()
+        p_grasp = X_WO.multiply(surface.point(memory.features))
+        n_W = X_WO.rotation().matrix() @ surface.normal(memory.features)
+        R_end = tool_rotation(-n_W, memory.alpha, memory.R_start)
+        # How far the rim is from the item: on a curved surface it touches before the
+        # cup's centre does.
+        rim_W = X_WT.multiply(self._rim_T)
+        gap = float(signed_distance_to_shape(X_WO.inverse().multiply(rim_W).T,
+                                             object_type.shape).min())
+        offset = X_WT.translation() - p_grasp
+        lateral = offset - float(n_W @ offset) * n_W
+        # Slow down over the last centimetre, so the cup does not shove the item.
+        along = min(c.contact_speed, max(gap, 0.0) / 0.2)
+        v_des = -c.tracking_gain * lateral - along * n_W
+        w_des = -c.tracking_gain * log_rotation(X_WT.rotation().matrix() @ R_end.T)
+        qdot = np.linalg.lstsq(self._kin.tool_jacobian(), np.concatenate([w_des, v_des]),
+                               rcond=1e-6)[0]
+        qdot = np.clip(qdot, -self._kin.v_upper, self._kin.v_upper)
+        done = gap <= c.contact_tolerance
+        phase = "at_grasp" if done else "contact"
+        events = {**memory.events, "contact": context.get_time()} if done else memory.events
+        status = _replaced(memory.status, phase=phase, endpoint_distance=gap,
+                           message="cup rim on the item" if done else "",
+                           events=tuple(sorted(events.items())))
+        return _replaced(memory, phase=phase, q=memory.q + c.period * qdot,
+                         qdot=np.zeros(self._nq) if done else qdot, tick=memory.tick + 1,
+                         events=events, status=status, X_WO_followed=X_WO)
+
+    def _home_step(self, context: Context, memory: _Memory) -> _Memory:
+        """Back to the home configuration (where the approaches start) from above the
+        box or the bin: in joint space at half the joint speed limits where nothing is
+        near, the arm's spheres kept clear of the cloud by the same hard dampers as in
+        an approach. Stops the arm when the dampers have held it for
+        `HOMING_STALL_TIME` (something in the cloud is in the way home)."""
+        c = self._config
+        error = self._kin.home_q - memory.q
+        remaining = float(np.max(np.abs(error)))
+        if remaining <= np.radians(0.1):
+            return _holding(_replaced(memory, q=self._kin.home_q.copy()), "home", "at home")
+        field = self._field(context, False)
+        if field is None:  # the field for the current target comes next tick
+            return _replaced(memory, qdot=np.zeros(self._nq))
+        t = context.get_time()
+        # The best progress so far and when it was made (in `events`, in the Context).
+        best, since = memory.events.get("best", np.inf), memory.events.get("progress", t)
+        if remaining < best - np.radians(0.5):
+            best, since = remaining, t
+        if t - since > HOMING_STALL_TIME:
+            raise _Fault(f"the arm cannot get home clear of the point cloud: held "
+                         f"{math.degrees(remaining):.0f} deg from it for "
+                         f"{HOMING_STALL_TIME:.0f} s", code="blocked")
+        step = 0.5 * self._kin.v_upper * c.period
+        task = self._home_task
+        self._home_rows["homing"][1][:] = -np.clip(error, -step, step) / c.period
+        self._kin.set_positions(self._kinematics_q(context, memory))
+        centers, _, J_arm = self._kin.sphere_kinematics()
+        d, grad, _ = field.query(centers, self._kin.sphere_radii,
+                                 max_distance=c.damper_influence_distance)
+        J, e = self._home_rows["robot_clearance"]
+        _arm_damper_rows(grad, d, J_arm, c.robot_clearance, J, e)
+        J, e = self._home_rows["lift"]
+        if d.min(initial=np.inf) < c.robot_clearance + HOMING_LIFT_NEAR:
+            J[0] = self._kin.tool_jacobian()[5]
+            e[0] = -HOMING_LIFT_SPEED
+        else:
+            J[:] = 0.0
+            e[:] = 0.0
+        lower, upper = task.limit_damper("joint_limits")
+        np.subtract(memory.q, self._q_lower, out=lower)
+        np.subtract(self._q_upper, memory.q, out=upper)
+        solution = task.solve(memory.warm_start or task.cold_start)
+        if not solution.success:
+            return _stopped(memory, f"QP failed: {solution.status}", solver_ok=False)
+        qdot = solution.v
+        return _replaced(memory, phase="homing", q=memory.q + c.period * qdot, qdot=qdot,
+                         tick=memory.tick + 1, warm_start=solution.warm_start,
+                         events={"best": best, "progress": since},
+                         status=_replaced(memory.status, phase="homing", message="",
+                                          min_clearance=float(d.min(initial=np.inf)),
+                                          solve_time_s=solution.solve_time_s,
+                                          qp_iterations=solution.iterations,
+                                          binding_rows=solution.binding))
+
+    # ------------------------------------------------------------------ outputs
+
+    def _memory_of(self, context: Context) -> _Memory:
+        return context.get_abstract_state(self._memory).get_value()
+
+    def _calc_desired_state(self, context: Context, output: BasicVector) -> None:
+        memory = self._memory_of(context)
+        output.SetFromVector(np.concatenate([memory.q, memory.qdot]))
+
+    def _calc_grasp_surface(self, context: Context, value: AbstractValue) -> None:
+        value.set_value(self._memory_of(context).surface)
+
+    def _calc_status(self, context: Context, value: AbstractValue) -> None:
+        value.set_value(self._memory_of(context).status)
+
+    def _calc_X_WT_target(self, context: Context, value: AbstractValue) -> None:
+        memory = self._memory_of(context)
+        X = RigidTransform()
+        if memory.surface is not None and memory.phase in ("approach", "contact", "at_grasp"):
+            try:
+                _, X_WO = self._target(context)
+                if memory.X_WO_followed is not None:
+                    X_WO = memory.X_WO_followed
+                surface = memory.surface
+                n_W = X_WO.rotation().matrix() @ surface.normal(memory.features)
+                R = tool_rotation(-n_W, memory.alpha, memory.R_start)
+                X = RigidTransform(RotationMatrix(R), X_WO.multiply(surface.point(memory.features)))
+            except _Fault:
+                pass
+        value.set_value(X)
+
+    def _calc_trajectory(self, context: Context, value: AbstractValue) -> None:
+        memory = self._memory_of(context)
+        if memory.phase not in ("approach", "depart"):
+            value.set_value(np.zeros((3, 0)))
+            return
+        value.set_value(self._models[memory.phase].evaluate(np.linspace(0, 1, 50),
+                                                            memory.chi).T)
+
+    def _calc_virtual_tools(self, context: Context, value: AbstractValue) -> None:
+        memory = self._memory_of(context)
+        if memory.phase not in ("approach", "depart"):
+            value.set_value([])
+            return
+        _, a, _, _ = self._end_orientation(memory, self.X_WO_input.Eval(context))
+        _, poses = self._virtual_tools(memory, self._models[memory.phase], a)
+        value.set_value([(X, self._tool_spheres) for X in poses])
+
+
+def _replaced(instance, **changes):
+    """`dataclasses.replace` for the controller's frozen dataclasses, which have no
+    `__post_init__`: a shallow copy with `changes`. The tick makes a few new states and
+    statuses, and `dataclasses.replace` took 8 to 14 us for each (it goes through
+    `__init__`, which sets each of the some twenty fields by `object.__setattr__`)."""
+    if not _FIELDS[type(instance)].issuperset(changes):
+        unknown = sorted(changes.keys() - _FIELDS[type(instance)])
+        raise TypeError(f"{type(instance).__name__} has no fields {unknown}")
+    new = object.__new__(type(instance))
+    new.__dict__.update(instance.__dict__)
+    new.__dict__.update(changes)
+    return new
+
+
+def _path_variable(s: float) -> float:
+    """s kept in [0, 1], snapped to 1 at the end of the path."""
+    return 1.0 if s >= 1.0 - END_OF_PATH else max(0.0, s)
+
+
+def _holding(memory: _Memory, phase: str, message: str) -> _Memory:
+    status = _replaced(memory.status, phase=phase, message=message,
+                       fault=memory.status.fault if phase == "stopped" else "")
+    return _replaced(memory, phase=phase, qdot=np.zeros_like(memory.qdot), status=status,
+                     tick=memory.tick + 1)
+
+
+def _stopped(memory: _Memory, message: str, solver_ok: bool = True,
+             fault: str = "fault") -> _Memory:
+    status = _replaced(memory.status, phase="stopped", message=message, solver_ok=solver_ok,
+                       fault=fault)
+    return _replaced(memory, phase="stopped", qdot=np.zeros_like(memory.qdot), status=status,
+                     tick=memory.tick + 1)
+
+
+@kernel
+def _tool_damper_rows(grad: np.ndarray, d: np.ndarray, tool: np.ndarray, spheres: int,
+                      df_ds: np.ndarray, W: np.ndarray, clearance: float,
+                      J_s: np.ndarray, J_chi: np.ndarray, e: np.ndarray) -> None:
+    """Clearance rows d - clearance >= 0 of spheres that move with the trajectory:
+    sphere j of the virtual tool at look-ahead value i has the gradient `grad` (3,)
+    and distance `d` of entry tool[i] * spheres + j, and moves with s and chi as f
+    does there (df/ds (3,) and W (3, k) at s_i). Writes its row J_s (d/dsdot), J_chi
+    (d/dchidot, (k,)) and e, in row i * spheres + j."""
+    for i in range(tool.shape[0]):
+        for j in range(spheres):
+            row, entry = i * spheres + j, tool[i] * spheres + j
+            gx, gy, gz = grad[entry, 0], grad[entry, 1], grad[entry, 2]
+            J_s[row] = gx * df_ds[i, 0] + gy * df_ds[i, 1] + gz * df_ds[i, 2]
+            for k in range(W.shape[2]):
+                J_chi[row, k] = gx * W[i, 0, k] + gy * W[i, 1, k] + gz * W[i, 2, k]
+            e[row] = d[entry] - clearance
+
+
+@kernel
+def _arm_damper_rows(grad: np.ndarray, d: np.ndarray, J_arm: np.ndarray, clearance: float,
+                     J_q: np.ndarray, e: np.ndarray) -> None:
+    """Clearance rows d - clearance >= 0 of the arm's spheres: d(d)/dq = grad^T J
+    for sphere i's gradient grad[i] (3,) and translational Jacobian J_arm[i] (3, nq)."""
+    for i in range(grad.shape[0]):
+        for q in range(J_arm.shape[2]):
+            J_q[i, q] = (grad[i, 0] * J_arm[i, 0, q] + grad[i, 1] * J_arm[i, 1, q]
+                         + grad[i, 2] * J_arm[i, 2, q])
+        e[i] = d[i] - clearance

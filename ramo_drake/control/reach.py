@@ -1,0 +1,78 @@
+"""Whether the arm can take a tool pose within its joint limits.
+
+The reactive controller follows its trajectory by resolved rates: it never asks
+whether the end of an approach is a pose the arm can take. Where it is not (an item
+near the bin's wall on the robot's side, whose grasp needs the elbow folded beyond its
+limit), the approach slows as a joint's limit damper closes, and stops short of the
+item until the sequencer's watchdog gives it up, twice. The grasp choice asks this
+module first, by inverse kinematics from the arm's current configuration, for the
+pre-grasp and the grasp pose of a candidate; an unreachable candidate is passed over
+for the next clear one.
+
+The check is Drake's `InverseKinematics`: generic for any arm a scenario loads, a few
+milliseconds per pose, run only when a motion starts.
+"""
+
+import math
+import typing
+
+import numpy as np
+from pydrake.multibody.inverse_kinematics import InverseKinematics
+from pydrake.solvers import Solve
+
+from ramo_drake.cell.kinematics import RobotKinematics
+
+# How close a pose must be taken: the tool frame within this of the position, the
+# cup's axis within this angle of the direction (the spin about it is free: the
+# controller turns it as it goes).
+POSITION_TOLERANCE = 1e-3
+AXIS_TOLERANCE_DEG = 1.0
+
+
+class ReachCheck:
+    """Inverse kinematics of the tool frame with the cup's axis along a direction,
+    inside the joint limits shrunk by `joint_margin_deg` (room for the limit dampers,
+    which slow a joint before its limit)."""
+
+    def __init__(self, kin: RobotKinematics, joint_margin_deg: float = 2.0):
+        self._plant = kin.plant
+        self._tool_frame = kin.tool_frame
+        margin = math.radians(joint_margin_deg)
+        self._lower = kin.q_lower + margin
+        self._upper = kin.q_upper - margin
+        if np.any(self._lower > self._upper):
+            raise ValueError(f"joint_margin_deg {joint_margin_deg}: larger than half a "
+                             "joint's range")
+        self._context = self._plant.CreateDefaultContext()
+
+    def solve(self, p_WT: np.ndarray, axis_W: np.ndarray,
+              q_guess: np.ndarray) -> typing.Optional[np.ndarray]:
+        """A configuration (nq,) with the tool frame at `p_WT` and its z axis (the
+        cup's) along `axis_W`, the one nearest `q_guess` that the solver finds; None
+        when it finds none."""
+        ik = InverseKinematics(self._plant, self._context, with_joint_limits=False)
+        q = ik.q()
+        world = self._plant.world_frame()
+        p_WT = np.asarray(p_WT, dtype=float)
+        ik.AddPositionConstraint(self._tool_frame, np.zeros(3), world,
+                                 p_WT - POSITION_TOLERANCE, p_WT + POSITION_TOLERANCE)
+        ik.AddAngleBetweenVectorsConstraint(world, np.asarray(axis_W, dtype=float),
+                                            self._tool_frame, np.array([0.0, 0.0, 1.0]),
+                                            0.0, math.radians(AXIS_TOLERANCE_DEG))
+        prog = ik.get_mutable_prog()
+        prog.AddBoundingBoxConstraint(self._lower, self._upper, q)
+        prog.AddQuadraticErrorCost(np.eye(len(q_guess)), q_guess, q)
+        prog.SetInitialGuess(q, np.clip(q_guess, self._lower, self._upper))
+        result = Solve(prog)
+        return result.GetSolution(q) if result.is_success() else None
+
+    def reachable(self, poses: typing.Sequence[typing.Tuple[np.ndarray, np.ndarray]],
+                  q_guess: np.ndarray) -> bool:
+        """Whether every (p_WT, axis_W) of `poses` is reachable, each solved from the
+        configuration of the one before (the first from `q_guess`)."""
+        q = np.asarray(q_guess, dtype=float)
+        for p_WT, axis_W in poses:
+            q = self.solve(p_WT, axis_W, q)
+            if q is None:
+                return False
+        return True

@@ -1,0 +1,480 @@
+"""The PPCA motion model of the paper's eq. (1): f(s, chi) = W(s) chi + b(s), chi ~ N(0, I).
+
+Each demonstration is resampled to M values of the path variable s in [0, 1] and
+flattened to y_i in R^(3M) (sample-major: [x0, y0, z0, x1, ...]). Maximum-likelihood
+probabilistic PCA (Tipping & Bishop 1999) in closed form then gives the mean b, the
+basis W = U_k (Lambda_k - sigma^2 I)^(1/2) and the isotropic noise variance sigma^2,
+the mean of the discarded eigenvalues of the sample covariance.
+
+Between the M samples, b(s) and W(s) are interpolated by a cubic Hermite spline with
+Catmull-Rom (central finite-difference) tangents, one-sided at the ends: C1 in s and
+exact at the samples. The cubic coefficients of b and of every column of W are
+precomputed for each interval and stacked together with those of their s-derivatives,
+so that evaluating f, df/ds and W at a batch of s values is one compiled pass of
+Horner's rule over them (`_spline`) -- cheap enough for the reactive controller to do
+each tick at many look-ahead values of s.
+
+`TrajectoryGenerator` wraps a model as a stateless Drake system.
+"""
+
+from __future__ import annotations
+
+import os
+import zipfile
+from pathlib import Path
+from typing import Literal, Sequence
+
+import numpy as np
+from pydrake.systems.framework import BasicVector, Context, LeafSystem
+
+from ramo_drake.config.errors import RamoInputError
+from ramo_drake.config.files import write_file_atomically
+from ramo_drake.geometry.jit import kernel
+from ramo_drake.learning.demonstrations import Demonstration, as_demonstration, resample
+
+FORMAT_VERSION = 1
+S_TOLERANCE = 1e-9  # s this far outside [0, 1] is clipped; further is refused
+NOISE_VARIANCE_FLOOR = 1e-10  # (10 um)^2: keeps the density proper if demos are rank-deficient
+
+
+class MotionModel:
+    """A learned distribution of tool-point trajectories f(s, chi) = W(s) chi + b(s).
+
+    Build one with `MotionModel.fit` (from demonstrations) or `MotionModel.load`.
+    Instances are immutable.
+    """
+
+    def __init__(
+        self,
+        mean_flat: np.ndarray,
+        W_flat: np.ndarray,
+        noise_variance: float,
+        eigenvalues: np.ndarray,
+        kind: str = "",
+        resample_by: str = "time",
+        n_demonstrations: int = 0,
+    ) -> None:
+        """Wraps fitted PPCA parameters; prefer `fit` or `load`.
+
+        Args:
+            mean_flat: (3M,) mean b at the samples, sample-major.
+            W_flat: (3M, k) basis W at the samples, sample-major rows.
+            noise_variance: sigma^2 (m^2), > 0.
+            eigenvalues: all eigenvalues of the demonstrations' sample covariance
+                that the fit computed (descending; at most N of them).
+            kind: free label, e.g. "approach" or "depart".
+            resample_by: how demonstrations are mapped to s ("time" or "arc_length").
+            n_demonstrations: how many demonstrations were fitted (for information).
+        """
+        self._b = np.array(mean_flat, dtype=np.float64)
+        self._W = np.array(W_flat, dtype=np.float64)
+        self._sigma2 = float(noise_variance)
+        self._eigenvalues = np.array(eigenvalues, dtype=np.float64)
+        self._kind = str(kind)
+        self._resample_by = str(resample_by)
+        self._n_demonstrations = int(n_demonstrations)
+        for array in (self._b, self._W, self._eigenvalues):
+            array.flags.writeable = False
+        M, k = self.n_samples, self.n_components
+        # Interval polynomial coefficients of the columns (axis d, j), with j = 0 for b
+        # and j = 1..k for W[:, j-1], for the values and for their s-derivatives.
+        samples = np.concatenate([self._b.reshape(M, 3, 1), self._W.reshape(M, 3, k)], axis=2)
+        value, derivative = _hermite_coefficients(samples.reshape(M, -1))
+        # (M-1, 2*3*(k+1), 4): per interval, rows (value|d/ds, axis, j), columns u^p.
+        self._coefficients = np.ascontiguousarray(
+            np.concatenate([value, derivative], axis=2).transpose(0, 2, 1)
+        )
+        self._no_chi = np.zeros(k)
+        # For Woodbury: M_post = W^T W + sigma^2 I, the latent posterior precision * sigma^2.
+        self._posterior_precision_chol = np.linalg.cholesky(
+            self._W.T @ self._W + self._sigma2 * np.eye(k)
+        )
+
+    # ---------------------------------------------------------------- fitting
+
+    @classmethod
+    def fit(
+        cls,
+        demos: Sequence[Demonstration | np.ndarray],
+        n_components: int | None = None,
+        explained_variance: float = 0.98,
+        n_samples: int = 100,
+        *,
+        by: Literal["time", "arc_length"] = "time",
+        kind: str = "",
+    ) -> "MotionModel":
+        """Maximum-likelihood PPCA of demonstrations, in closed form.
+
+        Args:
+            demos: `Demonstration`s or (T, 4) arrays of rows [t, x, y, z].
+            n_components: k; if None, the smallest k whose eigenvalues reach
+                `explained_variance` of the total (at most N - 1).
+            explained_variance: in (0, 1]; used only when n_components is None. The
+                default 0.98 keeps the bottom/top (z) component of the shipped approach
+                set, which at 0.95 is dropped and the endpoint height is then not free.
+            n_samples: M, samples of s per demonstration.
+            by: resample by normalised "time" or "arc_length" (see `resample`).
+            kind: label stored with the model.
+        """
+        demos = list(demos)
+        N = len(demos)
+        if N < 2:
+            raise RamoInputError(f"demonstrations: need at least 2 to learn a model, got {N}")
+        if n_components is not None and not (1 <= n_components < N):
+            raise RamoInputError(
+                f"n_components: must be at least 1 and less than the number of "
+                f"demonstrations ({N}), got {n_components}"
+            )
+        if not (0.0 < explained_variance <= 1.0):
+            raise RamoInputError(f"explained_variance: must be in (0, 1], got {explained_variance}")
+        Y = np.stack(
+            [resample(as_demonstration(d, f"demonstration {i}"), n_samples, by).ravel() for i, d in enumerate(demos)]
+        )
+        b = Y.mean(axis=0)
+        _, singular, Vt = np.linalg.svd(Y - b, full_matrices=False)
+        eigenvalues = singular**2 / N  # of the ML sample covariance (1/N)
+        total = float(eigenvalues.sum())
+        if total <= NOISE_VARIANCE_FLOOR * Y.shape[1]:
+            raise RamoInputError(
+                "demonstrations: all are identical after resampling (they differ by less "
+                "than 10 um); nothing to learn"
+            )
+        if n_components is None:
+            reached = np.cumsum(eigenvalues) / total >= explained_variance * (1 - 1e-12)
+            n_components = min(int(np.argmax(reached)) + 1, N - 1)
+        k, D = n_components, Y.shape[1]
+        sigma2 = max((total - eigenvalues[:k].sum()) / (D - k), NOISE_VARIANCE_FLOOR)
+        W = Vt[:k].T * np.sqrt(np.maximum(eigenvalues[:k] - sigma2, 0.0))
+        return cls(b, W, sigma2, eigenvalues, kind=kind, resample_by=by, n_demonstrations=N)
+
+    # ---------------------------------------------------------------- properties
+
+    @property
+    def n_components(self) -> int:
+        """k, the number of latent variables chi."""
+        return self._W.shape[1]
+
+    @property
+    def n_samples(self) -> int:
+        """M, the number of samples of s the model stores."""
+        return self._b.shape[0] // 3
+
+    @property
+    def noise_variance(self) -> float:
+        """sigma^2 (m^2): per-coordinate variance not explained by the k components."""
+        return self._sigma2
+
+    @property
+    def eigenvalues(self) -> np.ndarray:
+        """Raw eigenvalues lambda_1 >= lambda_2 >= ... of the sample covariance (1/N)."""
+        return self._eigenvalues
+
+    @property
+    def component_variances(self) -> np.ndarray:
+        """(k,) lambda_j - sigma^2: the variance along principal direction j that
+        latent chi_j explains (= squared norm of column j of W over the M samples).
+        The total variance along that direction is lambda_j (= this + sigma^2)."""
+        return np.sum(self._W**2, axis=0)
+
+    @property
+    def explained_variance_ratio(self) -> np.ndarray:
+        """(k,) lambda_j / sum(lambda): share of the total variance per kept direction."""
+        return self._eigenvalues[: self.n_components] / self._eigenvalues.sum()
+
+    @property
+    def kind(self) -> str:
+        return self._kind
+
+    @property
+    def resample_by(self) -> str:
+        return self._resample_by
+
+    @property
+    def n_demonstrations(self) -> int:
+        return self._n_demonstrations
+
+    @property
+    def sample_points(self) -> np.ndarray:
+        """(M,) the values of s at which b and W are stored."""
+        return np.linspace(0.0, 1.0, self.n_samples)
+
+    @property
+    def mean_samples(self) -> np.ndarray:
+        """(M, 3) the mean trajectory b at the samples."""
+        return self._b.reshape(-1, 3)
+
+    @property
+    def basis_samples(self) -> np.ndarray:
+        """(M, 3, k) the basis W at the samples."""
+        return self._W.reshape(-1, 3, self.n_components)
+
+    # ---------------------------------------------------------------- evaluation
+
+    def _stacked(self, s: float | np.ndarray, chi: np.ndarray | None = None
+                 ) -> tuple[np.ndarray, np.ndarray, bool]:
+        """(n, 2, 3, k+1): value and d/ds of [b | W] at s; (n, 2, 3): f and df/ds there
+        for the latent values chi (b and db/ds when chi is None); whether s was scalar.
+
+        Hot path of the controller (`_spline`); the range check runs on a Python list
+        because for the few values of s used per tick that beats numpy reductions.
+        """
+        s_array = np.asarray(s, dtype=np.float64)
+        scalar = s_array.ndim == 0
+        values = s_array.ravel()
+        listed = values.tolist()
+        lo, hi, total = min(listed), max(listed), sum(listed)
+        if not (lo >= -S_TOLERANCE and hi <= 1.0 + S_TOLERANCE and total == total):
+            raise RamoInputError(f"s: must lie in [0, 1], got values in [{lo}, {hi}] (sum {total})")
+        if chi is None:
+            chi = self._no_chi
+        else:
+            chi = np.asarray(chi, dtype=np.float64).ravel()
+            if chi.size != self.n_components:
+                raise RamoInputError(f"chi: expected {self.n_components} latent values, got {chi.size}")
+        stacked, f_df = _spline(self._coefficients, values, chi)
+        return stacked.reshape(len(listed), 2, 3, -1), f_df.reshape(-1, 2, 3), scalar
+
+    def evaluate_all(
+        self, s: float | np.ndarray, chi: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(f, df/ds, W) at s in one pass: shapes (n, 3), (n, 3), (n, 3, k).
+
+        For scalar s the leading axis is dropped. Values of s within 1e-9 of [0, 1]
+        are accepted (the end polynomials are extended that far, changing f by less
+        than 1e-8 m); further outside is refused with RamoInputError.
+        """
+        stacked, f_df, scalar = self._stacked(s, chi)
+        W = stacked[:, 0, :, 1:]
+        if scalar:
+            return f_df[0, 0], f_df[0, 1], W[0]
+        return f_df[:, 0], f_df[:, 1], W
+
+    def evaluate(self, s: float | np.ndarray, chi: np.ndarray) -> np.ndarray:
+        """f(s, chi) = W(s) chi + b(s): (n, 3), or (3,) for scalar s."""
+        return self.evaluate_all(s, np.asarray(chi, dtype=np.float64))[0]
+
+    def derivative(self, s: float | np.ndarray, chi: np.ndarray) -> np.ndarray:
+        """df/ds at (s, chi): (n, 3), or (3,) for scalar s."""
+        return self.evaluate_all(s, np.asarray(chi, dtype=np.float64))[1]
+
+    def mean(self, s: float | np.ndarray) -> np.ndarray:
+        """b(s): (n, 3), or (3,) for scalar s."""
+        stacked, _, scalar = self._stacked(s)
+        return stacked[0, 0, :, 0] if scalar else stacked[:, 0, :, 0]
+
+    def basis(self, s: float | np.ndarray) -> np.ndarray:
+        """W(s) = df/dchi: (n, 3, k), or (3, k) for scalar s."""
+        stacked, _, scalar = self._stacked(s)
+        return stacked[0, 0, :, 1:] if scalar else stacked[:, 0, :, 1:]
+
+    def basis_derivative(self, s: float | np.ndarray) -> np.ndarray:
+        """dW/ds: (n, 3, k), or (3, k) for scalar s."""
+        stacked, _, scalar = self._stacked(s)
+        return stacked[0, 1, :, 1:] if scalar else stacked[:, 1, :, 1:]
+
+    # ---------------------------------------------------------------- probability
+
+    def _flat(self, demo: Demonstration | np.ndarray) -> np.ndarray:
+        """A demonstration resampled the way the model's training data was, flattened."""
+        return resample(as_demonstration(demo), self.n_samples, self._resample_by).ravel()
+
+    def _posterior_solve(self, rhs: np.ndarray) -> np.ndarray:
+        """(W^T W + sigma^2 I)^-1 rhs via the stored Cholesky factor."""
+        L = self._posterior_precision_chol
+        return np.linalg.solve(L.T, np.linalg.solve(L, rhs))
+
+    def log_likelihood(self, demo: Demonstration | np.ndarray) -> float:
+        """log N(y; b, C), C = W W^T + sigma^2 I, of the resampled demonstration y.
+
+        Uses the matrix-inversion and determinant lemmas with the k x k matrix
+        M = W^T W + sigma^2 I, never forming the 3M x 3M covariance.
+        """
+        d = self._flat(demo) - self._b
+        D, k, sigma2 = d.size, self.n_components, self._sigma2
+        Wt_d = self._W.T @ d
+        mahalanobis = (d @ d - Wt_d @ self._posterior_solve(Wt_d)) / sigma2
+        log_det = (D - k) * np.log(sigma2) + 2.0 * np.log(np.diag(self._posterior_precision_chol)).sum()
+        return float(-0.5 * (D * np.log(2.0 * np.pi) + log_det + mahalanobis))
+
+    def project(self, demo: Demonstration | np.ndarray) -> np.ndarray:
+        """(k,) posterior mean E[chi | y] = M^-1 W^T (y - b) of a demonstration."""
+        return self._posterior_solve(self._W.T @ (self._flat(demo) - self._b))
+
+    def condition_on_points(self, s: float | np.ndarray, p_W: np.ndarray) -> np.ndarray:
+        """(k,) most likely chi given f(s_i, chi) = p_i observed with noise sigma^2.
+
+        Closed-form Gaussian conditioning with prior chi ~ N(0, I):
+        chi = (W_o^T W_o + sigma^2 I)^-1 W_o^T (p - b_o), W_o and b_o stacked over the
+        observed s_i. `p_W` has shape (3,) for scalar s, else (len(s), 3).
+        """
+        W_o = self.basis(np.atleast_1d(s)).reshape(-1, self.n_components)
+        b_o = self.mean(np.atleast_1d(s)).reshape(-1)
+        p = np.asarray(p_W, dtype=np.float64).reshape(-1)
+        if p.shape != b_o.shape:
+            raise RamoInputError(f"p_W: expected {b_o.size // 3} point(s) of 3 coordinates, got shape {np.shape(p_W)}")
+        A = W_o.T @ W_o + self._sigma2 * np.eye(self.n_components)
+        return np.linalg.solve(A, W_o.T @ (p - b_o))
+
+    def condition_on_endpoint(self, p_end: np.ndarray, s: float = 1.0) -> np.ndarray:
+        """(k,) most likely chi given that the trajectory passes p_end at s (default:
+        its end); warm start for a controller. See `condition_on_points`."""
+        return self.condition_on_points(float(s), p_end)
+
+    def sample(self, rng: np.random.Generator, with_noise: bool = False) -> np.ndarray:
+        """(M, 3) a random trajectory: chi ~ N(0, I), W chi + b (+ sigma eps if with_noise)."""
+        y = self._W @ rng.standard_normal(self.n_components) + self._b
+        if with_noise:
+            y = y + np.sqrt(self._sigma2) * rng.standard_normal(y.size)
+        return y.reshape(-1, 3)
+
+    # ---------------------------------------------------------------- files
+
+    def save(self, path: str | os.PathLike, overwrite: bool = False) -> Path:
+        """Writes the model as NPZ (format_version 1); refuses an existing file unless
+        `overwrite`. `load` returns an identical model (bitwise arrays)."""
+        arrays = {
+            "format_version": np.array(FORMAT_VERSION),
+            "kind": np.array(self._kind),
+            "resample_by": np.array(self._resample_by),
+            "n_demonstrations": np.array(self._n_demonstrations),
+            "mean": self._b,
+            "W": self._W,
+            "noise_variance": np.array(self._sigma2),
+            "eigenvalues": self._eigenvalues,
+        }
+        return write_file_atomically(path, lambda f: np.savez(f, **arrays), overwrite)
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> "MotionModel":
+        """Reads a model written by `save`; refuses anything else naming the file."""
+        path = Path(path)
+        if not path.is_file():
+            raise RamoInputError(f"{path}: motion model file not found")
+        try:
+            with np.load(path, allow_pickle=False) as npz:
+                a = {key: npz[key] for key in npz.files}
+        except (zipfile.BadZipFile, ValueError, OSError, EOFError) as e:
+            raise RamoInputError(f"{path}: not a readable motion model NPZ file ({e})") from None
+        required = ("format_version", "kind", "resample_by", "n_demonstrations", "mean", "W",
+                    "noise_variance", "eigenvalues")
+        missing = [key for key in required if key not in a]
+        if missing:
+            raise RamoInputError(f"{path}: not a motion model: missing {', '.join(missing)}")
+        if a["format_version"].shape != () or int(a["format_version"]) != FORMAT_VERSION:
+            raise RamoInputError(
+                f"{path}: motion model format_version {a['format_version']} is not supported "
+                f"(this version reads {FORMAT_VERSION})"
+            )
+        b, W, sigma2, eig = a["mean"], a["W"], a["noise_variance"], a["eigenvalues"]
+        shapes_ok = (
+            b.ndim == 1 and b.size % 3 == 0 and b.size >= 6
+            and W.ndim == 2 and W.shape[0] == b.size and W.shape[1] >= 1
+            and sigma2.shape == () and eig.ndim == 1 and eig.size >= W.shape[1]
+            and all(x.dtype.kind == "f" for x in (b, W, sigma2, eig))
+        )
+        if not shapes_ok:
+            raise RamoInputError(
+                f"{path}: motion model arrays have wrong shapes or types "
+                f"(mean {b.shape}, W {W.shape}, noise_variance {sigma2.shape}, eigenvalues {eig.shape})"
+            )
+        if not (np.isfinite(b).all() and np.isfinite(W).all() and np.isfinite(eig).all() and float(sigma2) > 0):
+            raise RamoInputError(f"{path}: motion model has non-finite values or noise_variance <= 0")
+        return cls(b, W, float(sigma2), eig, kind=str(a["kind"]), resample_by=str(a["resample_by"]),
+                   n_demonstrations=int(a["n_demonstrations"]))
+
+
+@kernel
+def _spline(coefficients: np.ndarray, s: np.ndarray, chi: np.ndarray
+            ) -> tuple[np.ndarray, np.ndarray]:
+    """The stacked spline at the values s (n,): its columns (value|d/ds, axis, j) as
+    (n, 2*3*(k+1)), and their sums with the weights [1, chi] over j, f and df/ds (n, 6).
+
+    `coefficients` (M-1, 2*3*(k+1), 4) holds each interval's cubic in the local u in
+    [0, 1]; s in [-1e-9, 0) falls in the first interval (truncation) and s = 1 at the
+    end of the last, whose polynomials extend by at most 1e-9 in s beyond it.
+    """
+    intervals, columns = coefficients.shape[0], chi.shape[0] + 1
+    stacked = np.empty((s.shape[0], coefficients.shape[1]))
+    f_df = np.zeros((s.shape[0], coefficients.shape[1] // columns))
+    for n in range(s.shape[0]):
+        x = s[n] * intervals
+        i = min(int(x), intervals - 1)
+        u = x - i
+        for r in range(coefficients.shape[1]):
+            c = coefficients[i, r]
+            value = c[0] + u * (c[1] + u * (c[2] + u * c[3]))
+            stacked[n, r] = value
+            j = r % columns
+            f_df[n, r // columns] += value if j == 0 else value * chi[j - 1]
+    return stacked, f_df
+
+
+def _hermite_coefficients(samples: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per-interval cubic coefficients of a Catmull-Rom spline through uniform samples.
+
+    `samples` (M, c) at s_i = i / (M - 1). Returns (value, derivative), each
+    (M-1, 4, c): on interval i with local u in [0, 1],
+    value(u) = sum_p value[i, p] u^p and d value / ds = sum_p derivative[i, p] u^p.
+    Tangents are central differences (one-sided at the ends), so the spline is C1.
+    """
+    M = samples.shape[0]
+    h = 1.0 / (M - 1)
+    tangent = np.gradient(samples, h, axis=0, edge_order=1) * h  # d/du, per interval
+    y0, y1, m0, m1 = samples[:-1], samples[1:], tangent[:-1], tangent[1:]
+    value = np.stack([y0, m0, 3 * (y1 - y0) - 2 * m0 - m1, 2 * (y0 - y1) + m0 + m1], axis=1)
+    derivative = np.stack([value[:, 1], 2 * value[:, 2], 3 * value[:, 3], np.zeros_like(y0)], axis=1) / h
+    return value, derivative
+
+
+class TrajectoryGenerator(LeafSystem):
+    """Evaluates a `MotionModel` at the path variable s and latent variables chi.
+
+    .. pydrake_system::
+
+        name: TrajectoryGenerator
+        input_ports:
+        - chi
+        - s
+        output_ports:
+        - p_WT_desired
+        - df_ds
+        - W
+
+    - ``chi`` (k): latent variables of the model.
+    - ``s`` (1): path variable; saturated to [0, 1] when within 1e-6 of it (integration
+      overshoot), refused further outside.
+    - ``p_WT_desired`` (3): f(s, chi), the desired tool-point position in W.
+    - ``df_ds`` (3): the path tangent df/ds.
+    - ``W`` (3k): df/dchi = W(s), the 3 x k matrix flattened row-major.
+
+    Stateless: every output is a pure function of the inputs.
+    """
+
+    def __init__(self, model: MotionModel) -> None:
+        super().__init__()
+        self._model = model
+        k = model.n_components
+        self.chi_input = self.DeclareVectorInputPort("chi", k)
+        self.s_input = self.DeclareVectorInputPort("s", 1)
+        self.p_WT_desired_output = self.DeclareVectorOutputPort("p_WT_desired", 3, self._calc_p)
+        self.df_ds_output = self.DeclareVectorOutputPort("df_ds", 3, self._calc_df_ds)
+        self.W_output = self.DeclareVectorOutputPort("W", 3 * k, self._calc_W)
+
+    @property
+    def model(self) -> MotionModel:
+        return self._model
+
+    def _evaluate(self, context: Context) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        s = float(self.s_input.Eval(context)[0])
+        if -1e-6 <= s <= 1.0 + 1e-6:
+            s = min(max(s, 0.0), 1.0)
+        return self._model.evaluate_all(s, self.chi_input.Eval(context))
+
+    def _calc_p(self, context: Context, output: BasicVector) -> None:
+        output.SetFromVector(self._evaluate(context)[0])
+
+    def _calc_df_ds(self, context: Context, output: BasicVector) -> None:
+        output.SetFromVector(self._evaluate(context)[1])
+
+    def _calc_W(self, context: Context, output: BasicVector) -> None:
+        output.SetFromVector(self._evaluate(context)[2].ravel())

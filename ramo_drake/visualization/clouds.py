@@ -1,0 +1,107 @@
+"""Drawing the changing point cloud in Meshcat, live and in the saved replay.
+
+Meshcat's recording replays transforms and properties, not `SetObject` calls: a
+cloud replaced in place would show only its last version in the replay. So each
+refreshed cloud is drawn once under its own path ``<prefix>/<k>`` and the recording
+animates the ``visible`` property: cloud k is hidden from the start of the replay,
+shown from the time it was refreshed and hidden when cloud k + 1 replaces it.
+"""
+
+import typing
+
+import numpy as np
+from pydrake.common.value import Value
+from pydrake.geometry import Meshcat, Rgba
+from pydrake.perception import PointCloud
+from pydrake.systems.framework import Context, LeafSystem, State
+
+# Clouds kept in Meshcat: older ones are deleted (and vanish from the replay) beyond
+# this many, so a long run does not grow the replay without bound.
+DEFAULT_MAX_CLOUDS = 600
+# A refreshed cloud none of whose points moved more than this (m) from the cloud drawn
+# last is not drawn again: at 10 Hz, a resting pile would otherwise put a copy of the
+# same cloud into the replay ten times a second (about 0.3 MB each).
+DEFAULT_MIN_CHANGE = 0.002
+
+
+class PointCloudVisualizer(LeafSystem):
+    """Draws ``point_cloud_W`` in Meshcat whenever its source has refreshed it.
+
+    .. pydrake_system::
+
+        name: point_cloud_visualizer
+        input_ports:
+        - point_cloud_W
+        - cloud_age
+        output_ports: []
+
+    Every `check_period` seconds the refresh time (now minus ``cloud_age``) is compared
+    with the last one seen; a newer cloud is drawn under the next path and shown in
+    place of the previous one, live and at that time in Meshcat's recording, unless it
+    has the same number of points as the one drawn last and none moved more than
+    `min_change`. What was seen and drawn is kept in the Context (discrete state
+    [refresh time seen last, clouds drawn]; abstract state: the points drawn last).
+    """
+
+    def __init__(self, meshcat: Meshcat, *, prefix: str = "/cloud", check_period: float = 0.05,
+                 point_size: float = 0.004, rgba: typing.Optional[Rgba] = None,
+                 max_clouds: int = DEFAULT_MAX_CLOUDS, min_change: float = DEFAULT_MIN_CHANGE):
+        rgba = rgba if rgba is not None else Rgba(0.15, 0.45, 1.0, 1.0)
+        super().__init__()
+        self._meshcat = meshcat
+        self._prefix = prefix.rstrip("/")
+        self._point_size = point_size
+        self._rgba = rgba
+        self._max_clouds = max_clouds
+        self._min_change = min_change
+        self.point_cloud_W_input = self.DeclareAbstractInputPort("point_cloud_W",
+                                                                 Value(PointCloud()))
+        self.cloud_age_input = self.DeclareVectorInputPort("cloud_age", 1)
+        # [refresh time of the cloud seen last (-inf: none), clouds drawn so far]
+        self._drawn_index = self.DeclareDiscreteState([-np.inf, 0.0])
+        self._last_points_index = self.DeclareAbstractState(Value(np.zeros((3, 0))))
+        self.DeclareInitializationUnrestrictedUpdateEvent(self._draw)
+        self.DeclarePeriodicUnrestrictedUpdateEvent(check_period, 0.0, self._draw)
+
+    def path(self, k: int) -> str:
+        """The Meshcat path of the k-th cloud drawn (from 0)."""
+        return f"{self._prefix}/{k}"
+
+    def _draw(self, context: Context, state: State) -> None:
+        last_time, count = context.get_discrete_state(self._drawn_index).value()
+        t = context.get_time()
+        age = float(self.cloud_age_input.Eval(context)[0])
+        refresh_time = t - age
+        if not np.isfinite(refresh_time) or refresh_time <= last_time + 1e-9:
+            return
+        cloud = self.point_cloud_W_input.Eval(context)
+        points = context.get_abstract_state(self._last_points_index).get_value()
+        if (count > 0 and points.shape == cloud.xyzs().shape
+                and np.max(np.abs(cloud.xyzs() - points), initial=0.0) <= self._min_change):
+            state.get_mutable_discrete_state(self._drawn_index).set_value([refresh_time, count])
+            return
+        k = int(count)
+        meshcat = self._meshcat
+        new = self.path(k)
+        meshcat.SetObject(new, cloud, self._point_size, self._rgba)
+        # Hidden in the replay until it is refreshed; shown from then on.
+        if k > 0 or t > 0:
+            meshcat.SetProperty(new, "visible", False, time_in_recording=0.0)
+        meshcat.SetProperty(new, "visible", True, time_in_recording=t)
+        if k > 0:
+            meshcat.SetProperty(self.path(k - 1), "visible", False, time_in_recording=t)
+        if k >= self._max_clouds:
+            meshcat.Delete(self.path(k - self._max_clouds))
+        state.get_mutable_discrete_state(self._drawn_index).set_value([refresh_time, k + 1])
+        state.get_mutable_abstract_state(self._last_points_index).set_value(
+            np.array(cloud.xyzs()))
+
+
+def AddPointCloudVisualizer(builder, source, meshcat: Meshcat, **kwargs) -> PointCloudVisualizer:
+    """Adds a visualizer named "point_cloud_visualizer" fed by `source`'s
+    ``point_cloud_W`` and ``cloud_age`` outputs."""
+    visualizer = builder.AddNamedSystem("point_cloud_visualizer",
+                                        PointCloudVisualizer(meshcat, **kwargs))
+    builder.Connect(source.GetOutputPort("point_cloud_W"), visualizer.point_cloud_W_input)
+    builder.Connect(source.GetOutputPort("cloud_age"), visualizer.cloud_age_input)
+    return visualizer
