@@ -296,3 +296,20 @@ def _driven_sequencer(default_scenario, config=None):
         simulator.AdvanceTo(context.get_time() + duration)
 
     return dut, context, config, run, simulator
+
+
+def test_an_arm_that_cannot_get_home_ends_the_sequence_saying_why(default_scenario):
+    # Put aside for now (out of reach), the arm homes; stopped on its way, the run ends,
+    # and the items left say why rather than that nothing more was to be picked.
+    dut, context, config, run, _ = _driven_sequencer(default_scenario)
+    run(ControllerStatus(phase="hold"), "", config.start_after + 0.05)
+    target = dut.target_object_output.Eval(context)
+    run(ControllerStatus(phase="approach", s=0.1), target, 0.02)
+    run(ControllerStatus(phase="stopped", message="target out of reach", fault="out_of_reach"),
+        target, 0.01)
+    run(ControllerStatus(phase="homing"), "", 0.1)
+    assert dut.phase(context) == "homing" and dut.end_reason(context) == ""
+    blocked = "the arm cannot get home clear of the point cloud: held for 2.0 s"
+    run(ControllerStatus(phase="stopped", message=blocked, fault="fault"), "", 0.2)
+    assert dut.phase(context) == "finished"
+    assert dut.end_reason(context) == f"the arm could not get home: {blocked}"

@@ -164,7 +164,8 @@ def run_pick_and_place(loaded: LoadedScenario, *, meshcat: typing.Optional[Meshc
         picks.append({k: _json_number(v) for k, v in pick.items()})
     attempted = {record.object for record in records}
     end = "the simulation diverged" if diverged else (
-        "the time limit was reached" if not done else "the sequencer found no more to pick")
+        "the time limit was reached" if not done else
+        sequencer.end_reason(contexts[sequencer]) or "the sequencer found no more to pick")
     skipped = dict(sequencer.skipped_output.Eval(contexts[sequencer]))
     not_attempted = [{"object": name, "reason": skipped.get(name, end)}
                      for name in scene.objects if name not in attempted]

@@ -89,6 +89,8 @@ class _Plan:
     # The item of the pick in progress, or of the last one while the arm goes home:
     # what the robot's contacts are attributed to.
     last_target: str = ""
+    # Why the sequence finished with items left in the bin ("": it did not).
+    ended: str = ""
 
     def __deepcopy__(self, memo):
         return self  # immutable: Drake's copies of the state may share it
@@ -264,7 +266,8 @@ class PickSequencer(LeafSystem):
             # Stopped while homing (not in what came before: the controller has taken
             # the "home" command within two ticks): it cannot get home, the run ends.
             if status.phase == "stopped" and t - plan.since > 5 * c.period:
-                return dc.replace(plan, phase="finished", since=t)
+                return dc.replace(plan, phase="finished", since=t, ended=(
+                    "the arm could not get home: " + (status.message or "controller stopped")))
             return plan
         raise AssertionError(plan.phase)
 
@@ -408,6 +411,11 @@ class PickSequencer(LeafSystem):
     def pick_start(self, context: Context) -> float:
         """When the pick in progress in `context` began (s)."""
         return self._plan_of(context).pick_start
+
+    def end_reason(self, context: Context) -> str:
+        """Why the sequence in `context` finished with items left to pick ("" if it has
+        not, or ran out of items it would take)."""
+        return self._plan_of(context).ended
 
     def phase(self, context: Context) -> str:
         """The plan's phase in `context`: choose, locate, approach, seal, depart,
