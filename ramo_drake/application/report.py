@@ -135,12 +135,14 @@ def run_pick_and_place(loaded: LoadedScenario, *, meshcat: typing.Optional[Meshc
     records = list(sequencer.report_output.Eval(contexts[sequencer]))
     done = sequencer.done_output.Eval(contexts[sequencer])[0] > 0.5
     unfinished = sequencer.target_object_output.Eval(contexts[sequencer])
-    if unfinished:  # stopped by the time limit or a divergence in the middle of a pick
+    # Why the sequence ended, if not because the bin was emptied.
+    end = "the simulation diverged" if diverged else (
+        "the time limit was reached" if not done else
+        sequencer.end_reason(contexts[sequencer]) or "the sequencer found no more to pick")
+    if unfinished:  # ended in the middle of a pick
         records.append(PickRecord(
             object=unfinished, type=scene.object_types.get(unfinished, ""), success=False,
-            outcome="unfinished: " + ("the simulation diverged" if diverged else
-                                      "the time limit was reached"),
-            start_s=sequencer.pick_start(contexts[sequencer])))
+            outcome="unfinished: " + end, start_s=sequencer.pick_start(contexts[sequencer])))
     settled = _settled_in_box(loaded, run) if not diverged else {}
     final = {name: X.translation() for name, X in run.object_poses().items()}
     picks = []
@@ -163,9 +165,6 @@ def run_pick_and_place(loaded: LoadedScenario, *, meshcat: typing.Optional[Meshc
         pick["robot_contacts"] = len(found)
         picks.append({k: _json_number(v) for k, v in pick.items()})
     attempted = {record.object for record in records}
-    end = "the simulation diverged" if diverged else (
-        "the time limit was reached" if not done else
-        sequencer.end_reason(contexts[sequencer]) or "the sequencer found no more to pick")
     skipped = dict(sequencer.skipped_output.Eval(contexts[sequencer]))
     not_attempted = [{"object": name, "reason": skipped.get(name, end)}
                      for name in scene.objects if name not in attempted]
