@@ -183,8 +183,8 @@ def test_a_seed_that_crashes_or_hangs_is_recorded_and_the_rest_finish(campaign, 
             return [sys.executable, "-c", "raise SystemExit('boom: a bug in seed 1')"]
         if seed == 2:
             return [sys.executable, "-c", "import time; time.sleep(120)"]
-        return [sys.executable, "-c", f"import pathlib, sys; pathlib.Path(sys.argv[1])"
-                f".write_text(sys.argv[2])", str(report), json.dumps(written)]
+        return [sys.executable, "-c", "import pathlib, sys; pathlib.Path(sys.argv[1])"
+                ".write_text(sys.argv[2])", str(report), json.dumps(written)]
 
     monkeypatch.setattr(evaluation, "worker_command", command)
     summary = run_campaign(DEFAULT_SCENARIO, [0, 1, 2], tmp_path, workers=3, assignments=SHORT,
