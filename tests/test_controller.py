@@ -233,6 +233,15 @@ def test_a_fitted_target_pushed_3_cm_mid_approach_is_followed_onto_its_surface()
     assert trace.contacts == []
 
 
+def _wall_clearance(run) -> float:
+    """The controller's distance field's clearance of a point 2 cm inside the bin's
+    -y wall (inner face at y = -0.67), 15 cm above its floor."""
+    builder = run.diagram.GetSubsystemByName("obstacle_field_builder")
+    field = builder.obstacle_field_output.Eval(
+        builder.GetMyContextFromRoot(run.simulator.get_context()))
+    return float(field.distance.query([[0.1, -0.65, 0.15]], 0.0)[0][0])
+
+
 def test_walls_not_sensed_the_approach_never_touches_a_wall():
     near_wall = RigidTransform(RollPitchYaw(0, np.pi / 2, 0), [0.0, -0.62, 0.053])
     loaded = _scenario([_item("target_can", "can", near_wall)],
@@ -240,6 +249,14 @@ def test_walls_not_sensed_the_approach_never_touches_a_wall():
     trace = _approach(loaded)
     assert trace.final.phase == "at_grasp", trace.final
     assert trace.contacts == []
+    # The cloud has no wall; the field has the cell's known walls.
+    assert 0.017 < _wall_clearance(trace.run) < 0.021
+    unknown = _scenario([_item("target_can", "can", near_wall)],
+                        perception={"walls_sensed": False}, controller={"known_walls": False})
+    run = build_simulation(unknown, commander=reactive_commander(unknown))
+    run.simulator.Initialize()
+    run.simulator.AdvanceTo(0.02)
+    assert _wall_clearance(run) > 0.05
 
 
 def test_an_approach_to_a_grasp_the_arm_cannot_take_stops_at_the_joint_limit_at_once():

@@ -19,6 +19,7 @@ from ramo_drake.cell.station import build_station
 from ramo_drake.config.errors import RamoInputError
 from ramo_drake.config.perception import PerceptionConfig, TimedCloudFile
 from ramo_drake.config.scenario import check_scenario
+from ramo_drake.perception.cell_model import known_wall_points
 from ramo_drake.perception.cloud_files import load_cloud_file, save_cloud_file
 from ramo_drake.perception.self_filter import (bin_wall_solids, distance_to_solids,
                                                signed_distance, work_volume)
@@ -153,6 +154,21 @@ def test_walls_not_sensed_removes_the_wall_points(cell, at_home):
         # The floor and the items stay (the voxel grids differ a little in origin).
         away = lambda p: (to_wall(p) > 0.01).sum()
         assert away(without) == pytest.approx(away(with_walls), rel=0.03), kind
+
+
+def test_the_known_walls_are_the_walls_a_sensed_cloud_shows(cell, at_home):
+    scene = at_home.station.scene
+    walls = bin_wall_solids(scene)
+    config = PerceptionConfig(source="geometry")
+    known = known_wall_points(scene, cell, config)
+    assert np.abs(distance_to_solids(known, walls, at_home.body_poses)).max() < 1e-6
+    sensed = xyz(*geometry_source(cell, at_home, config))
+    on_walls = sensed[:, distance_to_solids(sensed, walls, at_home.body_poses) < 2e-3]
+    # Every wall point the sensor would show has a known one within a voxel's diagonal
+    # (both thinned on voxel grids), and the known points reach no farther than the
+    # work volume the cloud is cut to.
+    assert nearest_distances(on_walls, known).max() < np.sqrt(3) * config.voxel_size
+    assert work_volume(cell, config).contains(known).all()
 
 
 def test_geometry_cloud_moves_with_the_items(cell, at_home):

@@ -18,6 +18,7 @@ from ramo_drake.config.scenario import LoadedScenario
 from ramo_drake.control.controller import ReactiveController
 from ramo_drake.control.obstacle_field import ObstacleFieldBuilder
 from ramo_drake.control.reactive import AddReactiveController
+from ramo_drake.perception.cell_model import known_wall_points
 from ramo_drake.perception.pose_estimation import ObjectPoseEstimator
 from ramo_drake.perception.sources import AddPointCloudSource
 from ramo_drake.visualization.clouds import AddPointCloudVisualizer
@@ -65,7 +66,11 @@ def AddReactivePipeline(builder: DiagramBuilder, station: Station, loaded: Loade
     if not sequenced:
         _constant(builder, "target_object", target, estimator.GetInputPort("target_object"))
 
-    controller, field = AddReactiveController(builder, loaded, scenario.controller)
+    known_points = None
+    if scenario.controller.known_walls and not scenario.perception.walls_sensed:
+        known_points = known_wall_points(scene, loaded, scenario.perception)
+    controller, field = AddReactiveController(builder, loaded, scenario.controller,
+                                              known_points)
     builder.Connect(diagram.GetOutputPort("robot_state"), controller.robot_state_input)
     builder.Connect(source.GetOutputPort("point_cloud_W"), field.point_cloud_input)
     for system in (field, controller):

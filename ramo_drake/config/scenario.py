@@ -156,6 +156,10 @@ class ControllerConfig:
     # While departing, points within this distance of the held item are taken to touch
     # it (what it lay on, what lies on it): they go with it, they are not obstacles.
     held_item_margin: float = 0.01
+    # With the bin's walls not in the cloud (perception.walls_sensed: false), the
+    # distance field holds them from the cell's model (`ramo_drake.perception.cell_model`):
+    # the arm and the tool keep their clearances to walls the cameras do not show.
+    known_walls: bool = True
     # Latent variables stay within this many standard deviations.
     chi_limit: float = 2.5
     # Ticks at the start of a motion in which only chi and the features move (arm frozen).

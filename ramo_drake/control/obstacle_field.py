@@ -83,10 +83,12 @@ class ObstacleField:
 
 def build_obstacle_field(xyzs: np.ndarray, catalog: ObjectCatalog, target_type: str,
                          X_WO: np.ndarray, margin: float, departing: bool,
-                         builds: int = 0) -> ObstacleField:
-    """The field of the cloud `xyzs` (3, N) without the points within `margin` of the
-    target (its type in `catalog`, posed at X_WO (4, 4)); an empty or non-finite cloud
-    gives a field with its `problem` and no distance."""
+                         builds: int = 0,
+                         known_points: typing.Optional[np.ndarray] = None) -> ObstacleField:
+    """The field of the cloud `xyzs` (3, N) and the `known_points` (3, M) of the cell
+    the cloud does not show (none by default), without the points within `margin` of
+    the target (its type in `catalog`, posed at X_WO (4, 4)); an empty or non-finite
+    cloud gives a field with its `problem` and no distance."""
     start = time.perf_counter()
     X_WO = np.asarray(X_WO, dtype=float)
     made = dict(target_type=target_type, margin=margin, departing=departing, X_WO=X_WO,
@@ -98,6 +100,8 @@ def build_obstacle_field(xyzs: np.ndarray, catalog: ObjectCatalog, target_type: 
     if not finite.all():
         return ObstacleField(problem=f"the point cloud has {int((~finite).sum())} "
                                      f"non-finite points", **made)
+    if known_points is not None and known_points.shape[1]:
+        points = np.vstack([points, known_points.T])
     if target_type in catalog.types and np.all(np.isfinite(X_WO)):
         points = points[~points_near_shape(points, X_WO, catalog.types[target_type].shape,
                                            margin)]
@@ -124,15 +128,22 @@ class ObstacleFieldBuilder(LeafSystem):
     ``obstacle_field`` (an `ObstacleField`) is its state, updated at the controller's
     period, rebuilt only when it would change (see the module's docstring). The cut
     margin is `ControllerConfig.target_margin`, or `held_item_margin` while the
-    command is "depart".
+    command is "depart". `known_points` (3, M), fixed, are the cell's surfaces the
+    cloud does not show (the bin's walls, `ramo_drake.perception.cell_model`): every
+    field holds them beside the cloud's points.
     """
 
-    def __init__(self, catalog: ObjectCatalog, config: typing.Optional[ControllerConfig] = None):
+    def __init__(self, catalog: ObjectCatalog, config: typing.Optional[ControllerConfig] = None,
+                 known_points: typing.Optional[np.ndarray] = None):
         config = config if config is not None else ControllerConfig()
         super().__init__()
         self.set_name("obstacle_field_builder")
         self._catalog = catalog
         self._config = config
+        self._known_points = None
+        if known_points is not None:
+            self._known_points = np.array(known_points, dtype=float).reshape(3, -1)
+            self._known_points.setflags(write=False)
         self.point_cloud_input = self.DeclareAbstractInputPort(
             "point_cloud_W", Value(PointCloud(0)))
         self.X_WO_input = self.DeclareAbstractInputPort("X_WO", Value(RigidTransform()))
@@ -173,7 +184,8 @@ class ObstacleFieldBuilder(LeafSystem):
                     dc.replace(field, seen_cloud=xyzs))
                 return
         state.get_mutable_abstract_state(self._field).set_value(build_obstacle_field(
-            xyzs, self._catalog, target_type, X_WO, margin, departing, field.builds))
+            xyzs, self._catalog, target_type, X_WO, margin, departing, field.builds,
+            self._known_points))
 
 
 @kernel

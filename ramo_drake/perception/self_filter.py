@@ -154,7 +154,7 @@ def bin_wall_solids(scene) -> typing.List[Solid]:
             if "wall" in solid.name]
 
 
-def _fixed_body_poses(plant) -> typing.List[RigidTransform]:
+def fixed_body_poses(plant) -> typing.List[RigidTransform]:
     context = plant.CreateDefaultContext()
     return [plant.EvalBodyPoseInWorld(context, plant.get_body(index))
             for index in _all_body_indices(plant)]

@@ -30,7 +30,7 @@ from ramo_drake.config.perception import PerceptionConfig, check_perception_conf
 from ramo_drake.geometry.sampling import surface_samples
 from ramo_drake.perception.cloud_files import load_cloud_file
 from ramo_drake.perception.self_filter import (SelfFilter, Solid, WorkVolume,
-                                               _fixed_body_poses, bin_wall_solids,
+                                               fixed_body_poses, bin_wall_solids,
                                                collision_solids, distance_to_solids,
                                                work_volume)
 
@@ -246,7 +246,7 @@ class CameraPointCloudSource(_RefreshedCloudSource):
         self.self_filter = SelfFilter(scene, config.self_filter_margin)
         # Cropping is done by the rays.
         self._post = _CloudPostProcess(dc.replace(config, crop_to_work_volume=False), None,
-                                       bin_wall_solids(scene), _fixed_body_poses(plant))
+                                       bin_wall_solids(scene), fixed_body_poses(plant))
 
     def _measure_now(self, context: Context, rng: np.random.Generator) -> np.ndarray:
         clouds = []
@@ -292,7 +292,7 @@ class GeometryPointCloudSource(_RefreshedCloudSource):
             solids = [solid for solid in solids if "wall" not in solid.name]
         for body in scene.objects.values():
             solids += collision_solids(plant, scene.scene_graph, [body])
-        fixed_poses = _fixed_body_poses(plant)
+        fixed_poses = fixed_body_poses(plant)
         # Per body: samples in the body frame (bin samples hidden inside another slab of
         # the bin are dropped).
         samples: typing.Dict[int, typing.List[np.ndarray]] = {}
