@@ -115,7 +115,7 @@ def test_empty_bin_approach_ends_on_the_cylinder_along_its_normal():
     assert trace.final.phase == "at_grasp", trace.final
     distance, angle, h = _lip_on_cylinder(trace, trace.run.object_poses()["target_can"])
     assert distance < 2e-3 and angle < 2.0, (distance, angle)
-    cup = loaded.scenario.controller.cup_diameter
+    cup = trace.run.station.scene.tool_geometry.cup_diameter
     assert -0.06 + cup / 2 - 1e-3 <= h <= 0.06 - cup / 2 + 1e-3
     # The tool moves within the first three ticks (the first waits for the target's
     # distance field), while the endpoint still converges.

@@ -1,4 +1,4 @@
-"""Virtual tool spheres, cloud distances and gradients, and the point masks."""
+"""Cloud distances and gradients, and the point masks."""
 
 import math
 import time
@@ -9,11 +9,10 @@ from pydrake.math import RigidTransform, RollPitchYaw
 
 from ramo_drake.config.catalog import BoxShape, CylinderShape, EnvelopeShape, SphereShape
 from ramo_drake.config.errors import RamoInputError
-from ramo_drake.geometry.distance import (CUP_RADIUS, CloudDistance, Sphere, exclude_points,
+from ramo_drake.geometry.distance import (CloudDistance, Sphere, exclude_points,
                                           points_in_approach_zone, points_near_shape,
                                           shape_clearance, shape_seeds,
-                                          signed_distance_to_shape, sphere_arrays,
-                                          suction_tool_spheres)
+                                          signed_distance_to_shape)
 
 
 def _brute(points, centers, radii):
@@ -22,28 +21,6 @@ def _brute(points, centers, radii):
     j = dist.argmin(axis=1)
     d = dist[np.arange(len(centers)), j]
     return d - radii, delta[np.arange(len(centers)), j] / d[:, None], points[j]
-
-
-def test_tool_spheres_cover_the_tool_geometry():
-    spheres = suction_tool_spheres()
-    assert 5 <= len(spheres) <= 8
-    centers, radii = sphere_arrays(spheres)
-    rng = np.random.default_rng(0)
-    # Random points in each solid cylinder of the SDF (tool frame T), and on the lip.
-    for radius, z0, z1 in ((0.0175, -0.02, 0.0), (0.01, -0.15, -0.02),
-                           (0.04, -0.17, -0.15)):
-        n = 2000
-        r = radius * np.sqrt(rng.uniform(size=n))
-        a = rng.uniform(0, 2 * np.pi, n)
-        p = np.column_stack([r * np.cos(a), r * np.sin(a), rng.uniform(z0, z1, n)])
-        inside = np.linalg.norm(p[:, None] - centers[None], axis=2) <= radii + 1e-12
-        assert inside.any(axis=1).all(), (radius, z0, z1)
-    lip = np.column_stack([CUP_RADIUS * np.cos(np.linspace(0, 6.3, 50)),
-                           CUP_RADIUS * np.sin(np.linspace(0, 6.3, 50)), np.zeros(50)])
-    assert (np.linalg.norm(lip[:, None] - centers[None], axis=2) <= radii + 1e-12).any(1).all()
-    # Spheres are immutable.
-    with pytest.raises(Exception):
-        spheres[0].center[0] = 1.0
 
 
 def test_query_matches_brute_force_and_finite_differences():

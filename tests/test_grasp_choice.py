@@ -4,19 +4,21 @@ import math
 
 import numpy as np
 import pytest
+from helpers import shipped_tool
 from pydrake.math import RigidTransform, RotationMatrix
 
 from ramo_drake.config.catalog import CylinderShape
 from ramo_drake.control.grasp_choice import (MAX_REACH_CHECKS, candidate_features,
                                              choose_clear_grasp)
-from ramo_drake.geometry.distance import CloudDistance, suction_tool_spheres
+from ramo_drake.geometry.distance import CloudDistance
 from ramo_drake.geometry.primitives import choose_surface, grasp_surfaces
 from ramo_drake.geometry.rotations import tool_rotation
+from ramo_drake.geometry.tool import virtual_tool_spheres
 
 CUP = 0.035
 MARGIN = 0.03
 CAN = CylinderShape(diameter=0.066, height=0.12)
-SPHERES = suction_tool_spheres()
+SPHERES = virtual_tool_spheres(shipped_tool())
 CENTERS_T = np.array([sphere.center for sphere in SPHERES])
 RADII = np.array([sphere.radius for sphere in SPHERES])
 ABOVE = np.array([0.0, 0.0, 1.0])

@@ -59,7 +59,8 @@ def _dut(default_scenario, objects, config=None, **kw):
     loaded = _scenario(default_scenario, objects, **kw)
     scene = AddBinPickingScene(loaded, DiagramBuilder())
     plant = scene.plant
-    dut = SuctionGripper(plant, scene.tool_frame, suction_items(scene, loaded), config)
+    dut = SuctionGripper(plant, scene.tool_frame, scene.tool_geometry.cup_radius,
+                         suction_items(scene, loaded), config)
     context = dut.CreateDefaultContext()
     tool_body = scene.tool_frame.body()
     X_BT = scene.tool_frame.GetFixedPoseInBodyFrame()
@@ -101,7 +102,7 @@ def _lip_on_parcel(offset_O, X_WO=X_PARCEL, R_OT=DOWN):
 
 
 def test_full_seal_pulls_pressure_times_area_and_the_tool_back(default_scenario):
-    assert max_suction_force(SuctionConfig()) == pytest.approx(86.59, abs=0.01)
+    assert max_suction_force(SuctionConfig(), 0.0175) == pytest.approx(86.59, abs=0.01)
     dut, context, fix = _dut(default_scenario, [("parcel", "parcel", X_PARCEL)])
     body_poses = fix(_lip_on_parcel([0, 0, 0.001]))  # 1 mm above the top face
     forces, seal, force, held = _outputs(dut, context)

@@ -215,7 +215,6 @@ controller:
   period: 0.01
   approach_model: package://ramo_drake/approach_model.npz
   depart_model: package://ramo_drake/depart_model.npz
-  cup_diameter: 0.035
   approach_margin: 0.03
   retreat_before_depart: true
   contact_speed: 0.05
@@ -256,7 +255,6 @@ controller:
   max_target_turn_rate_deg: 90.0
 suction:
   vacuum_pressure: 90000.0
-  cup_radius: 0.0175
   rim_points: 12
   seal_reach: 0.006
   full_force_gap: 0.002

@@ -294,7 +294,7 @@ def _feature_names(scene: Scene, loaded: LoadedScenario, record) -> typing.Seque
     shape = loaded.catalog.types[record.type].shape if record.type else None
     if shape is None or not record.grasp_surface:
         return [f"f{i}" for i in range(len(record.grasp_features))]
-    for surface in grasp_surfaces(shape, loaded.scenario.controller.cup_diameter):
+    for surface in grasp_surfaces(shape, scene.tool_geometry.cup_diameter):
         if surface.name == record.grasp_surface:
             return list(surface.feature_names)
     return [f"f{i}" for i in range(len(record.grasp_features))]

@@ -25,7 +25,8 @@ from pydrake.multibody.plant import AddMultibodyPlantSceneGraph, MultibodyPlant
 from pydrake.multibody.tree import Frame, JacobianWrtVariable
 from pydrake.systems.framework import DiagramBuilder
 
-from ramo_drake.cell.scene import add_robot
+from ramo_drake.cell.scene import add_robot, tool_model_source
+from ramo_drake.cell.tool import read_tool_geometry
 from ramo_drake.config.errors import RamoInputError
 from ramo_drake.config.scenario import LoadedScenario
 from ramo_drake.geometry.jit import kernel
@@ -51,6 +52,9 @@ class RobotKinematics:
         self._diagram = builder.Build()  # owns plant and scene graph
         self.plant: MultibodyPlant = plant
         self.tool_frame: Frame = tool_frame
+        # The tool's cylinders in T, the cup first (the suction cup's size and the
+        # virtual tools come from them).
+        self.tool = read_tool_geometry(plant, scene_graph, tool_frame, tool_model_source(loaded))
         self.home_q = np.radians(loaded.scenario.robot.home_q_deg)
         self.q_lower = plant.GetPositionLowerLimits()
         self.q_upper = plant.GetPositionUpperLimits()

@@ -23,10 +23,12 @@ from pydrake.multibody.plant import AddMultibodyPlant, CoulombFriction, Multibod
 from pydrake.multibody.tree import Body, Frame, ModelInstanceIndex, SpatialInertia
 from pydrake.systems.framework import DiagramBuilder
 
+from ramo_drake.cell.tool import read_tool_geometry
 from ramo_drake.config.catalog import EnvelopeShape
 from ramo_drake.config.errors import RamoInputError
 from ramo_drake.config.scenario import ContainerConfig, LoadedScenario, ObjectInstance
 from ramo_drake.geometry.shapes import drake_shape, extents, half_extent_along, spatial_inertia
+from ramo_drake.geometry.tool import ToolGeometry
 
 FLOOR = Rgba(0.55, 0.55, 0.52, 1.0)
 # Contact between items and the cell is hydroelastic (items compliant, the cell
@@ -60,6 +62,8 @@ class Scene:
     tool: ModelInstanceIndex
     # The tool frame T at the cup lip.
     tool_frame: Frame
+    # The tool's cylinders in T, the cup first, as its model has them.
+    tool_geometry: ToolGeometry
     # Joint positions the robot starts at and holds, in rad.
     home_q: np.ndarray
     # The pickable items by name, and their type names.
@@ -73,6 +77,8 @@ def AddBinPickingScene(loaded: LoadedScenario, builder: DiagramBuilder) -> Scene
     plant, scene_graph = AddMultibodyPlant(scenario.plant_config,
                                            scenario.scene_graph_config, builder)
     robot, tool, tool_frame = add_robot(plant, loaded)
+    tool_geometry = read_tool_geometry(plant, scene_graph, tool_frame,
+                                       tool_model_source(loaded))
     _add_floor(plant, scenario.workcell.floor_size)
     for name in ("bin", "box"):
         _add_container(plant, name, getattr(scenario.workcell, name))
@@ -119,8 +125,14 @@ def AddBinPickingScene(loaded: LoadedScenario, builder: DiagramBuilder) -> Scene
     for placement in placements:
         plant.SetDefaultFloatingBaseBodyPose(objects[placement.name], placement.X_WO.GetDeterministicValue())
     return Scene(plant=plant, scene_graph=scene_graph, robot=robot, tool=tool,
-                 tool_frame=tool_frame, home_q=home_q, objects=objects,
+                 tool_frame=tool_frame, tool_geometry=tool_geometry, home_q=home_q, objects=objects,
                  object_types=object_types)
+
+
+def tool_model_source(loaded: LoadedScenario) -> str:
+    """Where the tool model comes from, for messages: the field and its file."""
+    path = loaded.resolve(loaded.scenario.robot.tool_model, "robot.tool_model")
+    return f"{loaded.source}: robot.tool_model ({path})"
 
 
 def add_robot(plant: MultibodyPlant, loaded: LoadedScenario):

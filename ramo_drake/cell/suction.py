@@ -16,7 +16,8 @@ the model, which then runs only when its seal or force is read:
    centre of the lip (the origin of the tool frame T), by the exact signed distance
    of `ramo_drake.geometry.distance.signed_distance_to_shape`; that distance is the *gap*
    (negative when the compliant item is pressed into the lip).
-2. The *seal*: `rim_points` points on the lip's rim (radius `cup_radius` about T's
+2. The *seal*: `rim_points` points on the lip's rim (the cup's radius, from the tool
+   model, about T's
    origin in T's xy plane, at angles 2 pi (i + 1/2) / n) each seal when the item's
    surface lies within `seal_reach` of the point *along the cup axis* (+z of T, out
    of the cup): the give of a compliant lip (bellows) that conforms to a curved
@@ -25,8 +26,8 @@ the model, which then runs only when its seal or force is read:
    edge is, while a 70 mm ball (the rim 4.7 mm off its surface when the lip's centre
    touches it) or a 66 mm can's side (5.0 mm) seal fully. The seal fraction is the
    sealed rim points over all of them.
-3. The *pull*: with suction on, its magnitude is ``vacuum_pressure * pi *
-   cup_radius**2 * seal * falloff(gap)``, where falloff is 1 up to `full_force_gap`
+3. The *pull*: with suction on, its magnitude is ``vacuum_pressure * pi * r**2
+   * seal * falloff(gap)`` for the cup's radius r, where falloff is 1 up to `full_force_gap`
    and falls linearly to 0 at `zero_force_gap` (about 86.6 N for 90 kPa on a 35 mm
    cup, fully sealed and touching). It acts on the item along the item's outward
    surface normal at the point of its surface nearest to the lip's centre (from the
@@ -63,9 +64,10 @@ SEAL_SAMPLE_STEP = 0.5e-3
 NORMAL_STEP = 1e-6
 
 
-def max_suction_force(config: SuctionConfig) -> float:
-    """The pull of a full seal at zero gap, in N: pressure times the cup's area."""
-    return config.vacuum_pressure * math.pi * config.cup_radius**2
+def max_suction_force(config: SuctionConfig, cup_radius: float) -> float:
+    """The pull of a full seal at zero gap, in N: pressure times the area of a cup of
+    `cup_radius` (m)."""
+    return config.vacuum_pressure * math.pi * cup_radius**2
 
 
 @dc.dataclass(frozen=True)
@@ -130,12 +132,16 @@ class SuctionGripper(LeafSystem):
     gravity), i.e. the cup could lift it.
     """
 
-    def __init__(self, plant: MultibodyPlant, tool_frame: Frame,
+    def __init__(self, plant: MultibodyPlant, tool_frame: Frame, cup_radius: float,
                  items: typing.Mapping[str, SuctionItem],
                  config: typing.Optional[SuctionConfig] = None):
         super().__init__()
         self._config = config = config if config is not None else SuctionConfig()
         check_suction_config(config, "SuctionConfig")
+        if not (math.isfinite(cup_radius) and cup_radius > 0):
+            raise RamoInputError(f"SuctionGripper cup_radius: expected a positive radius "
+                                 f"in m, got {cup_radius}")
+        self._cup_radius = float(cup_radius)
         self._items = dict(items)
         # Body indices and bounding radii of the items, in the order of _items, for
         # the bounding-sphere search of the item under the cup.
@@ -147,11 +153,11 @@ class SuctionGripper(LeafSystem):
         gravity = float(np.linalg.norm(plant.gravity_field().gravity_vector()))
         self._weights = {name: item.body.default_mass() * gravity
                          for name, item in self._items.items()}
-        self._f_max = max_suction_force(config)
+        self._f_max = max_suction_force(config, cup_radius)
 
         # Rim points and their reach along the cup axis, in T: (rim, sample, xyz).
         angles = 2 * np.pi * (np.arange(config.rim_points) + 0.5) / config.rim_points
-        rim = config.cup_radius * np.column_stack(
+        rim = cup_radius * np.column_stack(
             [np.cos(angles), np.sin(angles), np.zeros_like(angles)])
         samples = max(2, math.ceil(config.seal_reach / SEAL_SAMPLE_STEP) + 1)
         reach = np.linspace(0.0, config.seal_reach, samples)
@@ -240,7 +246,7 @@ class SuctionGripper(LeafSystem):
         falloff = np.clip((c.zero_force_gap - gap) / (c.zero_force_gap - c.full_force_gap),
                           0.0, 1.0)
         f_max = self._f_max if vacuum_pressure is None else (
-            vacuum_pressure * math.pi * c.cup_radius**2)
+            vacuum_pressure * math.pi * self._cup_radius**2)
         force = f_max * seal * falloff if suction_on else 0.0
         p_OT = X_OT.translation()
         n_O = _outward_normal(p_OT, item.shape)
@@ -330,7 +336,8 @@ def AddSuctionGripper(builder: DiagramBuilder, scene: Scene, loaded: LoadedScena
     plant = scene.plant
     gripper = builder.AddNamedSystem(
         "suction_gripper",
-        SuctionGripper(plant, scene.tool_frame, suction_items(scene, loaded), config))
+        SuctionGripper(plant, scene.tool_frame, scene.tool_geometry.cup_radius,
+                       suction_items(scene, loaded), config))
     builder.Connect(body_poses if body_poses is not None else plant.get_body_poses_output_port(),
                     gripper.body_poses_input)
     builder.Connect(gripper.spatial_forces_output,

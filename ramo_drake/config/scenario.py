@@ -123,8 +123,6 @@ class ControllerConfig:
     # Motion models (package URL, or path relative to the scenario file).
     approach_model: str = "package://ramo_drake/approach_model.npz"
     depart_model: str = "package://ramo_drake/depart_model.npz"
-    # Diameter of the suction cup's lip (m): it shrinks the allowable surfaces.
-    cup_diameter: float = 0.035
     # Margin m of the augmented surface: the approach ends this far out along n (m).
     approach_margin: float = 0.03
     # The depart first retreats straight out along the cup's axis by approach_margin,

@@ -8,12 +8,11 @@ from ramo_drake.config.errors import RamoInputError
 
 @dc.dataclass
 class SuctionConfig:
-    """The suction cup's force law; the defaults suit the shipped 35 mm cup."""
+    """The suction cup's force law; the defaults suit the shipped 35 mm cup. The cup's
+    size is the tool model's (`robot.tool_model`), not a setting."""
 
     # Vacuum in the cup below ambient pressure, in Pa.
     vacuum_pressure: float = 90e3
-    # Radius of the cup's lip in m (models/suction_tool.sdf: 17.5 mm).
-    cup_radius: float = 0.0175
     # Number of points on the rim at which the seal is tested.
     rim_points: int = 12
     # How far along the cup axis the compliant lip reaches out to seal, in m.
@@ -28,7 +27,7 @@ class SuctionConfig:
 
 def check_suction_config(config: SuctionConfig, where: str) -> None:
     """Refuses a force law that cannot work, naming the field under `where`."""
-    for field in ("vacuum_pressure", "cup_radius", "seal_reach", "zero_force_gap"):
+    for field in ("vacuum_pressure", "seal_reach", "zero_force_gap"):
         value = getattr(config, field)
         if not (math.isfinite(value) and value > 0):
             raise RamoInputError(f"{where}.{field}: expected a positive number, got {value}")

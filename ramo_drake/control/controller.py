@@ -44,12 +44,12 @@ from ramo_drake.control.reach import ReachCheck
 from ramo_drake.control.task import CompiledTask, TaskSpec, WarmStart
 from ramo_drake.control.threads import pin_to_one_thread
 from ramo_drake.geometry.distance import (CloudDistance, Sphere, crowding, shape_clearance,
-                                          shape_seeds, signed_distance_to_shape,
-                                          suction_tool_spheres)
+                                          shape_seeds, signed_distance_to_shape)
 from ramo_drake.geometry.jit import kernel
 from ramo_drake.geometry.primitives import GraspSurface, augmented_point, grasp_surfaces
 from ramo_drake.geometry.rotations import (log_rotation, rotations_along, skew, tool_rotation,
                                            tool_turn)
+from ramo_drake.geometry.tool import virtual_tool_spheres
 from ramo_drake.learning.motion_model import MotionModel
 
 COMMANDS = ("hold", "approach", "depart", "home")
@@ -336,12 +336,12 @@ class ReactiveController(LeafSystem):
             "depart": MotionModel.load(loaded.resolve(config.depart_model,
                                                       "controller.depart_model")),
         }
-        self._tool_spheres: typing.List[Sphere] = suction_tool_spheres()
+        self._tool_spheres: typing.List[Sphere] = virtual_tool_spheres(self._kin.tool)
         self._tool_centers_T = np.array([sphere.center for sphere in self._tool_spheres])
         self._tool_radii = np.array([sphere.radius for sphere in self._tool_spheres])
         # Points on the cup's rim (lip) in the tool frame.
         angles = np.linspace(0, 2 * np.pi, 24, endpoint=False)
-        radius = config.cup_diameter / 2
+        radius = self._kin.tool.cup_radius
         self._rim_T = np.vstack([radius * np.cos(angles), radius * np.sin(angles),
                                  np.zeros_like(angles)])
         # Where to look for the cloud points nearest to a held item, per catalog type.
@@ -421,6 +421,12 @@ class ReactiveController(LeafSystem):
     def task(self, motion: str) -> CompiledTask:
         """The compiled program of a motion ("approach" or "depart"), for inspection."""
         return self._tasks[motion]
+
+    @property
+    def tool_spheres(self) -> typing.List[Sphere]:
+        """The virtual tool's spheres in the tool frame T, made from the tool model's
+        cylinders (`ramo_drake.geometry.tool.virtual_tool_spheres`)."""
+        return list(self._tool_spheres)
 
     def _warm_up(self, loaded: LoadedScenario) -> None:
         """Two ticks of an approach and two of a depart (its retreat, then its learned
@@ -684,7 +690,8 @@ class ReactiveController(LeafSystem):
         # surface facing up, at its top (a ball's cone of grasp directions points up),
         # where the tool is clear of the bin and the clutter (`grasp_choice`).
         up_O = X_WO.rotation().inverse().multiply(np.array([0.0, 0.0, 1.0]))
-        surfaces = grasp_surfaces(object_type.shape, c.cup_diameter, sphere_direction_O=up_O)
+        surfaces = grasp_surfaces(object_type.shape, self._kin.tool.cup_diameter,
+                                  sphere_direction_O=up_O)
         memory = _replaced(memory, field=self._field(context, False))
         choice = choose_clear_grasp(
             surfaces, X_WO, X_WO.translation() + np.array([0.0, 0.0, 1.0]), memory.field,

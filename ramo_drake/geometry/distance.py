@@ -3,7 +3,7 @@
 The controller places virtual copies of the suction tool at poses ahead along the
 evolving trajectory and keeps each at a safe distance from the sensed point cloud
 through velocity-damper rows. A tool is modelled as a few spheres (`Sphere`,
-`suction_tool_spheres`), because the distance from a sphere to a point set and its
+`ramo_drake.geometry.tool.virtual_tool_spheres`), because the distance from a sphere to a point set and its
 gradient with respect to the sphere's centre are exact, cheap and smooth almost
 everywhere: d = |c - p*| - r and dd/dc = (c - p*)/|c - p*|, p* the nearest point.
 
@@ -28,15 +28,6 @@ from ramo_drake.config.errors import RamoInputError
 from ramo_drake.geometry.jit import kernel
 from ramo_drake.geometry.shapes import extents
 
-# Suction tool geometry in the tool frame T (from models/suction_tool.sdf): z along
-# the cup axis, out of the cup; the lip at z = 0.
-CUP_RADIUS = 0.0175
-CUP_Z = (-0.02, 0.0)
-TUBE_RADIUS = 0.01
-TUBE_Z = (-0.15, -0.02)
-PLATE_RADIUS = 0.04
-PLATE_Z = (-0.17, -0.15)
-
 
 @dc.dataclass(frozen=True)
 class Sphere:
@@ -59,17 +50,6 @@ def cover_cylinder(radius: float, z0: float, z1: float, count: int) -> list[Sphe
     length = (z1 - z0) / count
     r = float(np.hypot(radius, length / 2))
     return [Sphere(np.array([0.0, 0.0, z0 + (i + 0.5) * length]), r) for i in range(count)]
-
-
-def suction_tool_spheres() -> list[Sphere]:
-    """Six spheres in the tool frame T that contain the cup, the tube and the plate.
-
-    The cup (one sphere about its middle) is covered up to and slightly beyond the lip
-    (to z = +1 cm), so the lip region is protected too; the tube takes four spheres, the
-    mounting plate one. Conservative by construction (each sphere contains its slab)."""
-    return (cover_cylinder(CUP_RADIUS, *CUP_Z, 1)
-            + cover_cylinder(TUBE_RADIUS, *TUBE_Z, 4)
-            + cover_cylinder(PLATE_RADIUS, *PLATE_Z, 1))
 
 
 def shape_seeds(shape: ObjectShape, spacing: float = 0.04) -> np.ndarray:

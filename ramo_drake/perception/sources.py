@@ -29,10 +29,9 @@ from ramo_drake.config.errors import RamoInputError
 from ramo_drake.config.perception import PerceptionConfig, check_perception_config
 from ramo_drake.geometry.sampling import surface_samples
 from ramo_drake.perception.cloud_files import load_cloud_file
-from ramo_drake.perception.self_filter import (SelfFilter, Solid, WorkVolume,
-                                               fixed_body_poses, bin_wall_solids,
+from ramo_drake.perception.self_filter import (SelfFilter, Solid, WorkVolume, bin_wall_solids,
                                                collision_solids, distance_to_solids,
-                                               work_volume)
+                                               fixed_body_poses, work_volume)
 
 # ---------------------------------------------------------------------------------------
 # Point arrays and Drake point clouds.
