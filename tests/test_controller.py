@@ -155,9 +155,9 @@ def test_obstacle_appearing_on_the_path_is_avoided(tmp_path):
     loaded = _scenario()
     # The predicted path of the plain approach, half-way through it.
     probe = _approach(loaded, duration=1.2)
-    controller = probe.run.diagram.GetSubsystemByName("reactive_controller")
-    path = controller.trajectory_output.Eval(
-        controller.GetMyContextFromRoot(probe.run.simulator.get_context()))
+    generator = probe.run.diagram.GetSubsystemByName("trajectory_generator")
+    path = generator.trajectory_output.Eval(
+        generator.GetMyContextFromRoot(probe.run.simulator.get_context()))
     ahead = path[:, int(OBSTACLE_AT_S * path.shape[1])]
     # Cloud files: the bin as sensed (geometry source's cloud now), then the same with
     # a ball of points (5 cm across) on the path from t = 1.2 s.
@@ -300,7 +300,8 @@ def test_bad_situations_stop_the_arm_with_a_clear_status(tmp_path, case, expecte
     builder = DiagramBuilder()
     station = build_station(loaded)
     builder.AddSystem(station.diagram)
-    controller, field = AddReactiveController(builder, loaded)
+    control = AddReactiveController(builder, loaded)
+    controller, field = control.controller, control.obstacle_field
     builder.Connect(station.diagram.GetOutputPort("robot_state"), controller.robot_state_input)
     builder.Connect(controller.desired_state_output,
                     station.diagram.GetInputPort("robot_desired_state"))
@@ -325,8 +326,7 @@ def test_bad_situations_stop_the_arm_with_a_clear_status(tmp_path, case, expecte
     for ports, value in [((field.point_cloud_input,), cloud),
                          ((controller.X_WO_input, field.X_WO_input), X_WO),
                          ((controller.target_type_input, field.target_type_input), type_name),
-                         ((controller.task_command_input, field.task_command_input),
-                          "approach")]:
+                         (control.task_command_inputs(), "approach")]:
         source = builder.AddSystem(ConstantValueSource(AbstractValue.Make(value)))
         for port in ports:
             builder.Connect(source.get_output_port(), port)
@@ -390,9 +390,8 @@ def test_depart_starts_at_the_pick_up_point_moves_away_from_the_wall_first_and_e
                     controller.drop_input)
     driver = builder.AddSystem(_DepartWhenGrasped())
     builder.Connect(controller.status_output, driver.status_input)
-    builder.Connect(driver.GetOutputPort("task_command"), controller.task_command_input)
-    builder.Connect(driver.GetOutputPort("task_command"),
-                    systems.obstacle_field.task_command_input)
+    for port in systems.control.task_command_inputs():
+        builder.Connect(driver.GetOutputPort("task_command"), port)
     simulator = Simulator(builder.Build())
     simulator.Initialize()
     context = controller.GetMyContextFromRoot(simulator.get_context())
@@ -443,10 +442,12 @@ def test_the_arm_holds_still_while_the_grasp_features_initialise():
     from ramo_drake.application.bench_controller import bin_cloud
     from ramo_drake.control.controller import ReactiveController
     from ramo_drake.control.obstacle_field import build_obstacle_field
+    from ramo_drake.control.trajectory_generator import TrajectoryGenerator
 
     loaded = load_scenario(APPROACH)
     config = dc.replace(loaded.scenario.controller, init_ticks=3)
-    dut = ReactiveController(loaded, config)
+    generator = TrajectoryGenerator(loaded, config)
+    dut = ReactiveController(loaded, generator.models, config)
     simulator = Simulator(dut)
     context = simulator.get_mutable_context()
     dut.obstacle_field_input.FixValue(context, build_obstacle_field(
@@ -457,6 +458,7 @@ def test_the_arm_holds_still_while_the_grasp_features_initialise():
     dut.X_WO_input.FixValue(context, CAN_POSE)
     dut.target_type_input.FixValue(context, "can")
     dut.task_command_input.FixValue(context, "approach")
+    dut.motion_model_input.FixValue(context, generator.models["approach"])
     q, features = [], []
     for tick in range(5):
         simulator.AdvanceTo((tick + 1) * dut.config.period)
@@ -484,13 +486,15 @@ from ramo_drake.cell.scene import container_interior
 
 loaded = load_scenario()
 builder = DiagramBuilder()
-dut, field = AddReactiveController(builder, loaded)
+control = AddReactiveController(builder, loaded)
+dut, field = control.controller, control.obstacle_field
 builder.Connect(dut.desired_state_output, dut.robot_state_input)
 ports = [field.point_cloud_input, field.X_WO_input, field.target_type_input,
          field.task_command_input]
 for port in ports:
     builder.ExportInput(port, port.get_name())
-for port in [dut.X_WO_input, dut.target_type_input, dut.task_command_input]:
+for port in [dut.X_WO_input, dut.target_type_input, dut.task_command_input,
+             control.generator.task_command_input]:
     builder.ConnectInput(port.get_name(), port)
 simulator = Simulator(builder.Build())
 context = simulator.get_mutable_context()
@@ -619,12 +623,13 @@ def test_a_tick_depends_on_its_context_alone_not_on_the_solver_history():
 
     loaded = load_scenario(APPROACH)
     builder = DiagramBuilder()
-    dut, field = AddReactiveController(builder, loaded)
+    control = AddReactiveController(builder, loaded)
+    dut, field = control.controller, control.obstacle_field
     builder.Connect(dut.desired_state_output, dut.robot_state_input)
     for value, ports in [(make_point_cloud(bin_cloud(loaded, 5000)), (field.point_cloud_input,)),
                          (CAN_POSE, (dut.X_WO_input, field.X_WO_input)),
                          ("can", (dut.target_type_input, field.target_type_input)),
-                         ("approach", (dut.task_command_input, field.task_command_input))]:
+                         ("approach", control.task_command_inputs())]:
         source = builder.AddSystem(_Fixed(value))
         for port in ports:
             builder.Connect(source.get_output_port(), port)
@@ -688,12 +693,13 @@ def test_homing_from_the_box_keeps_clear_of_a_tall_obstacle_on_the_way_to_the_bi
     assert min(line) < 0.0  # the joint-space line home goes through the column
 
     builder = DiagramBuilder()
-    dut, field = AddReactiveController(builder, loaded)
+    control = AddReactiveController(builder, loaded)
+    dut, field = control.controller, control.obstacle_field
     builder.Connect(dut.desired_state_output, dut.robot_state_input)
     for value, ports in [(make_point_cloud(points), (field.point_cloud_input,)),
                          (RigidTransform(), (dut.X_WO_input, field.X_WO_input)),
                          ("", (dut.target_type_input, field.target_type_input)),
-                         ("home", (dut.task_command_input, field.task_command_input))]:
+                         ("home", control.task_command_inputs())]:
         source = builder.AddSystem(_Fixed(value))
         for port in ports:
             builder.Connect(source.get_output_port(), port)

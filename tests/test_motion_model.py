@@ -8,7 +8,7 @@ import pytest
 from ramo_drake.config.errors import RamoInputError
 from ramo_drake.learning.demonstrations import load_demonstrations, resample
 from ramo_drake.learning.model_plot import plot_motion_model
-from ramo_drake.learning.motion_model import MotionModel, TrajectoryGenerator
+from ramo_drake.learning.motion_model import MotionModel
 
 REPO = Path(__file__).resolve().parents[1]
 SHIPPED = REPO / "models" / "demos"
@@ -260,26 +260,6 @@ def test_shipped_models_are_loadable_and_fit_their_demos():
         assert shipped.kind == kind and shipped.n_components >= 3
         assert np.array_equal(shipped.mean_samples, refit.mean_samples)
         assert shipped.noise_variance == pytest.approx(refit.noise_variance, rel=1e-12)
-
-
-def test_trajectory_generator_outputs_equal_the_model(model):
-    dut = TrajectoryGenerator(model)
-    k = model.n_components
-    assert [dut.get_input_port(i).get_name() for i in range(2)] == ["chi", "s"]
-    assert [dut.get_output_port(i).get_name() for i in range(3)] == ["p_WT_desired", "df_ds", "W"]
-    context = dut.CreateDefaultContext()
-    chi = np.linspace(-1.0, 1.0, k)
-    dut.chi_input.FixValue(context, chi)
-    for s in (0.0, 0.37, 1.0, 1.0 + 1e-7):
-        dut.s_input.FixValue(context, [s])
-        s_in = min(s, 1.0)
-        np.testing.assert_array_equal(dut.p_WT_desired_output.Eval(context), model.evaluate(s_in, chi))
-        np.testing.assert_array_equal(dut.df_ds_output.Eval(context), model.derivative(s_in, chi))
-        np.testing.assert_array_equal(dut.W_output.Eval(context), model.basis(s_in).ravel())
-    assert dut.W_output.Eval(context).reshape(3, k)[1, 0] == model.basis(1.0)[1, 0]  # row-major
-    dut.s_input.FixValue(context, [1.5])
-    with pytest.raises(RamoInputError, match=r"s: must lie in \[0, 1\]"):
-        dut.p_WT_desired_output.Eval(context)
 
 
 def test_plot_writes_a_png_and_refuses_to_clobber(tmp_path):

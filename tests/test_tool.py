@@ -16,6 +16,7 @@ from ramo_drake.cell.suction import SuctionGripper, suction_items
 from ramo_drake.config.errors import RamoInputError
 from ramo_drake.config.scenario import MODELS_DIR
 from ramo_drake.control.controller import ReactiveController
+from ramo_drake.control.trajectory_generator import TrajectoryGenerator
 from ramo_drake.geometry.distance import sphere_arrays
 from ramo_drake.geometry.tool import virtual_tool_spheres
 
@@ -66,11 +67,12 @@ def test_the_shipped_tool_is_read_from_its_model_and_its_virtual_tools_cover_it(
 
 def test_a_wider_cup_in_the_tool_model_changes_the_pull_and_the_virtual_tools(
         default_scenario, tmp_path):
-    shipped = ReactiveController(default_scenario).tool_spheres
+    shipped = ReactiveController(default_scenario,
+                                 TrajectoryGenerator(default_scenario).models).tool_spheres
     wider = SHIPPED_SDF.replace("<radius>0.0175</radius>", "<radius>0.025</radius>")
     loaded = _with_tool(default_scenario, tmp_path, wider)
 
-    controller = ReactiveController(loaded)
+    controller = ReactiveController(loaded, TrajectoryGenerator(loaded).models)
     spheres = controller.tool_spheres
     assert [s.radius for s in spheres] != [s.radius for s in shipped]
     rng = np.random.default_rng(1)

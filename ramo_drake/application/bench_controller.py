@@ -169,7 +169,8 @@ def _run_controller_bench(loaded: LoadedScenario, n_points: int, ticks: int,
                           shift_std: float = 0.003, noise_std: float = 0.0,
                           cloud_lead: float = 0.0) -> dict:
     builder = DiagramBuilder()
-    dut, field = AddReactiveController(builder, loaded)
+    control = AddReactiveController(builder, loaded)
+    dut, field = control.controller, control.obstacle_field
     # The arm follows its command exactly: the desired state is the measured state.
     builder.Connect(dut.desired_state_output, dut.robot_state_input)
     points = bin_cloud(loaded, n_points)
@@ -183,7 +184,7 @@ def _run_controller_bench(loaded: LoadedScenario, n_points: int, ticks: int,
     X_WO = X_WI @ RigidTransform(RollPitchYaw(np.pi / 2, 0, 0.3), [0.08, 0.0, 0.033])
     for value, ports in [(X_WO, (dut.X_WO_input, field.X_WO_input)),
                          ("can", (dut.target_type_input, field.target_type_input)),
-                         ("approach", (dut.task_command_input, field.task_command_input))]:
+                         ("approach", control.task_command_inputs())]:
         source = builder.AddSystem(_Fixed(value))
         for port in ports:
             builder.Connect(source.get_output_port(), port)

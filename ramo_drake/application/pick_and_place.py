@@ -42,8 +42,8 @@ def AddPickAndPlace(builder: DiagramBuilder, station: Station, loaded: LoadedSce
     builder.Connect(gripper.GetOutputPort("seal"), sequencer.seal_input)
     builder.Connect(gripper.GetOutputPort("held_object"), sequencer.held_object_input)
     builder.Connect(estimator.GetOutputPort("object_name"), sequencer.estimated_object_input)
-    builder.Connect(sequencer.task_command_output, controller.task_command_input)
-    builder.Connect(sequencer.task_command_output, reactive.obstacle_field.task_command_input)
+    for port in reactive.control.task_command_inputs():
+        builder.Connect(sequencer.task_command_output, port)
     builder.Connect(sequencer.drop_output, controller.drop_input)
     builder.Connect(sequencer.target_object_output, estimator.GetInputPort("target_object"))
     builder.Connect(gripper.GetOutputPort("held_object"), estimator.GetInputPort("held_object"))

@@ -17,7 +17,7 @@ from ramo_drake.config.errors import RamoInputError
 from ramo_drake.config.scenario import LoadedScenario
 from ramo_drake.control.controller import ReactiveController
 from ramo_drake.control.obstacle_field import ObstacleFieldBuilder
-from ramo_drake.control.reactive import AddReactiveController
+from ramo_drake.control.reactive import AddReactiveController, ReactiveControl
 from ramo_drake.perception.cell_model import known_wall_points
 from ramo_drake.perception.pose_estimation import ObjectPoseEstimator
 from ramo_drake.perception.sources import AddPointCloudSource
@@ -30,8 +30,15 @@ class ReactiveSystems(typing.NamedTuple):
 
     point_cloud_source: object
     pose_estimator: ObjectPoseEstimator
-    obstacle_field: ObstacleFieldBuilder
-    controller: ReactiveController
+    control: ReactiveControl
+
+    @property
+    def controller(self) -> ReactiveController:
+        return self.control.controller
+
+    @property
+    def obstacle_field(self) -> ObstacleFieldBuilder:
+        return self.control.obstacle_field
 
 
 def AddReactivePipeline(builder: DiagramBuilder, station: Station, loaded: LoadedScenario,
@@ -69,27 +76,28 @@ def AddReactivePipeline(builder: DiagramBuilder, station: Station, loaded: Loade
     known_points = None
     if scenario.controller.known_walls and not scenario.perception.walls_sensed:
         known_points = known_wall_points(scene, loaded, scenario.perception)
-    controller, field = AddReactiveController(builder, loaded, scenario.controller,
-                                              known_points)
+    control = AddReactiveController(builder, loaded, scenario.controller, known_points)
+    controller, field = control.controller, control.obstacle_field
     builder.Connect(diagram.GetOutputPort("robot_state"), controller.robot_state_input)
     builder.Connect(source.GetOutputPort("point_cloud_W"), field.point_cloud_input)
-    for system in (field, controller):
-        builder.Connect(estimator.GetOutputPort("X_WO"), system.X_WO_input)
-        builder.Connect(estimator.GetOutputPort("type_name"), system.target_type_input)
+    for X_WO, target_type in control.target_inputs():
+        builder.Connect(estimator.GetOutputPort("X_WO"), X_WO)
+        builder.Connect(estimator.GetOutputPort("type_name"), target_type)
     if not sequenced:
         task_command = _constant(builder, "task_command", command or scenario.task.command)
-        builder.Connect(task_command, controller.task_command_input)
-        builder.Connect(task_command, field.task_command_input)
+        for port in control.task_command_inputs():
+            builder.Connect(task_command, port)
 
     if meshcat is not None:
 
         AddPointCloudVisualizer(builder, source, meshcat)
         drawing = builder.AddSystem(ControllerVisualizer(meshcat, controller))
-        for name in ("trajectory_W", "virtual_tools_W", "grasp_surface", "status"):
+        builder.Connect(control.generator.trajectory_output, drawing.trajectory_input)
+        for name in ("virtual_tools_W", "grasp_surface", "status"):
             builder.Connect(controller.GetOutputPort(name), drawing.GetInputPort(name))
         builder.Connect(estimator.GetOutputPort("X_WO"), drawing.GetInputPort("X_WO"))
     return ReactiveSystems(point_cloud_source=source, pose_estimator=estimator,
-                           obstacle_field=field, controller=controller)
+                           control=control)
 
 
 def reactive_commander(loaded: LoadedScenario, command: typing.Optional[str] = None):

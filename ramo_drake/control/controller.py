@@ -37,12 +37,14 @@ from pydrake.systems.framework import BasicVector, Context, LeafSystem, State
 from ramo_drake.cell.kinematics import RobotKinematics
 from ramo_drake.cell.scene import container_interior
 from ramo_drake.config.catalog import ObjectType
+from ramo_drake.config.errors import RamoInputError
 from ramo_drake.config.scenario import ControllerConfig, LoadedScenario
 from ramo_drake.control.grasp_choice import choose_clear_grasp
 from ramo_drake.control.obstacle_field import ObstacleField, build_obstacle_field
 from ramo_drake.control.reach import ReachCheck
 from ramo_drake.control.task import CompiledTask, TaskSpec, WarmStart
 from ramo_drake.control.threads import pin_to_one_thread
+from ramo_drake.control.trajectory_generator import MOTIONS, MotionState
 from ramo_drake.geometry.distance import (CloudDistance, Sphere, crowding, shape_clearance,
                                           shape_seeds, signed_distance_to_shape)
 from ramo_drake.geometry.jit import kernel
@@ -289,11 +291,12 @@ class ReactiveController(LeafSystem):
         - X_WO
         - target_type
         - task_command
+        - motion_model
         - drop_W (optional)
         output_ports:
         - robot_desired_state
         - X_WT_target
-        - trajectory_W
+        - motion
         - virtual_tools_W
         - grasp_surface
         - status
@@ -309,18 +312,30 @@ class ReactiveController(LeafSystem):
     `ControllerConfig.max_joint_deviation_deg` stops the arm. ``drop_W`` (3-vector,
     optional) is where a depart is to end, within the spread of the depart
     demonstrations' drop points (the sequencer spreads items over the box);
-    unconnected, a depart ends where its model's mean does.
+    unconnected, a depart ends where its model's mean does. ``motion_model`` (a
+    `MotionModel`) is the learned model of the commanded motion, from a
+    `TrajectoryGenerator`; the controller conditions it on the motion's constraints
+    and adapts its latent variables chi every tick.
     ``robot_desired_state`` goes to the station's PD joints. ``X_WT_target`` is the
-    grasp pose (lip on the surface, cup along -n);
-    ``trajectory_W`` (3, 50) samples the predicted trajectory f(s, chi) over s in
-    [0, 1]; ``virtual_tools_W`` lists the virtual tools as (X_WT, spheres);
+    grasp pose (lip on the surface, cup along -n); ``motion`` (a `MotionState`: the
+    phase and chi) is what the generator predicts the trajectory f(s, chi) from, for
+    drawing; ``virtual_tools_W`` lists the virtual tools as (X_WT, spheres);
     ``grasp_surface`` is the target's allowable surface in use (a `GraspSurface`, in
     the target's frame, or None); ``status`` is a `ControllerStatus`. Until the pose
     estimator names a target (``target_type`` ""), an approach waits.
     """
 
-    def __init__(self, loaded: LoadedScenario, config: typing.Optional[ControllerConfig] = None):
+    def __init__(self, loaded: LoadedScenario, models: typing.Mapping[str, MotionModel],
+                 config: typing.Optional[ControllerConfig] = None):
+        """`models` are the motion models (of each motion of `MOTIONS`, a
+        `TrajectoryGenerator`'s) that its programs are sized for and warmed up with,
+        and that the depart's spin is planned along; each tick uses the model on the
+        ``motion_model`` input, which must have as many latent variables."""
         config = config if config is not None else ControllerConfig()
+        missing = [motion for motion in MOTIONS if motion not in models]
+        if missing:
+            raise RamoInputError(f"ReactiveController models: no model of {missing}; expected "
+                                 f"one of each motion of {list(MOTIONS)}")
         super().__init__()
         self.set_name("reactive_controller")
         self._config = config
@@ -330,12 +345,7 @@ class ReactiveController(LeafSystem):
         self._reach = ReachCheck(self._kin, config.joint_limit_margin_deg)
         self._nq = self._kin.plant.num_positions()
         self._catalog = loaded.catalog
-        self._models = {
-            "approach": MotionModel.load(loaded.resolve(config.approach_model,
-                                                        "controller.approach_model")),
-            "depart": MotionModel.load(loaded.resolve(config.depart_model,
-                                                      "controller.depart_model")),
-        }
+        self._models = {motion: models[motion] for motion in MOTIONS}
         self._tool_spheres: typing.List[Sphere] = virtual_tool_spheres(self._kin.tool)
         self._tool_centers_T = np.array([sphere.center for sphere in self._tool_spheres])
         self._tool_radii = np.array([sphere.radius for sphere in self._tool_spheres])
@@ -384,6 +394,8 @@ class ReactiveController(LeafSystem):
         self.target_type_input = self.DeclareAbstractInputPort("target_type", Value(""))
         self.task_command_input = self.DeclareAbstractInputPort("task_command", Value("hold"))
         self.drop_input = self.DeclareVectorInputPort("drop_W", 3)
+        self.motion_model_input = self.DeclareAbstractInputPort(
+            "motion_model", AbstractValue.Make(self._models["approach"]))
         self._memory = self.DeclareAbstractState(
             Value(_Memory(phase="idle", q=self._kin.home_q.copy(), qdot=np.zeros(nq))))
         self.DeclareInitializationUnrestrictedUpdateEvent(self._initialize)
@@ -393,8 +405,8 @@ class ReactiveController(LeafSystem):
             "robot_desired_state", 2 * nq, self._calc_desired_state, memory_ticket)
         self.X_WT_target_output = self.DeclareAbstractOutputPort(
             "X_WT_target", lambda: Value(RigidTransform()), self._calc_X_WT_target)
-        self.trajectory_output = self.DeclareAbstractOutputPort(
-            "trajectory_W", lambda: Value(np.zeros((3, 0))), self._calc_trajectory)
+        self.motion_output = self.DeclareAbstractOutputPort(
+            "motion", lambda: Value(MotionState()), self._calc_motion, memory_ticket)
         self.virtual_tools_output = self.DeclareAbstractOutputPort(
             "virtual_tools_W", lambda: Value([]), self._calc_virtual_tools)
         self.grasp_surface_output = self.DeclareAbstractOutputPort(
@@ -453,6 +465,7 @@ class ReactiveController(LeafSystem):
                     cloud, self._catalog, target_type, X_WO.GetAsMatrix4(),
                     self._margin(departing), departing))
                 self.task_command_input.FixValue(context, command)
+                self.motion_model_input.FixValue(context, self._models[command])
                 memory = self._step(context, memory)
             if memory.phase == "retreat":
                 memory = self._start(context, memory, "depart",
@@ -668,7 +681,7 @@ class ReactiveController(LeafSystem):
         depart after a retreat is given the held item as it was taken (`held`)."""
         self._kin.set_positions(self._kinematics_q(context, memory))
         X_WT = self._kin.tool_pose()
-        model = self._models[command]
+        model = self._model(context, command)
         if command == "depart":
             p = X_WT.translation()
             held_type, X_TO = held if held is not None else self._held_item(context, X_WT)
@@ -725,6 +738,19 @@ class ReactiveController(LeafSystem):
                          surface=surface, status=ControllerStatus(phase="approach"))
 
     # ------------------------------------------------------------------ inputs
+
+    def _model(self, context: Context, motion: str) -> MotionModel:
+        """The motion model on the ``motion_model`` input, for `motion`'s program."""
+        if not self.motion_model_input.HasValue(context):
+            raise _Fault("the motion_model input is not connected: a TrajectoryGenerator "
+                         "hands the controller the model of each motion")
+        model = self.motion_model_input.Eval(context)
+        expected = self._models[motion].n_components
+        if model.n_components != expected:
+            raise _Fault(f"the {motion} model on the motion_model input has "
+                         f"{model.n_components} latent variables; the {motion} program "
+                         f"was made for {expected}")
+        return model
 
     def _target(self, context: Context) -> typing.Tuple[ObjectType, RigidTransform]:
         type_name = self.target_type_input.Eval(context)
@@ -836,7 +862,7 @@ class ReactiveController(LeafSystem):
         velocities integrated over the period."""
         c = self._config
         approach = memory.phase == "approach"
-        model = self._models[memory.phase]
+        model = self._model(context, memory.phase)
         task = self._tasks[memory.phase]
         sl = self._slices[memory.phase]
         rows = self._rows[memory.phase]
@@ -1184,21 +1210,17 @@ class ReactiveController(LeafSystem):
                 pass
         value.set_value(X)
 
-    def _calc_trajectory(self, context: Context, value: AbstractValue) -> None:
+    def _calc_motion(self, context: Context, value: AbstractValue) -> None:
         memory = self._memory_of(context)
-        if memory.phase not in ("approach", "depart"):
-            value.set_value(np.zeros((3, 0)))
-            return
-        value.set_value(self._models[memory.phase].evaluate(np.linspace(0, 1, 50),
-                                                            memory.chi).T)
+        value.set_value(MotionState(phase=memory.phase, chi=memory.chi))
 
     def _calc_virtual_tools(self, context: Context, value: AbstractValue) -> None:
         memory = self._memory_of(context)
-        if memory.phase not in ("approach", "depart"):
+        if memory.phase not in MOTIONS or not self.motion_model_input.HasValue(context):
             value.set_value([])
             return
         _, a, _, _ = self._end_orientation(memory, self.X_WO_input.Eval(context))
-        _, poses = self._virtual_tools(memory, self._models[memory.phase], a)
+        _, poses = self._virtual_tools(memory, self.motion_model_input.Eval(context), a)
         value.set_value([(X, self._tool_spheres) for X in poses])
 
 

@@ -1,26 +1,51 @@
-"""The reactive controller wired with the distance-field builder that feeds it
-(`AddReactiveController`)."""
+"""The reactive controller wired with the systems that feed it (`AddReactiveController`):
+the trajectory generator that hands it the learned motion models and the
+distance-field builder that hands it the cloud's distance field."""
 
 import typing
 
 import numpy as np
-from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.framework import DiagramBuilder, InputPort
 
 from ramo_drake.config.scenario import LoadedScenario
 from ramo_drake.control.controller import ReactiveController
 from ramo_drake.control.obstacle_field import ObstacleFieldBuilder
+from ramo_drake.control.trajectory_generator import TrajectoryGenerator
+
+
+class ReactiveControl(typing.NamedTuple):
+    """The systems `AddReactiveController` added."""
+
+    controller: ReactiveController
+    obstacle_field: ObstacleFieldBuilder
+    generator: TrajectoryGenerator
+
+    def task_command_inputs(self) -> typing.Tuple[InputPort, ...]:
+        """The ports the task command goes to: the generator's, the controller's and
+        the distance-field builder's."""
+        return (self.generator.task_command_input, self.controller.task_command_input,
+                self.obstacle_field.task_command_input)
+
+    def target_inputs(self) -> typing.Tuple[typing.Tuple[InputPort, InputPort], ...]:
+        """The (X_WO, target_type) ports the target goes to: the controller's and the
+        distance-field builder's (which cuts out the target the controller is given)."""
+        return ((self.controller.X_WO_input, self.controller.target_type_input),
+                (self.obstacle_field.X_WO_input, self.obstacle_field.target_type_input))
 
 
 def AddReactiveController(builder: DiagramBuilder, loaded: LoadedScenario, config=None,
-                          known_points: typing.Optional[np.ndarray] = None
-                          ) -> typing.Tuple[ReactiveController, ObstacleFieldBuilder]:
-    """Adds a `ReactiveController` (of `config`, default the scenario's) and the
-    `ObstacleFieldBuilder` that feeds its obstacle_field, holding the cell's
-    `known_points` (3, M) beside the cloud. The caller connects the cloud to the
-    builder, and the target (X_WO, target_type) and the task_command to both: the
-    builder cuts out the target the controller is given."""
+                          known_points: typing.Optional[np.ndarray] = None) -> ReactiveControl:
+    """Adds a `ReactiveController` (of `config`, default the scenario's), the
+    `TrajectoryGenerator` whose models it follows and the `ObstacleFieldBuilder` that
+    feeds its obstacle_field, holding the cell's `known_points` (3, M) beside the cloud.
+    The caller connects the cloud to the builder, the target to the controller and the
+    builder (`ReactiveControl.target_inputs`) and the task command to all three
+    (`ReactiveControl.task_command_inputs`)."""
     config = config or loaded.scenario.controller
-    controller = builder.AddSystem(ReactiveController(loaded, config))
+    generator = builder.AddSystem(TrajectoryGenerator(loaded, config))
+    controller = builder.AddSystem(ReactiveController(loaded, generator.models, config))
     field = builder.AddSystem(ObstacleFieldBuilder(loaded.catalog, config, known_points))
+    builder.Connect(generator.motion_model_output, controller.motion_model_input)
+    builder.Connect(controller.motion_output, generator.motion_input)
     builder.Connect(field.obstacle_field_output, controller.obstacle_field_input)
-    return controller, field
+    return ReactiveControl(controller, field, generator)

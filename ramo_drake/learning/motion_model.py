@@ -14,7 +14,8 @@ so that evaluating f, df/ds and W at a batch of s values is one compiled pass of
 Horner's rule over them (`_spline`) -- cheap enough for the reactive controller to do
 each tick at many look-ahead values of s.
 
-`TrajectoryGenerator` wraps a model as a stateless Drake system.
+The diagram's `ramo_drake.control.trajectory_generator.TrajectoryGenerator` owns the
+models and hands them to the reactive controller.
 """
 
 from __future__ import annotations
@@ -25,7 +26,6 @@ from pathlib import Path
 from typing import Literal, Sequence
 
 import numpy as np
-from pydrake.systems.framework import BasicVector, Context, LeafSystem
 
 from ramo_drake.config.errors import RamoInputError
 from ramo_drake.config.files import write_file_atomically
@@ -425,56 +425,3 @@ def _hermite_coefficients(samples: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     derivative = np.stack([value[:, 1], 2 * value[:, 2], 3 * value[:, 3], np.zeros_like(y0)], axis=1) / h
     return value, derivative
 
-
-class TrajectoryGenerator(LeafSystem):
-    """Evaluates a `MotionModel` at the path variable s and latent variables chi.
-
-    .. pydrake_system::
-
-        name: TrajectoryGenerator
-        input_ports:
-        - chi
-        - s
-        output_ports:
-        - p_WT_desired
-        - df_ds
-        - W
-
-    - ``chi`` (k): latent variables of the model.
-    - ``s`` (1): path variable; saturated to [0, 1] when within 1e-6 of it (integration
-      overshoot), refused further outside.
-    - ``p_WT_desired`` (3): f(s, chi), the desired tool-point position in W.
-    - ``df_ds`` (3): the path tangent df/ds.
-    - ``W`` (3k): df/dchi = W(s), the 3 x k matrix flattened row-major.
-
-    Stateless: every output is a pure function of the inputs.
-    """
-
-    def __init__(self, model: MotionModel) -> None:
-        super().__init__()
-        self._model = model
-        k = model.n_components
-        self.chi_input = self.DeclareVectorInputPort("chi", k)
-        self.s_input = self.DeclareVectorInputPort("s", 1)
-        self.p_WT_desired_output = self.DeclareVectorOutputPort("p_WT_desired", 3, self._calc_p)
-        self.df_ds_output = self.DeclareVectorOutputPort("df_ds", 3, self._calc_df_ds)
-        self.W_output = self.DeclareVectorOutputPort("W", 3 * k, self._calc_W)
-
-    @property
-    def model(self) -> MotionModel:
-        return self._model
-
-    def _evaluate(self, context: Context) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        s = float(self.s_input.Eval(context)[0])
-        if -1e-6 <= s <= 1.0 + 1e-6:
-            s = min(max(s, 0.0), 1.0)
-        return self._model.evaluate_all(s, self.chi_input.Eval(context))
-
-    def _calc_p(self, context: Context, output: BasicVector) -> None:
-        output.SetFromVector(self._evaluate(context)[0])
-
-    def _calc_df_ds(self, context: Context, output: BasicVector) -> None:
-        output.SetFromVector(self._evaluate(context)[1])
-
-    def _calc_W(self, context: Context, output: BasicVector) -> None:
-        output.SetFromVector(self._evaluate(context)[2].ravel())

@@ -10,6 +10,7 @@ recording keeps; so the replay shows the trajectory and the grasp point evolving
 import typing
 
 import numpy as np
+from pydrake.common.value import Value
 from pydrake.geometry import Meshcat, Rgba, Sphere
 from pydrake.math import RigidTransform
 from pydrake.systems.framework import Context, EventStatus, LeafSystem
@@ -25,7 +26,8 @@ FAR_AWAY = RigidTransform([0.0, 0.0, -100.0])
 
 
 class ControllerVisualizer(LeafSystem):
-    """Draws a `ReactiveController`'s trajectory, virtual tools and target surface.
+    """Draws a `ReactiveController`'s trajectory (as its `TrajectoryGenerator` predicts
+    it), virtual tools and target surface.
 
     .. pydrake_system::
 
@@ -37,7 +39,8 @@ class ControllerVisualizer(LeafSystem):
         - grasp_surface
         - status
 
-    Connect the controller's outputs of the same names and the target pose.
+    Connect the generator's ``trajectory_W``, the controller's outputs of the same
+    names and the target pose.
     """
 
     def __init__(self, meshcat: Meshcat, controller: ReactiveController,
@@ -48,7 +51,7 @@ class ControllerVisualizer(LeafSystem):
         self._margin = controller.config.approach_margin
         self._samples = trajectory_samples
         self.trajectory_input = self.DeclareAbstractInputPort(
-            "trajectory_W", controller.trajectory_output.Allocate())
+            "trajectory_W", Value(np.zeros((3, 0))))
         self.virtual_tools_input = self.DeclareAbstractInputPort(
             "virtual_tools_W", controller.virtual_tools_output.Allocate())
         self.X_WO_input = self.DeclareAbstractInputPort(
