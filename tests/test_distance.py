@@ -241,3 +241,27 @@ def test_shape_clearance_beyond_max_distance_is_infinite_and_exact_within():
     np.testing.assert_array_equal(grad_cut[:2], grad[:2])
     assert d[2] == pytest.approx(0.495, abs=1e-3) and np.isposinf(d_cut[2])
     np.testing.assert_array_equal(grad_cut[2], 0.0)
+
+
+def test_least_signed_distance_is_the_least_over_posed_shapes_of_each_kind():
+    from pydrake.geometry import Box, Capsule, Cylinder
+    from pydrake.geometry import Sphere as DrakeSphere
+
+    from ramo_drake.geometry.distance import least_signed_distance
+    rng = np.random.default_rng(4)
+    shapes = [Box(0.3, 0.02, 0.2), DrakeSphere(0.05), Cylinder(0.04, 0.2), Capsule(0.03, 0.3),
+              EnvelopeShape(length=0.2, width=0.1, thickness=0.01)]
+    X_WG = [RigidTransform(RollPitchYaw(rng.uniform(-1, 1, 3)), rng.uniform(-0.2, 0.2, 3))
+            for _ in shapes]
+    points = rng.uniform(-0.4, 0.4, (3, 3000))
+    each = [signed_distance_to_shape((X.inverse() @ points).T, shape)
+            for shape, X in zip(shapes, X_WG)]
+    np.testing.assert_allclose(least_signed_distance(points, shapes, X_WG),
+                               np.min(each, axis=0), atol=1e-15)
+    assert np.all(least_signed_distance(points, [], []) == np.inf)
+    # A capsule: the distance to its axis segment less its radius.
+    capsule = signed_distance_to_shape(np.array([[0.0, 0.0, 0.25], [0.1, 0.0, 0.1],
+                                                 [0.0, 0.0, 0.0]]), Capsule(0.03, 0.3))
+    np.testing.assert_allclose(capsule, [0.07, 0.07, -0.03], atol=1e-15)
+    with pytest.raises(RamoInputError, match="unsupported shape"):
+        signed_distance_to_shape(points.T, "teapot")

@@ -19,10 +19,10 @@ from ramo_drake.cell.station import build_station
 from ramo_drake.config.errors import RamoInputError
 from ramo_drake.config.perception import PerceptionConfig, TimedCloudFile
 from ramo_drake.config.scenario import check_scenario
+from ramo_drake.geometry.distance import signed_distance_to_shape
 from ramo_drake.perception.cell_model import known_wall_points
 from ramo_drake.perception.cloud_files import load_cloud_file, save_cloud_file
-from ramo_drake.perception.self_filter import (bin_wall_solids, distance_to_solids,
-                                               signed_distance, work_volume)
+from ramo_drake.perception.self_filter import bin_wall_solids, distance_to_solids, work_volume
 from ramo_drake.perception.sources import (AddPointCloudSource, CameraPointCloudSource,
                                            CameraRays, FilePointCloudSource,
                                            GeometryPointCloudSource, snapshot_cameras,
@@ -181,7 +181,8 @@ def test_geometry_cloud_moves_with_the_items(cell, at_home):
     def on_can(X_WO):
         cloud = xyz(dut, context)
         above_floor = cloud[:, cloud[2] > 0.03]  # the bin floor touches the can's bottom
-        return (np.abs(signed_distance(X_WO.inverse() @ above_floor, Cylinder(0.033, 0.12)))
+        return (np.abs(signed_distance_to_shape((X_WO.inverse() @ above_floor).T,
+                                                Cylinder(0.033, 0.12)))
                 < 1e-3).sum()
 
     assert on_can(X_old) > 300
@@ -203,7 +204,8 @@ def test_geometry_cloud_leaves_out_the_held_item(cell, at_home):
     def on_can():
         cloud = xyz(dut, context)
         above_floor = cloud[:, cloud[2] > 0.03]
-        return (np.abs(signed_distance(X_WO.inverse() @ above_floor, Cylinder(0.033, 0.12)))
+        return (np.abs(signed_distance_to_shape((X_WO.inverse() @ above_floor).T,
+                                                Cylinder(0.033, 0.12)))
                 < 1e-3).sum()
 
     assert on_can() > 300

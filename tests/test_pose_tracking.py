@@ -122,8 +122,9 @@ def test_a_flipped_estimate_is_no_jump():
 
 @pytest.mark.parametrize("shape", [CAN, PARCEL, BALL], ids=type)
 def test_closed_form_distances_and_normals_match_the_signed_distance(shape):
+    from ramo_drake.geometry.distance import signed_distance_to_shape
     from ramo_drake.perception.pose_tracking import distance_and_normal
-    from ramo_drake.perception.self_filter import signed_distance
+    signed_distance = lambda p_G, shape_G: signed_distance_to_shape(p_G.T, shape_G)
     shape_G = drake_shape(shape)
     p = np.random.default_rng(3).uniform(-0.12, 0.12, (3, 500))
     d, n = distance_and_normal(p, shape_G)

@@ -18,8 +18,14 @@ from __future__ import annotations
 
 import dataclasses as dc
 import math
+import typing
 
 import numpy as np
+from pydrake.geometry import Box as DrakeBox
+from pydrake.geometry import Capsule as DrakeCapsule
+from pydrake.geometry import Cylinder as DrakeCylinder
+from pydrake.geometry import Sphere as DrakeSphere
+from pydrake.math import RigidTransform
 from pykdtree.kdtree import KDTree
 
 from ramo_drake.config.catalog import (BoxShape, CylinderShape, EnvelopeShape, ObjectShape,
@@ -93,31 +99,44 @@ def shape_clearance(field: "CloudDistance", R_WO: np.ndarray, p_WO: np.ndarray,
 
 
 # How the compiled signed distances know a primitive: a code and its half-sizes.
-_SPHERE, _CYLINDER, _BOX = 0, 1, 2
+_SPHERE, _CYLINDER, _BOX, _CAPSULE = 0, 1, 2, 3
 
 
-def _shape_code(shape: ObjectShape) -> tuple[int, np.ndarray]:
-    """(code, half-sizes) of a primitive: a sphere's radius; a cylinder's radius and
-    half height (axis z); a box's (or an envelope's) half edges along x, y, z."""
+def _shape_code(shape) -> tuple[int, np.ndarray]:
+    """(code, half-sizes (3,)) of a catalog primitive or a Drake Box, Sphere, Cylinder
+    or Capsule: a sphere's radius; a cylinder's or a capsule's radius and half length
+    (axis z); a box's (or an envelope's) half edges along x, y, z."""
     if isinstance(shape, SphereShape):
-        return _SPHERE, np.array([shape.diameter / 2])
+        return _SPHERE, np.array([shape.diameter / 2, 0.0, 0.0])
     if isinstance(shape, CylinderShape):
-        return _CYLINDER, np.array([shape.diameter / 2, shape.height / 2])
+        return _CYLINDER, np.array([shape.diameter / 2, shape.height / 2, 0.0])
     if isinstance(shape, BoxShape):
         return _BOX, np.asarray(shape.size, dtype=float) / 2
     if isinstance(shape, EnvelopeShape):
         return _BOX, np.array([shape.length, shape.width, shape.thickness]) / 2
-    raise RamoInputError(f"signed_distance_to_shape: unknown shape primitive {shape!r}")
+    if isinstance(shape, DrakeSphere):
+        return _SPHERE, np.array([shape.radius(), 0.0, 0.0])
+    if isinstance(shape, DrakeCylinder):
+        return _CYLINDER, np.array([shape.radius(), shape.length() / 2, 0.0])
+    if isinstance(shape, DrakeBox):
+        return _BOX, np.asarray(shape.size(), dtype=float) / 2
+    if isinstance(shape, DrakeCapsule):
+        return _CAPSULE, np.array([shape.radius(), shape.length() / 2, 0.0])
+    raise RamoInputError(f"signed distance: unsupported shape {shape!r}; expected a "
+                         f"catalog primitive or a Drake Box, Sphere, Cylinder or Capsule")
 
 
 @kernel
 def _signed_distance(kind: int, half: np.ndarray, x: float, y: float, z: float) -> float:
     """The exact signed distance of the point (x, y, z) in the primitive's frame to it
-    (negative inside): |p| - r for a sphere; for a cylinder and a box, with q the
-    point's excess over the half-sizes along each of their axes, |max(q, 0)| +
-    min(max_i q_i, 0)."""
+    (negative inside): |p| - r for a sphere, the distance to the axis segment less
+    r for a capsule; for a cylinder and a box, with q the point's excess over the
+    half-sizes along each of their axes, |max(q, 0)| + min(max_i q_i, 0)."""
     if kind == _SPHERE:
         return math.sqrt(x * x + y * y + z * z) - half[0]
+    if kind == _CAPSULE:
+        dz = z - min(max(z, -half[1]), half[1])
+        return math.sqrt(x * x + y * y + dz * dz) - half[0]
     if kind == _CYLINDER:
         q0, q1, q2 = math.sqrt(x * x + y * y) - half[0], abs(z) - half[1], -np.inf
     else:
@@ -370,11 +389,46 @@ def exclude_points(points_W: np.ndarray, keep_mask: np.ndarray) -> np.ndarray:
     return points[mask]
 
 
-def signed_distance_to_shape(points_O: np.ndarray, shape: ObjectShape) -> np.ndarray:
-    """Exact signed distance (N,) from points in the object frame to the primitive
-    (negative inside). Box and envelope are boxes; the cylinder's axis is z."""
+def signed_distance_to_shape(points_O: np.ndarray, shape) -> np.ndarray:
+    """Exact signed distance (N,) from points (N, 3) in the shape's frame to a catalog
+    primitive or a Drake Box, Sphere, Cylinder or Capsule (negative inside). Box and
+    envelope are boxes; the cylinder's and the capsule's axis is z."""
     p = np.ascontiguousarray(_as_points(points_O, "signed_distance_to_shape points_O"))
     return _signed_distances(p, *_shape_code(shape))
+
+
+def least_signed_distance(points_W: np.ndarray, shapes: typing.Sequence,
+                          X_WG: typing.Sequence[RigidTransform]) -> np.ndarray:
+    """The smallest signed distance (N,) of each point (3 x N, world) to any of the
+    `shapes` (as `signed_distance_to_shape` takes them) posed at X_WG; +inf with no
+    shapes. One compiled pass over the points: the cloud's hundreds of thousands of
+    points are tested against the bin's walls, the arm's links and the held item at
+    every refresh."""
+    points = np.ascontiguousarray(np.asarray(points_W, dtype=float).reshape(3, -1))
+    codes = [_shape_code(shape) for shape in shapes]
+    kinds = np.array([kind for kind, _ in codes], dtype=np.int64)
+    halves = np.array([half for _, half in codes], dtype=float).reshape(-1, 3)
+    R_WG = np.array([X.rotation().matrix() for X in X_WG], dtype=float).reshape(-1, 3, 3)
+    p_WG = np.array([X.translation() for X in X_WG], dtype=float).reshape(-1, 3)
+    return _least_signed_distances(points, kinds, halves, R_WG, p_WG)
+
+
+@kernel
+def _least_signed_distances(points: np.ndarray, kinds: np.ndarray, halves: np.ndarray,
+                            R_WG: np.ndarray, p_WG: np.ndarray) -> np.ndarray:
+    n = points.shape[1]
+    best = np.full(n, np.inf)
+    for g in range(kinds.shape[0]):
+        R, p, half, kind = R_WG[g], p_WG[g], halves[g], kinds[g]
+        for i in range(n):
+            dx, dy, dz = points[0, i] - p[0], points[1, i] - p[1], points[2, i] - p[2]
+            x = R[0, 0] * dx + R[1, 0] * dy + R[2, 0] * dz  # R^T (point - p)
+            y = R[0, 1] * dx + R[1, 1] * dy + R[2, 1] * dz
+            z = R[0, 2] * dx + R[1, 2] * dy + R[2, 2] * dz
+            value = _signed_distance(kind, half, x, y, z)
+            if value < best[i]:
+                best[i] = value
+    return best
 
 
 def signed_distance_gradient(points_O: np.ndarray, shape: ObjectShape,

@@ -12,6 +12,7 @@ from pydrake.math import RigidTransform
 from ramo_drake.cell.scene import container_interior
 from ramo_drake.config.errors import RamoInputError
 from ramo_drake.config.perception import PerceptionConfig
+from ramo_drake.geometry.distance import least_signed_distance
 from ramo_drake.geometry.shapes import bounding_radius
 
 # ---------------------------------------------------------------------------------------
@@ -27,38 +28,12 @@ class Solid:
     shape: typing.Any  # pydrake.geometry Box, Sphere, Cylinder or Capsule
 
 
-def signed_distance(p_G: np.ndarray, shape) -> np.ndarray:
-    """Signed distance (m, negative inside) of the points `p_G` (3 x N, in the shape's
-    frame G) to a Drake Box, Sphere, Cylinder (axis G-z) or Capsule (axis G-z)."""
-    p = np.asarray(p_G, dtype=float)
-    if isinstance(shape, Sphere):
-        return np.linalg.norm(p, axis=0) - shape.radius()
-    if isinstance(shape, Box):
-        q = np.abs(p) - np.asarray(shape.size())[:, None] / 2
-        return np.linalg.norm(np.maximum(q, 0), axis=0) + np.minimum(q.max(axis=0), 0)
-    if isinstance(shape, Cylinder):
-        q = np.stack([np.hypot(p[0], p[1]) - shape.radius(), np.abs(p[2]) - shape.length() / 2])
-        return np.linalg.norm(np.maximum(q, 0), axis=0) + np.minimum(q.max(axis=0), 0)
-    if isinstance(shape, Capsule):
-        half = shape.length() / 2
-        z = np.clip(p[2], -half, half)
-        return np.linalg.norm(p - np.stack([np.zeros_like(z), np.zeros_like(z), z]),
-                              axis=0) - shape.radius()
-    raise ValueError(f"signed_distance: unsupported shape {shape}")
-
-
 def distance_to_solids(p_W: np.ndarray, solids: typing.Sequence[Solid],
                        X_WB: typing.Sequence[RigidTransform]) -> np.ndarray:
     """Smallest signed distance of each point (3 x N, world) to any of `solids`, whose
     bodies are at the poses X_WB (indexed by body index); +inf with no solids."""
-    p_W = np.asarray(p_W, dtype=float)
-    best = np.full(p_W.shape[1], np.inf)
-    for solid in solids:
-        X_WG = X_WB[solid.body] @ solid.X_BG
-        R_WG = X_WG.rotation().matrix()
-        p_G = R_WG.T @ (p_W - X_WG.translation()[:, None])
-        best = np.minimum(best, signed_distance(p_G, solid.shape))
-    return best
+    return least_signed_distance(p_W, [solid.shape for solid in solids],
+                                 [X_WB[solid.body] @ solid.X_BG for solid in solids])
 
 
 def collision_solids(plant, scene_graph, bodies) -> typing.List[Solid]:
