@@ -19,7 +19,7 @@ from ramo_drake.application.pipeline import reactive_commander
 from ramo_drake.application.report import unwanted_contacts
 from ramo_drake.cell.simulation import SimulationRun, build_simulation, settle
 from ramo_drake.config.scenario import DEFAULT_SCENARIO, ObjectInstance, load_scenario
-from ramo_drake.control.controller import ControllerStatus
+from ramo_drake.control.memory import ControllerStatus
 from ramo_drake.perception.cloud_files import save_cloud_file
 
 APPROACH = DEFAULT_SCENARIO.parent / "approach.yaml"
@@ -533,7 +533,7 @@ def test_the_ticks_load_no_compiled_code_the_controller_has_not_loaded_when_buil
 
 def test_the_depart_spin_brings_the_last_joint_back_towards_the_middle_of_its_range():
     from ramo_drake.cell.kinematics import RobotKinematics
-    from ramo_drake.control.controller import MAX_DEPART_SPIN, DepartSpin
+    from ramo_drake.control.depart_plan import MAX_DEPART_SPIN, DepartSpin
     from ramo_drake.learning.motion_model import MotionModel
 
     loaded = load_scenario(DEFAULT_SCENARIO)
@@ -662,7 +662,7 @@ def test_homing_from_the_box_keeps_clear_of_a_tall_obstacle_on_the_way_to_the_bi
 
     from ramo_drake.application.bench_controller import _Fixed, bin_cloud
     from ramo_drake.cell.kinematics import RobotKinematics
-    from ramo_drake.control.controller import _Memory
+    from ramo_drake.control.memory import ControllerMemory
     from ramo_drake.control.reactive import AddReactiveController
     from ramo_drake.perception.sources import make_point_cloud
 
@@ -706,7 +706,7 @@ def test_homing_from_the_box_keeps_clear_of_a_tall_obstacle_on_the_way_to_the_bi
     simulator = Simulator(builder.Build())
     context = dut.GetMyContextFromRoot(simulator.get_mutable_context())
     context.get_mutable_abstract_state(0).set_value(
-        _Memory(phase="idle", q=start, qdot=np.zeros(7)))
+        ControllerMemory(phase="idle", q=start, qdot=np.zeros(7)))
     simulator.Initialize()
     clearances, phase = [], ""
     for tick in range(1, 1001):

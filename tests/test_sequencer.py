@@ -13,7 +13,7 @@ from pydrake.systems.analysis import Simulator
 from ramo_drake.application.sequencer import PickSequencer
 from ramo_drake.cell.station import build_station
 from ramo_drake.config.scenario import SequencerConfig
-from ramo_drake.control.controller import ControllerStatus
+from ramo_drake.control.memory import ControllerStatus
 
 ITEMS = [placed("low_can", "can", [0.1, -0.6, 0.053], [90, 0, 0]),
          placed("high_can", "can", [-0.1, -0.45, 0.08]),
@@ -120,7 +120,7 @@ def test_a_held_item_is_let_go_where_it_hangs_clear_of_the_box_walls(default_sce
 
     from ramo_drake.application.sequencer import DROP_WALL_CLEARANCE, _Plan
     from ramo_drake.cell.scene import container_interior
-    from ramo_drake.control.controller import DepartSpin, depart_end_turn
+    from ramo_drake.control.depart_plan import DepartSpin, depart_end_turn
     from ramo_drake.geometry.shapes import half_extent_along
 
     scenario = dc.replace(default_scenario.scenario, clutter=None, objects=[

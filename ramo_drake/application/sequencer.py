@@ -18,7 +18,8 @@ from pydrake.systems.framework import BasicVector, Context, LeafSystem, State
 
 from ramo_drake.cell.scene import Scene, container_interior
 from ramo_drake.config.scenario import SequencerConfig
-from ramo_drake.control.controller import ControllerStatus, DepartSpin, depart_end_turn
+from ramo_drake.control.depart_plan import DepartSpin, depart_end_turn
+from ramo_drake.control.memory import ControllerStatus
 from ramo_drake.geometry.pile import Pile
 from ramo_drake.geometry.shapes import half_extent_along
 
@@ -363,7 +364,7 @@ class PickSequencer(LeafSystem):
         """Where the tool lets go of the held item over the box: this pick's drop
         offset in turn, moved towards the box's centre as far as it takes for the item,
         as the cup will hold it there (cup down, turned from its pick-up orientation and
-        spun as the depart will turn it, `controller.DepartSpin`), to hang
+        spun as the depart will turn it, `depart_plan.DepartSpin`), to hang
         DROP_WALL_CLEARANCE clear of the walls."""
         p_nominal = self._drops[len(plan.records) % len(self._drops)]
         X_WB = self.body_poses_input.Eval(context)

@@ -23,7 +23,6 @@ f(0, chi) pinned to the pick-up position instead of row 2, ending at ``departed`
 exception leaves a tick and no NaN leaves the controller.
 """
 
-import dataclasses as dc
 import math
 import time
 import typing
@@ -39,16 +38,21 @@ from ramo_drake.cell.scene import container_interior
 from ramo_drake.config.catalog import ObjectType
 from ramo_drake.config.errors import RamoInputError
 from ramo_drake.config.scenario import ControllerConfig, LoadedScenario
+from ramo_drake.control.damper_rows import arm_damper_rows, tool_damper_rows
+from ramo_drake.control.depart_plan import (DEPART_END_AXIS, DepartSpin, SwingProgress,
+                                            depart_end_turn, spun_down)
 from ramo_drake.control.grasp_choice import choose_clear_grasp
+from ramo_drake.control.memory import (END_OF_PATH, ControllerFault, ControllerMemory,
+                                       ControllerStatus, holding, path_variable, replaced,
+                                       stopped)
 from ramo_drake.control.obstacle_field import ObstacleField, build_obstacle_field
 from ramo_drake.control.reach import ReachCheck
-from ramo_drake.control.task import CompiledTask, TaskSpec, WarmStart
+from ramo_drake.control.task import CompiledTask, TaskSpec
 from ramo_drake.control.threads import pin_to_one_thread
 from ramo_drake.control.trajectory_generator import MOTIONS, MotionState
 from ramo_drake.geometry.distance import (CloudDistance, Sphere, crowding, shape_clearance,
                                           shape_seeds, signed_distance_to_shape)
-from ramo_drake.geometry.jit import kernel
-from ramo_drake.geometry.primitives import GraspSurface, augmented_point, grasp_surfaces
+from ramo_drake.geometry.primitives import augmented_point, grasp_surfaces
 from ramo_drake.geometry.rotations import (log_rotation, rotations_along, skew, tool_rotation,
                                            tool_turn)
 from ramo_drake.geometry.tool import virtual_tool_spheres
@@ -69,8 +73,6 @@ HOMING_STALL_TIME = 2.0
 HOMING_LIFT_NEAR = 0.05
 HOMING_LIFT_SPEED = 0.2
 HOMING_LIFT_WEIGHT = 10.0
-# The path damper slows s exponentially towards 1; this close counts as the end.
-END_OF_PATH = 1e-3
 # An approach whose path speed has fallen below LIMIT_STALL_SDOT of what it would be
 # (the nominal, or the path-end damper's bound near s = 1) while a joint is within
 # LIMIT_STALL_MARGIN of its limit, for LIMIT_STALL_TIME, is aiming
@@ -81,202 +83,7 @@ LIMIT_STALL_SDOT = 0.1
 LIMIT_STALL_TIME = 0.5
 VARIABLES = ("qdot", "sdot", "chidot", "fdot", "alphadot")
 LIMIT_DAMPERS = ("feature_limits", "chi_limits", "joint_limits", "path_end")
-# A depart ends with the cup pointing down over the box.
-DEPART_END_AXIS = np.array([0.0, 0.0, -1.0])
-
-
-# The largest spin (rad) a depart gives the cup on its way to the box (see
-# `DepartSpin`): with the turn to cup-down, the path's rotation stays short of a half
-# turn, where its direction would be ambiguous.
-MAX_DEPART_SPIN = math.radians(150.0)
-
-
-def depart_end_turn(R_start: np.ndarray, spin: float = 0.0):
-    """R_end at the end of a depart that starts at tool rotation R_start (the smallest
-    turn to cup-down, then `spin` about the cup's axis), and the turn
-    a = log(R_end R_start^T) (`tool_turn`)."""
-    return tool_turn(DEPART_END_AXIS, spin, R_start)
 _EYE2 = np.eye(2)
-
-
-def mean_swing(kin: RobotKinematics, model: MotionModel, s: np.ndarray) -> np.ndarray:
-    """The bearing (rad, unwrapped) of the model's mean path f(s, 0) about the first
-    joint's axis (vertical through the shoulder), at each of `s`."""
-    path = model.evaluate(s, np.zeros(model.n_components))
-    return np.unwrap(np.arctan2(path[:, 1] - kin.shoulder[1], path[:, 0] - kin.shoulder[0]))
-
-
-@dc.dataclass(frozen=True)
-class SwingProgress:
-    """sigma(s) in [0, 1]: the share of a depart's swing about the first joint's axis
-    done at path value s, along the depart model's mean path. The depart's spin
-    (`DepartSpin`) follows it: turning the held item about the vertical from the start
-    swept a long one round inside the bin, into its walls, while it was still being
-    lifted out; with the swing, the last joint hardly turns."""
-
-    s: np.ndarray  # (n,) a grid of s over [0, 1]
-    sigma: np.ndarray  # (n,) sigma there, non-decreasing from 0 to 1
-    dsigma: np.ndarray  # (n,) d sigma / ds there
-
-    @classmethod
-    def of(cls, kin: RobotKinematics, model: MotionModel,
-           min_swing: float = math.radians(10.0)) -> "SwingProgress":
-        """From the model's mean path; sigma = s for a path that swings less than
-        `min_swing`."""
-        grid = np.linspace(0.0, 1.0, 201)
-        swing = mean_swing(kin, model, grid)
-        total = swing[-1] - swing[0]
-        if abs(total) < min_swing:
-            return cls(grid, grid.copy(), np.ones_like(grid))
-        sigma = np.maximum.accumulate(np.clip((swing - swing[0]) / total, 0.0, 1.0))
-        sigma[-1] = 1.0
-        return cls(grid, sigma, np.gradient(sigma, grid))
-
-    def __call__(self, s):
-        """sigma and d sigma / ds at s (a number or an array)."""
-        return np.interp(s, self.s, self.sigma), np.interp(s, self.s, self.dsigma)
-
-
-def _spun_down(angle) -> np.ndarray:
-    """The rotation(s) by `angle` (rad, a number or (n,)) about DEPART_END_AXIS, the
-    vertical pointing down: (3, 3) or (n, 3, 3)."""
-    c, s = np.cos(angle), np.sin(angle)
-    R = np.zeros(np.shape(angle) + (3, 3))
-    # About -z: a rotation by -angle about z.
-    R[..., 0, 0], R[..., 0, 1], R[..., 1, 0], R[..., 1, 1] = c, s, -s, c
-    R[..., 2, 2] = 1.0
-    return R
-
-
-@dc.dataclass(frozen=True)
-class DepartSpin:
-    """The cup's spin over a depart, chosen for the arm's last joint.
-
-    A depart holds the cup's spin in the world (`depart_end_turn` without spin) while
-    the arm swings from the bin to the box, so the last joint turns by about the
-    swing, half a turn in the shipped cell: from a wrist already turned that way it
-    runs into its limit and the depart stalls. The cup is round, so the spin is free:
-    the depart ends spun by the amount that brings the last joint back towards the
-    middle of its range, within MAX_DEPART_SPIN.
-
-    `wrist_turn` (rad) is how far the last joint turns over a depart without spin (the
-    swing about the first joint's axis along the depart model's mean path, against the
-    last joint's share of the cup's spin, at home with the cup down); `sign` is +1 or
-    -1 as the last joint's axis is the cup's axis or its opposite, 0 where the last
-    joint does not spin the cup (then the depart gets no spin)."""
-
-    wrist_turn: float
-    sign: float
-
-    @classmethod
-    def of(cls, kin: RobotKinematics, depart: MotionModel) -> "DepartSpin":
-        kin.set_positions(kin.home_q)
-        J_w = kin.tool_jacobian()[:3]
-        cup_axis = kin.tool_pose().rotation().col(2)
-        first_axis, last_axis = J_w[:, 0], J_w[:, -1]
-        if abs(last_axis @ cup_axis) < 0.99 or abs(first_axis[2]) < 0.99:
-            return cls(0.0, 0.0)
-        swing = mean_swing(kin, depart, np.linspace(0.0, 1.0, 50))
-        # The cup's spin about world z: the first joint adds the swing (its axis is
-        # +-z), the last last_axis[2] per radian; holding it takes this turn.
-        return cls(float(-(swing[-1] - swing[0]) / last_axis[2]),
-                   float(np.sign(last_axis @ cup_axis)))
-
-    def spin(self, q_last: float) -> float:
-        """The spin for a depart that starts with the last joint at `q_last` (rad): it
-        turns the last joint by about wrist_turn + sign * spin, to end near 0."""
-        if self.sign == 0.0:
-            return 0.0
-        return float(np.clip(-self.sign * (q_last + self.wrist_turn),
-                             -MAX_DEPART_SPIN, MAX_DEPART_SPIN))
-
-
-@dc.dataclass(frozen=True)
-class ControllerStatus:
-    """What the controller reports each tick."""
-
-    phase: str = "idle"
-    solver_ok: bool = True
-    message: str = ""
-    s: float = 0.0
-    # Distance of f(1, chi) from the augmented surface (approach), of f(0, chi) from
-    # the pick-up point (depart), or of the cup lip from the surface (contact), in m.
-    endpoint_distance: float = float("nan")
-    # Smallest clearance of the virtual tools and the arm to the point cloud (m).
-    min_clearance: float = float("inf")
-    # The target's type, the surface of it the grasp point is on, and the point's features.
-    target_type: str = ""
-    grasp_surface: str = ""
-    grasp_features: typing.Tuple[float, ...] = ()
-    solve_time_s: float = 0.0
-    # The last QP solver's iterations, and how many of its hard rows (the arm's
-    # dampers) held at their bound: diagnostics.
-    qp_iterations: int = 0
-    binding_rows: int = 0
-    # Wall-clock time of the last tick (s), a diagnostic only.
-    tick_time_s: float = 0.0
-    # Events of the current motion and when they happened (s): "end_reached" (the
-    # tool at the end of the trajectory, aligned), "contact" (the rim on the item).
-    events: typing.Tuple[typing.Tuple[str, float], ...] = ()
-    # Why the arm stopped, for a sequencer to act on: "" (it did not), "no_clear_grasp"
-    # (no allowable grasp point the tool can reach clear of the bin and the clutter),
-    # "out_of_reach", "blocked" (a joint stayed behind its command: the arm stops where
-    # it is), or "fault" (any other reason; `message` says which).
-    fault: str = ""
-
-
-@dc.dataclass(frozen=True)
-class _Memory:
-    """The controller's discrete state; a new instance each tick."""
-
-    phase: str
-    q: np.ndarray  # commanded joint positions
-    qdot: np.ndarray
-    command: str = ""
-    s: float = 0.0
-    chi: np.ndarray = dc.field(default_factory=lambda: np.zeros(0))
-    features: np.ndarray = dc.field(default_factory=lambda: np.zeros(2))
-    # The features the preferred-point row pulls to: the grasp chosen at the start.
-    preferred: np.ndarray = dc.field(default_factory=lambda: np.zeros(2))
-    alpha: float = 0.0
-    surface: typing.Optional[GraspSurface] = None
-    R_start: np.ndarray = dc.field(default_factory=lambda: np.eye(3))  # tool at s = 0
-    p_pick: np.ndarray = dc.field(default_factory=lambda: np.zeros(3))
-    # Where the depart is to end (NaN: where the depart model's mean ends).
-    p_drop: np.ndarray = dc.field(default_factory=lambda: np.full(3, np.nan))
-    # While departing: the held item's catalog type ("": none) and its pose on the cup.
-    held_type: str = ""
-    X_TO: RigidTransform = dc.field(default_factory=RigidTransform)
-    # The target pose the approach and the contact follow (`_followed`); None before.
-    X_WO_followed: typing.Optional[RigidTransform] = None
-    # The task monitors' events of this motion: name -> time fired.
-    events: typing.Dict[str, float] = dc.field(default_factory=dict)
-    tick: int = 0
-    status: ControllerStatus = dc.field(default_factory=ControllerStatus)
-    # The distance field this tick's rows query (from the obstacle_field input).
-    field: typing.Optional[CloudDistance] = None
-    # Where this motion's next QP solve starts (None: from zero, a new motion).
-    warm_start: typing.Optional[WarmStart] = None
-    # Since when the approach has stood with a joint at its limit (NaN: it has not).
-    at_limit_since: float = math.nan
-
-    def __deepcopy__(self, memo):
-        # Drake copies abstract state values; this one is never mutated in place (each
-        # tick makes a new one), so a copy may share everything, the k-d tree included.
-        return self
-
-
-_FIELDS = {cls: frozenset(field.name for field in dc.fields(cls))
-           for cls in (ControllerStatus, _Memory)}
-
-
-class _Fault(Exception):
-    """A reason to stop the arm; reported on the status port, never raised out. Its
-    `code` (`ControllerStatus.fault`) names the reasons a sequencer acts on."""
-
-    def __init__(self, message: str, code: str = "fault"):
-        super().__init__(message)
-        self.code = code
 
 
 class ReactiveController(LeafSystem):
@@ -397,7 +204,7 @@ class ReactiveController(LeafSystem):
         self.motion_model_input = self.DeclareAbstractInputPort(
             "motion_model", AbstractValue.Make(self._models["approach"]))
         self._memory = self.DeclareAbstractState(
-            Value(_Memory(phase="idle", q=self._kin.home_q.copy(), qdot=np.zeros(nq))))
+            Value(ControllerMemory(phase="idle", q=self._kin.home_q.copy(), qdot=np.zeros(nq))))
         self.DeclareInitializationUnrestrictedUpdateEvent(self._initialize)
         self.DeclarePeriodicUnrestrictedUpdateEvent(config.period, 0.0, self._tick)
         memory_ticket = {self.abstract_state_ticket(self._memory)}
@@ -457,7 +264,7 @@ class ReactiveController(LeafSystem):
         target_type = sorted(self._catalog.types)[0]
         self.X_WO_input.FixValue(context, X_WO)
         self.target_type_input.FixValue(context, target_type)
-        memory = _Memory(phase="idle", q=self._kin.home_q.copy(), qdot=np.zeros(self._nq))
+        memory = ControllerMemory(phase="idle", q=self._kin.home_q.copy(), qdot=np.zeros(self._nq))
         try:
             for command in ("approach", "approach", "depart", "depart"):
                 departing = command == "depart"
@@ -557,21 +364,21 @@ class ReactiveController(LeafSystem):
     def _initialize(self, context: Context, state: State) -> None:
         q = np.array(self.robot_state_input.Eval(context)[:self._nq])
         state.get_mutable_abstract_state(self._memory).set_value(
-            _Memory(phase="idle", q=q, qdot=np.zeros(self._nq)))
+            ControllerMemory(phase="idle", q=q, qdot=np.zeros(self._nq)))
 
     def _tick(self, context: Context, state: State) -> None:
         start = time.perf_counter()
-        memory: _Memory = context.get_abstract_state(self._memory).get_value()
+        memory: ControllerMemory = context.get_abstract_state(self._memory).get_value()
         try:
             self._check_following(context, memory)
             new = self._step(context, memory)
-        except _Fault as fault:
+        except ControllerFault as fault:
             if fault.code == "blocked":  # stop where the arm is, not where it was sent
-                memory = _replaced(memory, q=self._measured_q(context))
-            new = _stopped(memory, str(fault), fault=fault.code)
+                memory = replaced(memory, q=self._measured_q(context))
+            new = stopped(memory, str(fault), fault=fault.code)
         except Exception as error:  # noqa: BLE001 -- the arm stops; the loop goes on
-            new = _stopped(memory, f"internal error: {type(error).__name__}: {error}")
-        new = _replaced(new, status=_replaced(new.status,
+            new = stopped(memory, f"internal error: {type(error).__name__}: {error}")
+        new = replaced(new, status=replaced(new.status,
                                               tick_time_s=time.perf_counter() - start))
         state.get_mutable_abstract_state(self._memory).set_value(new)
 
@@ -579,7 +386,7 @@ class ReactiveController(LeafSystem):
         """The arm's measured joint positions (robot_state), read every tick."""
         return self.robot_state_input.Eval(context)[:self._nq]
 
-    def _kinematics_q(self, context: Context, memory: _Memory) -> np.ndarray:
+    def _kinematics_q(self, context: Context, memory: ControllerMemory) -> np.ndarray:
         """Where the rows take the arm's kinematics (`ControllerConfig.kinematics_at`):
         at the command (default; the measured state is bounded against it by
         `_check_following`) or at the measured state (the loop closed on the arm as it
@@ -589,7 +396,7 @@ class ReactiveController(LeafSystem):
             return self._measured_q(context)
         return memory.q
 
-    def _check_following(self, context: Context, memory: _Memory) -> None:
+    def _check_following(self, context: Context, memory: ControllerMemory) -> None:
         """Stops the arm when a joint is farther from its command than
         `max_joint_deviation_deg`: something the cloud does not show holds it."""
         if memory.phase in ("idle", "stopped"):
@@ -597,24 +404,24 @@ class ReactiveController(LeafSystem):
         deviation = np.abs(memory.q - self._measured_q(context))
         joint = int(np.argmax(deviation))
         if deviation[joint] > math.radians(self._config.max_joint_deviation_deg):
-            raise _Fault(f"the arm does not follow its command: joint {joint + 1} is "
+            raise ControllerFault(f"the arm does not follow its command: joint {joint + 1} is "
                          f"{math.degrees(deviation[joint]):.1f} deg from it (blocked?)",
                          code="blocked")
 
-    def _step(self, context: Context, memory: _Memory) -> _Memory:
+    def _step(self, context: Context, memory: ControllerMemory) -> ControllerMemory:
         command = self.task_command_input.Eval(context)
         if command not in COMMANDS:
-            raise _Fault(f"unknown task command '{command}'; expected one of {COMMANDS}")
+            raise ControllerFault(f"unknown task command '{command}'; expected one of {COMMANDS}")
         if command != memory.command:  # a new command starts its motion
             if command == "approach" and self.target_type_input.Eval(context) == "":
-                return _holding(memory, "waiting", "waiting for a target")
+                return holding(memory, "waiting", "waiting for a target")
             if command == "approach" and not self._field_ready(context):
-                return _holding(memory, "waiting", "waiting for the target's distance field")
-            memory = _replaced(memory, command=command)
+                return holding(memory, "waiting", "waiting for the target's distance field")
+            memory = replaced(memory, command=command)
             if command == "hold":
-                return _holding(memory, "hold", "holding")
+                return holding(memory, "hold", "holding")
             if command == "home":
-                return _holding(_replaced(memory, warm_start=None, tick=0, events={}),
+                return holding(replaced(memory, warm_start=None, tick=0, events={}),
                                 "homing", "")
             if command == "depart" and self._config.retreat_before_depart:
                 return self._start_retreat(context, memory)
@@ -625,7 +432,7 @@ class ReactiveController(LeafSystem):
             return self._home_step(context, memory)
         if memory.phase in ("stopped", "hold", "idle", "waiting", "at_grasp", "departed",
                             "home"):
-            return _holding(memory, memory.phase, memory.status.message)
+            return holding(memory, memory.phase, memory.status.message)
         if memory.phase == "contact":
             return self._contact_step(context, memory)
         return self._motion_step(context, memory)
@@ -639,7 +446,7 @@ class ReactiveController(LeafSystem):
         _, X_WO = self._target(context)
         return held_type, X_WT.inverse() @ X_WO
 
-    def _start_retreat(self, context: Context, memory: _Memory) -> _Memory:
+    def _start_retreat(self, context: Context, memory: ControllerMemory) -> ControllerMemory:
         """The depart's first motion: straight back out along the cup's axis by the
         approach margin, to where the approach ended (the augmented surface, whose tool
         pose `grasp_choice` found clear of the clutter), orientation held; the learned
@@ -647,12 +454,12 @@ class ReactiveController(LeafSystem):
         self._kin.set_positions(self._kinematics_q(context, memory))
         X_WT = self._kin.tool_pose()
         held_type, X_TO = self._held_item(context, X_WT)
-        return _replaced(memory, phase="retreat", s=0.0, tick=0, events={},
+        return replaced(memory, phase="retreat", s=0.0, tick=0, events={},
                          R_start=X_WT.rotation().matrix(), p_pick=X_WT.translation().copy(),
                          held_type=held_type, X_TO=X_TO, surface=None,
                          status=ControllerStatus(phase="retreat"))
 
-    def _retreat_step(self, context: Context, memory: _Memory) -> _Memory:
+    def _retreat_step(self, context: Context, memory: ControllerMemory) -> ControllerMemory:
         """One tick of the retreat, by resolved rates like the contact motion (along
         the line through the pick-up point, out of the cup), then the depart."""
         c = self._config
@@ -662,7 +469,7 @@ class ReactiveController(LeafSystem):
         offset = X_WT.translation() - memory.p_pick
         travelled = float(out @ offset)
         if travelled >= c.approach_margin:
-            return self._start(context, _replaced(memory, qdot=np.zeros(self._nq)), "depart",
+            return self._start(context, replaced(memory, qdot=np.zeros(self._nq)), "depart",
                                held=(memory.held_type, memory.X_TO))
         lateral = offset - travelled * out
         v_des = -c.tracking_gain * lateral + c.contact_speed * out
@@ -670,13 +477,13 @@ class ReactiveController(LeafSystem):
         qdot = np.linalg.lstsq(self._kin.tool_jacobian(), np.concatenate([w_des, v_des]),
                                rcond=1e-6)[0]
         qdot = np.clip(qdot, -self._kin.v_upper, self._kin.v_upper)
-        return _replaced(memory, q=memory.q + c.period * qdot, qdot=qdot,
+        return replaced(memory, q=memory.q + c.period * qdot, qdot=qdot,
                          tick=memory.tick + 1,
-                         status=_replaced(memory.status, phase="retreat",
+                         status=replaced(memory.status, phase="retreat",
                                           endpoint_distance=c.approach_margin - travelled))
 
-    def _start(self, context: Context, memory: _Memory, command: str,
-               held: typing.Optional[typing.Tuple[str, RigidTransform]] = None) -> _Memory:
+    def _start(self, context: Context, memory: ControllerMemory, command: str,
+               held: typing.Optional[typing.Tuple[str, RigidTransform]] = None) -> ControllerMemory:
         """Initial chi (and grasp point) of a new motion from the current tool pose; a
         depart after a retreat is given the held item as it was taken (`held`)."""
         self._kin.set_positions(self._kinematics_q(context, memory))
@@ -690,9 +497,9 @@ class ReactiveController(LeafSystem):
             if self.drop_input.HasValue(context):
                 p_drop = np.array(self.drop_input.Eval(context), dtype=float)
                 if not np.all(np.isfinite(p_drop)):
-                    raise _Fault(f"the drop point {p_drop} is not finite")
+                    raise ControllerFault(f"the drop point {p_drop} is not finite")
                 chi = model.condition_on_points(np.array([0.0, 1.0]), np.vstack([p, p_drop]))
-            return _replaced(memory, phase="depart", s=0.0, tick=0, events={}, warm_start=None,
+            return replaced(memory, phase="depart", s=0.0, tick=0, events={}, warm_start=None,
                              R_start=X_WT.rotation().matrix(), chi=chi, p_pick=p.copy(),
                              alpha=self._depart_spin.spin(memory.q[-1]),
                              p_drop=p_drop, surface=None, held_type=held_type, X_TO=X_TO,
@@ -705,7 +512,7 @@ class ReactiveController(LeafSystem):
         up_O = X_WO.rotation().inverse().multiply(np.array([0.0, 0.0, 1.0]))
         surfaces = grasp_surfaces(object_type.shape, self._kin.tool.cup_diameter,
                                   sphere_direction_O=up_O)
-        memory = _replaced(memory, field=self._field(context, False))
+        memory = replaced(memory, field=self._field(context, False))
         choice = choose_clear_grasp(
             surfaces, X_WO, X_WO.translation() + np.array([0.0, 0.0, 1.0]), memory.field,
             self._tool_centers_T, self._tool_radii, margin=c.approach_margin,
@@ -714,7 +521,7 @@ class ReactiveController(LeafSystem):
             reachable=lambda p_pre, p_grasp, axis: self._reach.reachable(
                 [(p_pre, axis), (p_grasp, axis)], memory.q))
         if choice.clearance < c.min_grasp_clearance:
-            raise _Fault(f"no clear grasp: the tool would come within "
+            raise ControllerFault(f"no clear grasp: the tool would come within "
                          f"{1000 * max(choice.clearance, -1.0):.0f} mm of the bin or the "
                          f"clutter at every allowable grasp point tried (best: "
                          f"{choice.surface.name})", code="no_clear_grasp")
@@ -725,11 +532,11 @@ class ReactiveController(LeafSystem):
         surface, features = choice.surface, choice.features
         p_end = X_WO.multiply(augmented_point(surface, features, c.approach_margin))
         if np.linalg.norm(p_end - self._kin.shoulder) > self._kin.reach:
-            raise _Fault(f"target out of reach: its grasp point is "
+            raise ControllerFault(f"target out of reach: its grasp point is "
                          f"{np.linalg.norm(p_end - self._kin.shoulder):.2f} m from the "
                          f"shoulder, the arm reaches {self._kin.reach:.2f} m",
                          code="out_of_reach")
-        return _replaced(memory, phase="approach", s=0.0, tick=0, events={}, warm_start=None,
+        return replaced(memory, phase="approach", s=0.0, tick=0, events={}, warm_start=None,
                          at_limit_since=math.nan,
                          R_start=X_WT.rotation().matrix(), held_type="", X_WO_followed=X_WO,
                          chi=model.condition_on_endpoint(p_end, s=1.0),
@@ -742,12 +549,12 @@ class ReactiveController(LeafSystem):
     def _model(self, context: Context, motion: str) -> MotionModel:
         """The motion model on the ``motion_model`` input, for `motion`'s program."""
         if not self.motion_model_input.HasValue(context):
-            raise _Fault("the motion_model input is not connected: a TrajectoryGenerator "
+            raise ControllerFault("the motion_model input is not connected: a TrajectoryGenerator "
                          "hands the controller the model of each motion")
         model = self.motion_model_input.Eval(context)
         expected = self._models[motion].n_components
         if model.n_components != expected:
-            raise _Fault(f"the {motion} model on the motion_model input has "
+            raise ControllerFault(f"the {motion} model on the motion_model input has "
                          f"{model.n_components} latent variables; the {motion} program "
                          f"was made for {expected}")
         return model
@@ -757,7 +564,7 @@ class ReactiveController(LeafSystem):
         X_WO = self.X_WO_input.Eval(context)
         return self._check_target(type_name, X_WO), X_WO
 
-    def _followed(self, memory: _Memory, X_WO: RigidTransform) -> RigidTransform:
+    def _followed(self, memory: ControllerMemory, X_WO: RigidTransform) -> RigidTransform:
         """The target pose this tick's rows use: the estimate X_WO, approached from the
         one followed last tick at no more than `max_target_speed` and
         `max_target_turn_rate_deg`. A jump of the estimate (an item pushed, a pose
@@ -781,10 +588,10 @@ class ReactiveController(LeafSystem):
 
     def _check_target(self, type_name: str, X_WO: RigidTransform) -> ObjectType:
         if type_name not in self._catalog.types:
-            raise _Fault(f"unknown object type '{type_name}'; expected one of "
+            raise ControllerFault(f"unknown object type '{type_name}'; expected one of "
                          f"{sorted(self._catalog.types)}")
         if not np.all(np.isfinite(X_WO.GetAsMatrix34())):
-            raise _Fault("target pose X_WO is not finite")
+            raise ControllerFault("target pose X_WO is not finite")
         return self._catalog.types[type_name]
 
     def _margin(self, departing: bool) -> float:
@@ -810,7 +617,7 @@ class ReactiveController(LeafSystem):
         if field.builds == 0:
             return None
         if field.problem:
-            raise _Fault(field.problem)
+            raise ControllerFault(field.problem)
         if not field.serves(self.target_type_input.Eval(context), self._margin(departing),
                             departing):
             return None
@@ -818,7 +625,7 @@ class ReactiveController(LeafSystem):
 
     # ------------------------------------------------------------------ geometry
 
-    def _end_orientation(self, memory: _Memory, X_WO: typing.Optional[RigidTransform]):
+    def _end_orientation(self, memory: ControllerMemory, X_WO: typing.Optional[RigidTransform]):
         """R_end (3, 3) at s = 1, the turn a = log(R_end R_start^T) that R(s) follows,
         R_end's z axis and dz/dfeatures (3, 2); X_WO is the target's pose (unused when
         departing)."""
@@ -833,20 +640,20 @@ class ReactiveController(LeafSystem):
         dz_df = -R_WO @ surface.normal_jacobian(memory.features)
         return (*tool_turn(z, memory.alpha, memory.R_start), z, dz_df)
 
-    def _path_rotations(self, memory: _Memory, a: np.ndarray, s_values: np.ndarray):
+    def _path_rotations(self, memory: ControllerMemory, a: np.ndarray, s_values: np.ndarray):
         """R(s) at each of `s_values`: (n, 3, 3). Approaching, exp(s a) R_start;
         departing, the same turn to cup-down, spun about the vertical by the share
         sigma(s) of the depart's spin (`SwingProgress`)."""
         R = rotations_along(a, s_values, memory.R_start)
         if memory.phase != "depart" or memory.alpha == 0.0:
             return R
-        return _spun_down(self._swing(s_values)[0] * memory.alpha) @ R
+        return spun_down(self._swing(s_values)[0] * memory.alpha) @ R
 
     def _lookahead_s(self, s: float) -> np.ndarray:
         """The values of s at which the virtual tools are, ahead of s."""
         return np.minimum(1.0, s + self._lookahead)
 
-    def _virtual_tools(self, memory: _Memory, model: MotionModel, a: np.ndarray):
+    def _virtual_tools(self, memory: ControllerMemory, model: MotionModel, a: np.ndarray):
         """Look-ahead values s_i and the virtual tool poses X_WT(s_i)."""
         s_ahead = self._lookahead_s(memory.s)
         f_ahead = model.evaluate(s_ahead, memory.chi)
@@ -856,7 +663,7 @@ class ReactiveController(LeafSystem):
 
     # ------------------------------------------------------------------ per tick
 
-    def _motion_step(self, context: Context, memory: _Memory) -> _Memory:
+    def _motion_step(self, context: Context, memory: ControllerMemory) -> ControllerMemory:
         """One tick of an approach or a depart: this tick's numbers into the rows of
         the motion's program (written in place, `CompiledTask.row`), one solve, the
         velocities integrated over the period."""
@@ -870,9 +677,9 @@ class ReactiveController(LeafSystem):
         X_WO = self.X_WO_input.Eval(context)
         field = self._field(context, not approach)
         if field is None:  # its field comes next tick; the arm waits at rest
-            return _replaced(memory, qdot=np.zeros(self._nq), status=_replaced(
+            return replaced(memory, qdot=np.zeros(self._nq), status=replaced(
                 memory.status, message="waiting for the distance field"))
-        memory = _replaced(memory, field=field)
+        memory = replaced(memory, field=field)
         if approach:
             self._check_target(type_name, X_WO)
             X_WO = self._followed(memory, X_WO)
@@ -891,7 +698,7 @@ class ReactiveController(LeafSystem):
         f_s = f[0]
         tracking_error = p_WT - f_s
         if math.sqrt(tracking_error @ tracking_error) > c.max_tracking_error:
-            raise _Fault(f"the arm cannot follow the trajectory (tool "
+            raise ControllerFault(f"the arm cannot follow the trajectory (tool "
                          f"{np.linalg.norm(tracking_error):.3f} m from f(s, chi))")
 
         # 1. Position tracking, e = p_WT - f(s, chi).
@@ -913,7 +720,7 @@ class ReactiveController(LeafSystem):
         else:  # dR/ds: the spin's rate about the vertical, then the turn, spun
             sigma, dsigma = self._swing(s)
             J[:, sl["sdot"]] = -(dsigma * memory.alpha * DEPART_END_AXIS
-                                 + _spun_down(sigma * memory.alpha) @ a)[:, None]
+                                 + spun_down(sigma * memory.alpha) @ a)[:, None]
         J[:, sl["fdot"]] = -s * (skew(z_end) @ dz_df)  # z_end x dz/df
         J[:, sl["alphadot"]] = -s * z_end[:, None]
         e[:] = log_rotation(R_WT @ R_path[0].T)
@@ -988,11 +795,11 @@ class ReactiveController(LeafSystem):
 
         solution = task.solve(memory.warm_start or task.cold_start)
         if not solution.success:
-            return _stopped(memory, f"QP failed: {solution.status}", solver_ok=False)
+            return stopped(memory, f"QP failed: {solution.status}", solver_ok=False)
         v, dt = solution.v, c.period
         at_limit_since = self._check_limit_stall(
             memory, approach and moving > 0.0, float(v[sl["sdot"]][0]), context.get_time())
-        new_s = _path_variable(s + dt * float(v[sl["sdot"]][0]))
+        new_s = path_variable(s + dt * float(v[sl["sdot"]][0]))
         features = memory.features + dt * v[sl["fdot"]]
         # Monitor "end_reached": at the end of the path with the tool on it (and, for an
         # approach, aligned with the surface normal). Its events live in the memory.
@@ -1014,7 +821,7 @@ class ReactiveController(LeafSystem):
             solve_time_s=solution.solve_time_s, events=tuple(sorted(events.items())),
             qp_iterations=solution.iterations, binding_rows=solution.binding)
         qdot = v[sl["qdot"]]
-        return _replaced(
+        return replaced(
             memory, phase=phase, q=memory.q + dt * qdot, qdot=qdot, s=new_s,
             chi=memory.chi + dt * v[sl["chidot"]], features=features,
             X_WO_followed=X_WO if approach else memory.X_WO_followed,
@@ -1022,7 +829,7 @@ class ReactiveController(LeafSystem):
             events=events, status=status, warm_start=solution.warm_start,
             at_limit_since=at_limit_since)
 
-    def _check_limit_stall(self, memory: _Memory, watched: bool, sdot: float,
+    def _check_limit_stall(self, memory: ControllerMemory, watched: bool, sdot: float,
                            t: float) -> float:
         """Since when the motion has stood at a joint limit (NaN: not now), or the
         out-of-reach fault once it has for `LIMIT_STALL_TIME`."""
@@ -1037,12 +844,12 @@ class ReactiveController(LeafSystem):
         since = t if math.isnan(memory.at_limit_since) else memory.at_limit_since
         if t - since >= LIMIT_STALL_TIME:
             joint = int(np.argmax(near))
-            raise _Fault(f"target out of reach: joint {joint + 1} stands at its limit at s = "
+            raise ControllerFault(f"target out of reach: joint {joint + 1} stands at its limit at s = "
                          f"{memory.s:.2f} (the grasp needs the arm beyond it)",
                          code="out_of_reach")
         return since
 
-    def _clearance_rows(self, memory: _Memory, rows, sl, ahead, distinct: int,
+    def _clearance_rows(self, memory: ControllerMemory, rows, sl, ahead, distinct: int,
                         grasp_centers: np.ndarray) -> typing.Tuple[float, np.ndarray]:
         """Dampers d_i - d_safe >= 0 for the virtual tools and the arm's spheres.
 
@@ -1067,7 +874,7 @@ class ReactiveController(LeafSystem):
             self._query_radii[distinct, len(grasp_centers) > 0],
             max_distance=c.damper_influence_distance)
         J, e = rows["tool_clearance"]
-        _tool_damper_rows(grad_all, d_all, tool, len(self._tool_spheres), df_ahead, W_ahead,
+        tool_damper_rows(grad_all, d_all, tool, len(self._tool_spheres), df_ahead, W_ahead,
                           c.tool_clearance, J[:, sl["sdot"].start], J[:, sl["chidot"]], e)
         if memory.phase == "depart":  # the held item at each virtual tool's pose
             J, e = rows["held_clearance"]
@@ -1077,17 +884,17 @@ class ReactiveController(LeafSystem):
                     field, R_ahead[:distinct] @ R_X, f_ahead[:distinct] + R_ahead[:distinct] @ p_X,
                     self._catalog.types[memory.held_type].shape,
                     self._held_seeds[memory.held_type], max_distance=c.damper_influence_distance)
-                _tool_damper_rows(grad_held, d_held, tool, 1, df_ahead, W_ahead,
+                tool_damper_rows(grad_held, d_held, tool, 1, df_ahead, W_ahead,
                                   c.tool_clearance, J[:, sl["sdot"].start], J[:, sl["chidot"]], e)
             else:  # nothing on the cup: the rows stay inactive
                 J[:] = 0.0
                 e[:] = np.inf
         J, e = rows["robot_clearance"]
-        _arm_damper_rows(grad_all[n_tools:n_robot], d_all[n_tools:n_robot], J_arm,
+        arm_damper_rows(grad_all[n_tools:n_robot], d_all[n_tools:n_robot], J_arm,
                          c.robot_clearance, J[:, sl["qdot"]], e)
         return float(d_all[:n_robot].min(initial=np.inf)), d_all[n_robot:]
 
-    def _contact_step(self, context: Context, memory: _Memory) -> _Memory:
+    def _contact_step(self, context: Context, memory: ControllerMemory) -> ControllerMemory:
         """The last motion: straight along -n onto the grasp point, orientation held,
         by resolved rates (a few centimetres in a straight line need none of the
         approach's rows), until the cup's rim touches the item."""
@@ -1117,14 +924,14 @@ class ReactiveController(LeafSystem):
         done = gap <= c.contact_tolerance
         phase = "at_grasp" if done else "contact"
         events = {**memory.events, "contact": context.get_time()} if done else memory.events
-        status = _replaced(memory.status, phase=phase, endpoint_distance=gap,
+        status = replaced(memory.status, phase=phase, endpoint_distance=gap,
                            message="cup rim on the item" if done else "",
                            events=tuple(sorted(events.items())))
-        return _replaced(memory, phase=phase, q=memory.q + c.period * qdot,
+        return replaced(memory, phase=phase, q=memory.q + c.period * qdot,
                          qdot=np.zeros(self._nq) if done else qdot, tick=memory.tick + 1,
                          events=events, status=status, X_WO_followed=X_WO)
 
-    def _home_step(self, context: Context, memory: _Memory) -> _Memory:
+    def _home_step(self, context: Context, memory: ControllerMemory) -> ControllerMemory:
         """Back to the home configuration (where the approaches start) from above the
         box or the bin: in joint space at half the joint speed limits where nothing is
         near, the arm's spheres kept clear of the cloud by the same hard dampers as in
@@ -1134,17 +941,17 @@ class ReactiveController(LeafSystem):
         error = self._kin.home_q - memory.q
         remaining = float(np.max(np.abs(error)))
         if remaining <= np.radians(0.1):
-            return _holding(_replaced(memory, q=self._kin.home_q.copy()), "home", "at home")
+            return holding(replaced(memory, q=self._kin.home_q.copy()), "home", "at home")
         field = self._field(context, False)
         if field is None:  # the field for the current target comes next tick
-            return _replaced(memory, qdot=np.zeros(self._nq))
+            return replaced(memory, qdot=np.zeros(self._nq))
         t = context.get_time()
         # The best progress so far and when it was made (in `events`, in the Context).
         best, since = memory.events.get("best", np.inf), memory.events.get("progress", t)
         if remaining < best - np.radians(0.5):
             best, since = remaining, t
         if t - since > HOMING_STALL_TIME:
-            raise _Fault(f"the arm cannot get home clear of the point cloud: held "
+            raise ControllerFault(f"the arm cannot get home clear of the point cloud: held "
                          f"{math.degrees(remaining):.0f} deg from it for "
                          f"{HOMING_STALL_TIME:.0f} s", code="blocked")
         step = 0.5 * self._kin.v_upper * c.period
@@ -1155,7 +962,7 @@ class ReactiveController(LeafSystem):
         d, grad, _ = field.query(centers, self._kin.sphere_radii,
                                  max_distance=c.damper_influence_distance)
         J, e = self._home_rows["robot_clearance"]
-        _arm_damper_rows(grad, d, J_arm, c.robot_clearance, J, e)
+        arm_damper_rows(grad, d, J_arm, c.robot_clearance, J, e)
         J, e = self._home_rows["lift"]
         if d.min(initial=np.inf) < c.robot_clearance + HOMING_LIFT_NEAR:
             J[0] = self._kin.tool_jacobian()[5]
@@ -1168,12 +975,12 @@ class ReactiveController(LeafSystem):
         np.subtract(self._q_upper, memory.q, out=upper)
         solution = task.solve(memory.warm_start or task.cold_start)
         if not solution.success:
-            return _stopped(memory, f"QP failed: {solution.status}", solver_ok=False)
+            return stopped(memory, f"QP failed: {solution.status}", solver_ok=False)
         qdot = solution.v
-        return _replaced(memory, phase="homing", q=memory.q + c.period * qdot, qdot=qdot,
+        return replaced(memory, phase="homing", q=memory.q + c.period * qdot, qdot=qdot,
                          tick=memory.tick + 1, warm_start=solution.warm_start,
                          events={"best": best, "progress": since},
-                         status=_replaced(memory.status, phase="homing", message="",
+                         status=replaced(memory.status, phase="homing", message="",
                                           min_clearance=float(d.min(initial=np.inf)),
                                           solve_time_s=solution.solve_time_s,
                                           qp_iterations=solution.iterations,
@@ -1181,7 +988,7 @@ class ReactiveController(LeafSystem):
 
     # ------------------------------------------------------------------ outputs
 
-    def _memory_of(self, context: Context) -> _Memory:
+    def _memory_of(self, context: Context) -> ControllerMemory:
         return context.get_abstract_state(self._memory).get_value()
 
     def _calc_desired_state(self, context: Context, output: BasicVector) -> None:
@@ -1206,7 +1013,7 @@ class ReactiveController(LeafSystem):
                 n_W = X_WO.rotation().matrix() @ surface.normal(memory.features)
                 R = tool_rotation(-n_W, memory.alpha, memory.R_start)
                 X = RigidTransform(RotationMatrix(R), X_WO.multiply(surface.point(memory.features)))
-            except _Fault:
+            except ControllerFault:
                 pass
         value.set_value(X)
 
@@ -1222,68 +1029,3 @@ class ReactiveController(LeafSystem):
         _, a, _, _ = self._end_orientation(memory, self.X_WO_input.Eval(context))
         _, poses = self._virtual_tools(memory, self.motion_model_input.Eval(context), a)
         value.set_value([(X, self._tool_spheres) for X in poses])
-
-
-def _replaced(instance, **changes):
-    """`dataclasses.replace` for the controller's frozen dataclasses, which have no
-    `__post_init__`: a shallow copy with `changes`. The tick makes a few new states and
-    statuses, and `dataclasses.replace` took 8 to 14 us for each (it goes through
-    `__init__`, which sets each of the some twenty fields by `object.__setattr__`)."""
-    if not _FIELDS[type(instance)].issuperset(changes):
-        unknown = sorted(changes.keys() - _FIELDS[type(instance)])
-        raise TypeError(f"{type(instance).__name__} has no fields {unknown}")
-    new = object.__new__(type(instance))
-    new.__dict__.update(instance.__dict__)
-    new.__dict__.update(changes)
-    return new
-
-
-def _path_variable(s: float) -> float:
-    """s kept in [0, 1], snapped to 1 at the end of the path."""
-    return 1.0 if s >= 1.0 - END_OF_PATH else max(0.0, s)
-
-
-def _holding(memory: _Memory, phase: str, message: str) -> _Memory:
-    status = _replaced(memory.status, phase=phase, message=message,
-                       fault=memory.status.fault if phase == "stopped" else "")
-    return _replaced(memory, phase=phase, qdot=np.zeros_like(memory.qdot), status=status,
-                     tick=memory.tick + 1)
-
-
-def _stopped(memory: _Memory, message: str, solver_ok: bool = True,
-             fault: str = "fault") -> _Memory:
-    status = _replaced(memory.status, phase="stopped", message=message, solver_ok=solver_ok,
-                       fault=fault)
-    return _replaced(memory, phase="stopped", qdot=np.zeros_like(memory.qdot), status=status,
-                     tick=memory.tick + 1)
-
-
-@kernel
-def _tool_damper_rows(grad: np.ndarray, d: np.ndarray, tool: np.ndarray, spheres: int,
-                      df_ds: np.ndarray, W: np.ndarray, clearance: float,
-                      J_s: np.ndarray, J_chi: np.ndarray, e: np.ndarray) -> None:
-    """Clearance rows d - clearance >= 0 of spheres that move with the trajectory:
-    sphere j of the virtual tool at look-ahead value i has the gradient `grad` (3,)
-    and distance `d` of entry tool[i] * spheres + j, and moves with s and chi as f
-    does there (df/ds (3,) and W (3, k) at s_i). Writes its row J_s (d/dsdot), J_chi
-    (d/dchidot, (k,)) and e, in row i * spheres + j."""
-    for i in range(tool.shape[0]):
-        for j in range(spheres):
-            row, entry = i * spheres + j, tool[i] * spheres + j
-            gx, gy, gz = grad[entry, 0], grad[entry, 1], grad[entry, 2]
-            J_s[row] = gx * df_ds[i, 0] + gy * df_ds[i, 1] + gz * df_ds[i, 2]
-            for k in range(W.shape[2]):
-                J_chi[row, k] = gx * W[i, 0, k] + gy * W[i, 1, k] + gz * W[i, 2, k]
-            e[row] = d[entry] - clearance
-
-
-@kernel
-def _arm_damper_rows(grad: np.ndarray, d: np.ndarray, J_arm: np.ndarray, clearance: float,
-                     J_q: np.ndarray, e: np.ndarray) -> None:
-    """Clearance rows d - clearance >= 0 of the arm's spheres: d(d)/dq = grad^T J
-    for sphere i's gradient grad[i] (3,) and translational Jacobian J_arm[i] (3, nq)."""
-    for i in range(grad.shape[0]):
-        for q in range(J_arm.shape[2]):
-            J_q[i, q] = (grad[i, 0] * J_arm[i, 0, q] + grad[i, 1] * J_arm[i, 1, q]
-                         + grad[i, 2] * J_arm[i, 2, q])
-        e[i] = d[i] - clearance

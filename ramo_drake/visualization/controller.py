@@ -15,7 +15,8 @@ from pydrake.geometry import Meshcat, Rgba, Sphere
 from pydrake.math import RigidTransform
 from pydrake.systems.framework import Context, EventStatus, LeafSystem
 
-from ramo_drake.control.controller import ControllerStatus, ReactiveController
+from ramo_drake.control.controller import ReactiveController
+from ramo_drake.control.memory import ControllerStatus
 from ramo_drake.geometry.primitives import GraspSurface, augmented_point
 
 PREFIX = "/ramo"
