@@ -1,0 +1,148 @@
+"""What the reactive controller reads: its input ports, declared on it, and how a tick
+reads and checks them (`ControllerInputs`). The motions read their inputs through it,
+only those they need and when they need them: a depart never checks the target's
+type, a tick that waits for its field reads nothing more."""
+
+import math
+import typing
+
+import numpy as np
+from pydrake.common.eigen_geometry import AngleAxis
+from pydrake.common.value import AbstractValue, Value
+from pydrake.math import RigidTransform, RotationMatrix
+from pydrake.systems.framework import Context, LeafSystem
+
+from ramo_drake.config.catalog import ObjectCatalog, ObjectType
+from ramo_drake.config.scenario import ControllerConfig
+from ramo_drake.control.memory import ControllerFault, ControllerMemory
+from ramo_drake.control.obstacle_field import ObstacleField
+from ramo_drake.geometry.distance import CloudDistance
+from ramo_drake.learning.motion_model import MotionModel
+
+# An approach starts on a field whose target is this near the estimate (m, rotation
+# matrix entry, about 2 degrees): an item that still slides (up to 0.3 m/s) moves by
+# more than the field's own tolerance in the tick the field lags.
+START_TOLERANCE = (3e-3, math.sin(math.radians(2.0)))
+
+
+class ControllerInputs:
+    """The controller's input ports (declared on `system`) and the checked reads of
+    them; `models` are the motion models the programs were made for, `catalog` the
+    item types a target may be."""
+
+    def __init__(self, system: LeafSystem, catalog: ObjectCatalog, config: ControllerConfig,
+                 models: typing.Mapping[str, MotionModel], nq: int):
+        self._catalog = catalog
+        self._config = config
+        self._models = models
+        self._nq = nq
+        self.robot_state_input = system.DeclareVectorInputPort("robot_state", 2 * nq)
+        self.obstacle_field_input = system.DeclareAbstractInputPort(
+            "obstacle_field", Value(ObstacleField()))
+        self.X_WO_input = system.DeclareAbstractInputPort("X_WO", Value(RigidTransform()))
+        self.target_type_input = system.DeclareAbstractInputPort("target_type", Value(""))
+        self.task_command_input = system.DeclareAbstractInputPort("task_command",
+                                                                  Value("hold"))
+        self.drop_input = system.DeclareVectorInputPort("drop_W", 3)
+        self.motion_model_input = system.DeclareAbstractInputPort(
+            "motion_model", AbstractValue.Make(models["approach"]))
+
+    def measured_q(self, context: Context) -> np.ndarray:
+        """The arm's measured joint positions (robot_state), read every tick."""
+        return self.robot_state_input.Eval(context)[:self._nq]
+
+    def kinematics_q(self, context: Context, memory: ControllerMemory) -> np.ndarray:
+        """Where the rows take the arm's kinematics (`ControllerConfig.kinematics_at`):
+        at the command (default; the measured state is bounded against it by
+        `_check_following`) or at the measured state (the loop closed on the arm as it
+        is). The command integrates from the command either way: a smooth set-point
+        for the joints' servos."""
+        if self._config.kinematics_at == "measured":
+            return self.measured_q(context)
+        return memory.q
+
+    def held_item(self, context: Context, X_WT: RigidTransform
+                   ) -> typing.Tuple[str, RigidTransform]:
+        """The type of the item on the cup ("" for none) and its pose on the cup."""
+        held_type = self.target_type_input.Eval(context)
+        if not held_type:
+            return "", RigidTransform()
+        _, X_WO = self.target(context)
+        return held_type, X_WT.inverse() @ X_WO
+
+    def model(self, context: Context, motion: str) -> MotionModel:
+        """The motion model on the ``motion_model`` input, for `motion`'s program."""
+        if not self.motion_model_input.HasValue(context):
+            raise ControllerFault("the motion_model input is not connected: a TrajectoryGenerator "
+                         "hands the controller the model of each motion")
+        model = self.motion_model_input.Eval(context)
+        expected = self._models[motion].n_components
+        if model.n_components != expected:
+            raise ControllerFault(f"the {motion} model on the motion_model input has "
+                         f"{model.n_components} latent variables; the {motion} program "
+                         f"was made for {expected}")
+        return model
+
+    def target(self, context: Context) -> typing.Tuple[ObjectType, RigidTransform]:
+        type_name = self.target_type_input.Eval(context)
+        X_WO = self.X_WO_input.Eval(context)
+        return self.check_target(type_name, X_WO), X_WO
+
+    def followed(self, memory: ControllerMemory, X_WO: RigidTransform) -> RigidTransform:
+        """The target pose this tick's rows use: the estimate X_WO, approached from the
+        one followed last tick at no more than `max_target_speed` and
+        `max_target_turn_rate_deg`. A jump of the estimate (an item pushed, a pose
+        re-fitted) then re-conditions chi and the grasp over several ticks, at speeds
+        the arm can follow, instead of moving f(s, chi) away from the tool at once."""
+        previous = memory.X_WO_followed
+        if previous is None:
+            return X_WO
+        c = self._config
+        p0, p1 = previous.translation(), X_WO.translation()
+        distance = float(np.linalg.norm(p1 - p0))
+        step = c.max_target_speed * c.period
+        p = p1 if distance <= step else p0 + (p1 - p0) * (step / distance)
+        turn = (X_WO.rotation() @ previous.rotation().inverse()).ToAngleAxis()
+        max_turn = np.radians(c.max_target_turn_rate_deg) * c.period
+        if turn.angle() <= max_turn:
+            R = X_WO.rotation()
+        else:
+            R = RotationMatrix(AngleAxis(max_turn, turn.axis())) @ previous.rotation()
+        return RigidTransform(R, p)
+
+    def check_target(self, type_name: str, X_WO: RigidTransform) -> ObjectType:
+        if type_name not in self._catalog.types:
+            raise ControllerFault(f"unknown object type '{type_name}'; expected one of "
+                         f"{sorted(self._catalog.types)}")
+        if not np.all(np.isfinite(X_WO.GetAsMatrix34())):
+            raise ControllerFault("target pose X_WO is not finite")
+        return self._catalog.types[type_name]
+
+    def margin(self, departing: bool) -> float:
+        """How far about the target its points are cut from the field: departing, what
+        touches the held item (what it lay on, what lies on it) goes with it."""
+        return self._config.held_item_margin if departing else self._config.target_margin
+
+    def field_ready(self, context: Context) -> bool:
+        """Whether the obstacle field is the one a new approach to the current target
+        needs (its type, near its pose), or one that says why there is none."""
+        field: ObstacleField = self.obstacle_field_input.Eval(context)
+        if field.builds == 0:
+            return False
+        return field.problem != "" or (
+            field.serves(self.target_type_input.Eval(context), self.margin(False), False)
+            and field.near(self.X_WO_input.Eval(context).GetAsMatrix4(), START_TOLERANCE))
+
+    def field(self, context: Context, departing: bool) -> typing.Optional[CloudDistance]:
+        """The distance field for this tick's rows; None while the builder has not yet
+        cut out what this motion needs (a new target's or the held item's field comes a
+        tick after the command). A cloud that cannot be used stops the arm."""
+        field: ObstacleField = self.obstacle_field_input.Eval(context)
+        if field.builds == 0:
+            return None
+        if field.problem:
+            raise ControllerFault(field.problem)
+        if not field.serves(self.target_type_input.Eval(context), self.margin(departing),
+                            departing):
+            return None
+        return field.distance

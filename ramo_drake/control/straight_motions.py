@@ -1,0 +1,106 @@
+"""The straight motions of a pick (`StraightMotions`): the contact onto the grasp point
+and the retreat from it, by resolved rates (a few centimetres in a straight line need
+none of the learned motion's rows)."""
+
+
+import numpy as np
+from pydrake.systems.framework import Context
+
+from ramo_drake.cell.kinematics import RobotKinematics
+from ramo_drake.config.scenario import ControllerConfig
+from ramo_drake.control.learned_motion import LearnedMotions
+from ramo_drake.control.memory import ControllerMemory, ControllerStatus, replaced
+from ramo_drake.geometry.distance import signed_distance_to_shape
+from ramo_drake.geometry.rotations import log_rotation, tool_rotation
+
+
+class StraightMotions:
+    """The straight motions by resolved rates: the contact (along -n onto the grasp
+    point, until the cup's rim touches the item) and the retreat (back out along the
+    cup's axis by the approach margin), whose end starts the learned depart."""
+
+    def __init__(self, kin: RobotKinematics, inputs, config: ControllerConfig,
+                 learned: "LearnedMotions"):
+        self._kin = kin
+        self._inputs = inputs
+        self._config = config
+        self._learned = learned
+        self._nq = kin.plant.num_positions()
+        # Points on the cup's rim (lip) in the tool frame.
+        angles = np.linspace(0, 2 * np.pi, 24, endpoint=False)
+        radius = kin.tool.cup_radius
+        self._rim_T = np.vstack([radius * np.cos(angles), radius * np.sin(angles),
+                                 np.zeros_like(angles)])
+
+    def start_retreat(self, context: Context, memory: ControllerMemory) -> ControllerMemory:
+        """The depart's first motion: straight back out along the cup's axis by the
+        approach margin, to where the approach ended (the augmented surface, whose tool
+        pose `grasp_choice` found clear of the clutter), orientation held; the learned
+        depart starts from there."""
+        self._kin.set_positions(self._inputs.kinematics_q(context, memory))
+        X_WT = self._kin.tool_pose()
+        held_type, X_TO = self._inputs.held_item(context, X_WT)
+        return replaced(memory, phase="retreat", s=0.0, tick=0, events={},
+                         R_start=X_WT.rotation().matrix(), p_pick=X_WT.translation().copy(),
+                         held_type=held_type, X_TO=X_TO, surface=None,
+                         status=ControllerStatus(phase="retreat"))
+
+    def retreat_step(self, context: Context, memory: ControllerMemory) -> ControllerMemory:
+        """One tick of the retreat, by resolved rates like the contact motion (along
+        the line through the pick-up point, out of the cup), then the depart."""
+        c = self._config
+        self._kin.set_positions(self._inputs.kinematics_q(context, memory))
+        X_WT = self._kin.tool_pose()
+        out = -memory.R_start[:, 2]  # the cup's axis points into the item
+        offset = X_WT.translation() - memory.p_pick
+        travelled = float(out @ offset)
+        if travelled >= c.approach_margin:
+            return self._learned.start(context, replaced(memory, qdot=np.zeros(self._nq)), "depart",
+                               held=(memory.held_type, memory.X_TO))
+        lateral = offset - travelled * out
+        v_des = -c.tracking_gain * lateral + c.contact_speed * out
+        w_des = -c.tracking_gain * log_rotation(X_WT.rotation().matrix() @ memory.R_start.T)
+        qdot = np.linalg.lstsq(self._kin.tool_jacobian(), np.concatenate([w_des, v_des]),
+                               rcond=1e-6)[0]
+        qdot = np.clip(qdot, -self._kin.v_upper, self._kin.v_upper)
+        return replaced(memory, q=memory.q + c.period * qdot, qdot=qdot,
+                         tick=memory.tick + 1,
+                         status=replaced(memory.status, phase="retreat",
+                                          endpoint_distance=c.approach_margin - travelled))
+
+    def contact_step(self, context: Context, memory: ControllerMemory) -> ControllerMemory:
+        """The last motion: straight along -n onto the grasp point, orientation held,
+        by resolved rates (a few centimetres in a straight line need none of the
+        approach's rows), until the cup's rim touches the item."""
+        c = self._config
+        object_type, X_WO = self._inputs.target(context)
+        X_WO = self._inputs.followed(memory, X_WO)
+        surface = memory.surface
+        self._kin.set_positions(self._inputs.kinematics_q(context, memory))
+        X_WT = self._kin.tool_pose()
+        p_grasp = X_WO.multiply(surface.point(memory.features))
+        n_W = X_WO.rotation().matrix() @ surface.normal(memory.features)
+        R_end = tool_rotation(-n_W, memory.alpha, memory.R_start)
+        # How far the rim is from the item: on a curved surface it touches before the
+        # cup's centre does.
+        rim_W = X_WT.multiply(self._rim_T)
+        gap = float(signed_distance_to_shape(X_WO.inverse().multiply(rim_W).T,
+                                             object_type.shape).min())
+        offset = X_WT.translation() - p_grasp
+        lateral = offset - float(n_W @ offset) * n_W
+        # Slow down over the last centimetre, so the cup does not shove the item.
+        along = min(c.contact_speed, max(gap, 0.0) / 0.2)
+        v_des = -c.tracking_gain * lateral - along * n_W
+        w_des = -c.tracking_gain * log_rotation(X_WT.rotation().matrix() @ R_end.T)
+        qdot = np.linalg.lstsq(self._kin.tool_jacobian(), np.concatenate([w_des, v_des]),
+                               rcond=1e-6)[0]
+        qdot = np.clip(qdot, -self._kin.v_upper, self._kin.v_upper)
+        done = gap <= c.contact_tolerance
+        phase = "at_grasp" if done else "contact"
+        events = {**memory.events, "contact": context.get_time()} if done else memory.events
+        status = replaced(memory.status, phase=phase, endpoint_distance=gap,
+                           message="cup rim on the item" if done else "",
+                           events=tuple(sorted(events.items())))
+        return replaced(memory, phase=phase, q=memory.q + c.period * qdot,
+                         qdot=np.zeros(self._nq) if done else qdot, tick=memory.tick + 1,
+                         events=events, status=status, X_WO_followed=X_WO)
