@@ -13,7 +13,7 @@ import numpy as np
 from pydrake.common.value import Value
 from pydrake.geometry import Meshcat, Rgba
 from pydrake.perception import PointCloud
-from pydrake.systems.framework import Context, LeafSystem, State
+from pydrake.systems.framework import Context, EventStatus, LeafSystem, State
 
 # Clouds kept in Meshcat: older ones are deleted (and vanish from the replay) beyond
 # this many, so a long run does not grow the replay without bound.
@@ -35,12 +35,14 @@ class PointCloudVisualizer(LeafSystem):
         - cloud_age
         output_ports: []
 
-    Every `check_period` seconds the refresh time (now minus ``cloud_age``) is compared
-    with the last one seen; a newer cloud is drawn under the next path and shown in
-    place of the previous one, live and at that time in Meshcat's recording, unless it
-    has the same number of points as the one drawn last and none moved more than
-    `min_change`. What was seen and drawn is kept in the Context (discrete state
-    [refresh time seen last, clouds drawn]; abstract state: the points drawn last).
+    Every `check_period` seconds an update event compares the refresh time (now minus
+    ``cloud_age``) with the last one seen, and keeps a newer cloud as the next to draw
+    unless it has the same number of points as the one kept last and none moved more
+    than `min_change`: the Context holds [refresh time seen last, clouds kept, time the
+    last was kept] and the points kept last. A publish event at the same times draws
+    the cloud kept last, if Meshcat does not have it yet, under the next path and
+    shown in place of the previous one, live and at that time in Meshcat's recording:
+    drawing changes nothing in the Context, and drawing again draws nothing new.
     """
 
     def __init__(self, meshcat: Meshcat, *, prefix: str = "/cloud", check_period: float = 0.05,
@@ -57,33 +59,47 @@ class PointCloudVisualizer(LeafSystem):
         self.point_cloud_W_input = self.DeclareAbstractInputPort("point_cloud_W",
                                                                  Value(PointCloud()))
         self.cloud_age_input = self.DeclareVectorInputPort("cloud_age", 1)
-        # [refresh time of the cloud seen last (-inf: none), clouds drawn so far]
-        self._drawn_index = self.DeclareDiscreteState([-np.inf, 0.0])
-        self._last_points_index = self.DeclareAbstractState(Value(np.zeros((3, 0))))
-        self.DeclareInitializationUnrestrictedUpdateEvent(self._draw)
-        self.DeclarePeriodicUnrestrictedUpdateEvent(check_period, 0.0, self._draw)
+        # [refresh time of the cloud seen last (-inf: none), clouds kept so far, the
+        # time the last was kept]
+        self._kept_index = self.DeclareDiscreteState([-np.inf, 0.0, 0.0])
+        self._last_points_index = self.DeclareAbstractState(Value(PointCloud()))
+        # Updates come before publishes at the same time: the publish draws what the
+        # update kept.
+        self.DeclareInitializationUnrestrictedUpdateEvent(self._keep)
+        self.DeclarePeriodicUnrestrictedUpdateEvent(check_period, 0.0, self._keep)
+        self.DeclareInitializationPublishEvent(self._draw)
+        self.DeclarePeriodicPublishEvent(check_period, 0.0, self._draw)
 
     def path(self, k: int) -> str:
         """The Meshcat path of the k-th cloud drawn (from 0)."""
         return f"{self._prefix}/{k}"
 
-    def _draw(self, context: Context, state: State) -> None:
-        last_time, count = context.get_discrete_state(self._drawn_index).value()
+    def _keep(self, context: Context, state: State) -> None:
+        last_time, count, kept_at = context.get_discrete_state(self._kept_index).value()
         t = context.get_time()
-        age = float(self.cloud_age_input.Eval(context)[0])
-        refresh_time = t - age
+        refresh_time = t - float(self.cloud_age_input.Eval(context)[0])
         if not np.isfinite(refresh_time) or refresh_time <= last_time + 1e-9:
             return
         cloud = self.point_cloud_W_input.Eval(context)
-        points = context.get_abstract_state(self._last_points_index).get_value()
-        if (count > 0 and points.shape == cloud.xyzs().shape
-                and np.max(np.abs(cloud.xyzs() - points), initial=0.0) <= self._min_change):
-            state.get_mutable_discrete_state(self._drawn_index).set_value([refresh_time, count])
+        kept = context.get_abstract_state(self._last_points_index).get_value()
+        if (count > 0 and kept.xyzs().shape == cloud.xyzs().shape
+                and np.max(np.abs(cloud.xyzs() - kept.xyzs()), initial=0.0)
+                <= self._min_change):
+            state.get_mutable_discrete_state(self._kept_index).set_value(
+                [refresh_time, count, kept_at])
             return
-        k = int(count)
+        state.get_mutable_discrete_state(self._kept_index).set_value([refresh_time, count + 1, t])
+        state.get_mutable_abstract_state(self._last_points_index).set_value(PointCloud(cloud))
+
+    def _draw(self, context: Context) -> EventStatus:
+        _, count, t = context.get_discrete_state(self._kept_index).value()
+        k = int(count) - 1
+        if k < 0 or self._meshcat.HasPath(self.path(k)):
+            return EventStatus.DidNothing()
         meshcat = self._meshcat
         new = self.path(k)
-        meshcat.SetObject(new, cloud, self._point_size, self._rgba)
+        meshcat.SetObject(new, context.get_abstract_state(self._last_points_index).get_value(),
+                          self._point_size, self._rgba)
         # Hidden in the replay until it is refreshed; shown from then on.
         if k > 0 or t > 0:
             meshcat.SetProperty(new, "visible", False, time_in_recording=0.0)
@@ -92,9 +108,7 @@ class PointCloudVisualizer(LeafSystem):
             meshcat.SetProperty(self.path(k - 1), "visible", False, time_in_recording=t)
         if k >= self._max_clouds:
             meshcat.Delete(self.path(k - self._max_clouds))
-        state.get_mutable_discrete_state(self._drawn_index).set_value([refresh_time, k + 1])
-        state.get_mutable_abstract_state(self._last_points_index).set_value(
-            np.array(cloud.xyzs()))
+        return EventStatus.Succeeded()
 
 
 def AddPointCloudVisualizer(builder, source, meshcat: Meshcat, **kwargs) -> PointCloudVisualizer:
