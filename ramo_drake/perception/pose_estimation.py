@@ -31,9 +31,9 @@ from ramo_drake.config.errors import RamoInputError
 from ramo_drake.config.perception import (STRATEGIES, PerceptionConfig, PoseEstimationConfig,
                                           check_pose_estimation_config)
 from ramo_drake.geometry.shapes import drake_shape, half_extent_along
-from ramo_drake.perception.pose_tracking import TrackedPose, TrackingLimits, refine_pose, track
-from ramo_drake.perception.primitive_fit import (_unit, fit_primitive, surface_area,
-                                                 thinned_by_camera, visible_fraction)
+from ramo_drake.perception.item_tracking import follow_items
+from ramo_drake.perception.pose_tracking import TrackedPose, TrackingLimits
+from ramo_drake.perception.primitive_fit import _unit, surface_area
 from ramo_drake.perception.self_filter import work_volume
 from ramo_drake.perception.sources import CameraRays, voxel_downsample
 
@@ -302,8 +302,10 @@ class ObjectPoseEstimator(LeafSystem):
                 int(self._scene.objects[name].index())], tick)
             quality, status = 1.0, "ground truth"
         elif name:
-            tracks = self._track(context.get_abstract_state(self._tracks_index).get_value(),
-                                 {n: o for n, o in seen.items() if n != held}, name)
+            tracks = follow_items(context.get_abstract_state(self._tracks_index).get_value(),
+                                  {n: o for n, o in seen.items() if n != held}, name,
+                                  self._cameras, self._drake_shapes, self._config,
+                                  self._limits)
             state.get_mutable_abstract_state(self._tracks_index).set_value(tracks)
             mine = tracks.get(name)
             if mine is None:  # no pose yet: no target to hand on (not the identity)
@@ -324,50 +326,6 @@ class ObjectPoseEstimator(LeafSystem):
         state.get_mutable_abstract_state(self._pose_status_index).set_value(status)
         state.get_mutable_discrete_state(self._quality_index).set_value(
             [quality, tick + 1, 0.0])
-
-    def _track(self, tracks: typing.Dict[str, TrackedPose],
-               seen: typing.Dict[str, ObjectObservation],
-               target: str) -> typing.Dict[str, TrackedPose]:
-        """The tracks after this refresh: each seen item followed from its last pose,
-        or fitted anew (an item not tracked yet or lost: the target, and at most one
-        other per refresh, so that a refresh's cost stays bounded)."""
-        config = self._config
-        tracks = dict(tracks)
-        fitted_other = False
-        for name in sorted(seen, key=lambda n: (n != target, n)):
-            observation, previous = seen[name], tracks.get(name)
-            points, camera_p = thinned_by_camera(observation.points_W, observation.camera,
-                                                 self._cameras, config.voxel_size)
-            X_WO = None
-            if previous is not None:
-                stride = int(np.ceil(points.shape[1] / config.max_tracking_points))
-                refined = refine_pose(points[:, ::stride], camera_p[:, ::stride],
-                                      self._drake_shapes[name], previous.X_WO,
-                                      inlier_tolerance=config.inlier_tolerance)
-                if refined.near_ratio >= config.min_tracked_inliers:
-                    X_WO, inliers, how = refined.X_WO, refined.inlier_ratio, "tracked"
-            if X_WO is None:
-                if name != target and fitted_other:
-                    continue
-                fitted_other |= name != target
-                fit = fit_primitive(observation.points_W, observation.camera,
-                                    observation.shape, self._cameras,
-                                    voxel_size=config.voxel_size,
-                                    inlier_tolerance=config.inlier_tolerance,
-                                    coverage_tolerance=config.coverage_tolerance)
-                if fit is None:
-                    if previous is not None:
-                        tracks[name] = dc.replace(
-                            previous, status="lost: too few points to fit anew, the "
-                                             "last estimate is kept")
-                    continue
-                X_WO, inliers, how = fit.X_WO, fit.inlier_ratio, "fitted"
-            stride = int(np.ceil(points.shape[1] / (3 * config.max_tracking_points)))
-            quality = inliers * visible_fraction(X_WO, observation.shape, points[:, ::stride],
-                                                 self._cameras, config.coverage_tolerance)
-            tracks[name] = track(previous, observation.shape, X_WO, quality,
-                                 f"{how} (quality {quality:.2f})", self._limits)
-        return tracks
 
     def _noisy(self, X_WO: RigidTransform, tick: int) -> RigidTransform:
         """X_WO with the configured noise, drawn from (seed, tick) only."""
