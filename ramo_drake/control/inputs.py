@@ -54,7 +54,7 @@ class ControllerInputs:
     def kinematics_q(self, context: Context, memory: ControllerMemory) -> np.ndarray:
         """Where the rows take the arm's kinematics (`ControllerConfig.kinematics_at`):
         at the command (default; the measured state is bounded against it by
-        `_check_following`) or at the measured state (the loop closed on the arm as it
+        `ReactiveController._check_following`) or at the measured state (the loop closed on the arm as it
         is). The command integrates from the command either way: a smooth set-point
         for the joints' servos."""
         if self._config.kinematics_at == "measured":

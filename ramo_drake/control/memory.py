@@ -72,7 +72,8 @@ class ControllerMemory:
     # While departing: the held item's catalog type ("": none) and its pose on the cup.
     held_type: str = ""
     X_TO: RigidTransform = dc.field(default_factory=RigidTransform)
-    # The target pose the approach and the contact follow (`_followed`); None before.
+    # The target pose the approach and the contact follow (`ControllerInputs.followed`);
+    # None before.
     X_WO_followed: typing.Optional[RigidTransform] = None
     # The task monitors' events of this motion: name -> time fired.
     events: typing.Dict[str, float] = dc.field(default_factory=dict)
