@@ -54,8 +54,8 @@ class ControllerInputs:
     def kinematics_q(self, context: Context, memory: ControllerMemory) -> np.ndarray:
         """Where the rows take the arm's kinematics (`ControllerConfig.kinematics_at`):
         at the command (default; the measured state is bounded against it by
-        `ReactiveController._check_following`) or at the measured state (the loop closed on the arm as it
-        is). The command integrates from the command either way: a smooth set-point
+        `ReactiveController._check_following`) or at the measured state (the loop
+        closed on the arm as it is). The command integrates from the command either way: a smooth set-point
         for the joints' servos."""
         if self._config.kinematics_at == "measured":
             return self.measured_q(context)
