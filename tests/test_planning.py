@@ -1,0 +1,125 @@
+"""The sense-plan-act baseline's planning: a joint path around what the cloud shows,
+checked at every state and edge, refused where its start or goal is in collision,
+and timed within the arm's limits."""
+
+import numpy as np
+import pytest
+
+from ramo_drake.cell.kinematics import RobotKinematics
+from ramo_drake.config.scenario import load_scenario
+from ramo_drake.geometry.distance import CloudDistance
+from ramo_drake.planning.clearance import ArmClearance
+from ramo_drake.planning.joint_path import plan_joint_path, seed_planner
+from ramo_drake.planning.timing import time_path
+
+MARGIN = 0.01
+
+
+@pytest.fixture(scope="module")
+def kin():
+    seed_planner(0)
+    return RobotKinematics(load_scenario())
+
+
+def _field_between(kin, start, goal) -> CloudDistance:
+    """A square of points, 16 cm across, where the tool passes half-way along the
+    straight joint-space line from `start` to `goal`, facing the tool's way."""
+    kin.set_positions((start + goal) / 2)
+    p_mid = kin.tool_pose().translation()
+    kin.set_positions(start + 0.51 * (goal - start))
+    along = kin.tool_pose().translation() - p_mid
+    along /= np.linalg.norm(along)
+    u = np.cross(along, [0.0, 0.0, 1.0])
+    u /= np.linalg.norm(u)
+    v = np.cross(along, u)
+    a, b = np.meshgrid(np.linspace(-0.08, 0.08, 33), np.linspace(-0.08, 0.08, 33))
+    return CloudDistance(p_mid + np.outer(a.ravel(), u) + np.outer(b.ravel(), v))
+
+
+def _configurations(kin):
+    start = kin.home_q.copy()
+    goal = start.copy()
+    goal[0] += np.radians(90.0)  # the arm swings a quarter turn about its base
+    return start, goal
+
+
+def test_a_path_around_a_wall_of_points_is_clear_at_every_state_and_between(kin):
+    start, goal = _configurations(kin)
+    clearance = ArmClearance(kin, _field_between(kin, start, goal), MARGIN)
+    straight = [start + a * (goal - start) for a in np.linspace(0, 1, 101)]
+    assert not all(clearance.valid(q) for q in straight), "test setup: nothing in the way"
+    plan = plan_joint_path(start, goal, clearance.valid, kin.q_lower, kin.q_upper,
+                           time_limit=5.0)
+    assert plan.ok, plan.problem
+    np.testing.assert_allclose(plan.path[0], start)
+    np.testing.assert_allclose(plan.path[-1], goal)
+    assert plan.checks > 0 and plan.planning_s > 0
+    # Every state of the sampled path, and every 5 mrad between them, is clear.
+    fine = [a + t * (b - a) for a, b in zip(plan.path[:-1], plan.path[1:])
+            for t in np.linspace(0, 1, max(2, int(np.ceil(np.abs(b - a).max() / 0.005))))]
+    assert min(clearance.clearance(q) for q in fine) >= MARGIN - 2e-3
+
+
+@pytest.mark.parametrize("which", ["start", "goal"])
+def test_a_start_or_goal_in_collision_is_reported_not_planned(kin, which):
+    start, goal = _configurations(kin)
+    kin.set_positions(start if which == "start" else goal)
+    centers, _, _ = kin.sphere_kinematics()
+    field = CloudDistance(centers[-1:] + 0.001)  # a point inside the tool
+    clearance = ArmClearance(kin, field, MARGIN)
+    plan = plan_joint_path(start, goal, clearance.valid, kin.q_lower, kin.q_upper)
+    assert not plan.ok and plan.path.shape == (0, 7)
+    assert f"the {which} configuration is in collision" in plan.problem
+
+
+def test_a_goal_the_planner_cannot_reach_gives_no_path(kin):
+    start, goal = _configurations(kin)
+    # Every configuration but the start's neighbourhood counts as blocked.
+    plan = plan_joint_path(start, goal, lambda q: bool(np.abs(q - start).max() < 0.2 or
+                                                      np.abs(q - goal).max() < 0.2),
+                           kin.q_lower, kin.q_upper, time_limit=0.5)
+    assert not plan.ok and "no collision-free path found within 0.5 s" in plan.problem
+
+
+def test_the_timed_path_keeps_the_joint_limits_and_ends_at_rest_at_the_goal(kin):
+    start, goal = _configurations(kin)
+    path = np.array([start + a * (goal - start) for a in np.linspace(0, 1, 20)])
+    v_max, a_max = kin.v_upper, np.full(7, 5.0)
+    trajectory = time_path(path, kin.plant, v_max, a_max)
+    t = np.linspace(trajectory.start_time(), trajectory.end_time(), 400)
+    qdot = np.array([trajectory.EvalDerivative(ti, 1).ravel() for ti in t])
+    assert np.all(np.abs(qdot) <= v_max * 1.0 + 1e-6)
+    np.testing.assert_allclose(trajectory.value(trajectory.end_time()).ravel(), goal,
+                               atol=1e-9)
+    np.testing.assert_allclose(qdot[-1], 0.0, atol=1e-6)
+    # The first joint turns a quarter turn at most at its speed limit.
+    assert trajectory.end_time() >= np.radians(90.0) / v_max[0]
+
+
+_PLAN_IN_A_PROCESS = """
+import numpy as np, sys
+sys.path.insert(0, {tests!r})
+from test_planning import MARGIN, _configurations, _field_between
+from ramo_drake.cell.kinematics import RobotKinematics
+from ramo_drake.config.scenario import load_scenario
+from ramo_drake.planning.clearance import ArmClearance
+from ramo_drake.planning.joint_path import plan_joint_path, seed_planner
+seed_planner(7)
+kin = RobotKinematics(load_scenario())
+start, goal = _configurations(kin)
+clearance = ArmClearance(kin, _field_between(kin, start, goal), MARGIN)
+plan = plan_joint_path(start, goal, clearance.valid, kin.q_lower, kin.q_upper, time_limit=5.0)
+print(plan.problem or np.round(plan.path, 12).tobytes().hex()[:4000])
+"""
+
+
+def test_a_seeded_process_plans_the_same_path_every_run():
+    import subprocess
+    import sys
+    from pathlib import Path
+    code = _PLAN_IN_A_PROCESS.format(tests=str(Path(__file__).parent))
+    runs = [subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                           timeout=300) for _ in range(2)]
+    for run in runs:
+        assert run.returncode == 0, run.stderr[-2000:]
+    assert runs[0].stdout == runs[1].stdout and len(runs[0].stdout) > 100
