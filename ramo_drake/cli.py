@@ -110,7 +110,7 @@ def _make_parser() -> argparse.ArgumentParser:
 
     bench = commands.add_parser(
         "bench", help="measure a per-tick path on this machine and print JSON")
-    bench.add_argument("name", choices=["perception", "controller"])
+    bench.add_argument("name", choices=["perception", "controller", "planner"])
     bench.add_argument("--scenario", type=Path, default=DEFAULT_SCENARIO, metavar="FILE.yaml")
     bench.add_argument("--json", type=Path, metavar="FILE", help="also write the JSON here")
     bench.add_argument("--cloud-refresh", type=float, default=10.0, metavar="HZ",
@@ -407,6 +407,10 @@ def _bench(args) -> None:
 
         result = benchmark_perception(loaded)
         result["pose_estimation"] = benchmark_pose_estimation(loaded)
+    elif args.name == "planner":
+        from ramo_drake.application.bench_planner import benchmark_planner
+
+        result = benchmark_planner()
     else:
         from ramo_drake.application.bench_controller import benchmark_controller
 

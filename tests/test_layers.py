@@ -9,9 +9,8 @@ import pytest
 
 PACKAGE = Path(__file__).resolve().parents[1] / "ramo_drake"
 # In the order data flows; a layer may import itself and those before it.
-LAYERS = ("config", "geometry", "learning", "cell", "perception", "planning", "control",
-          "visualization",
-          "application", "cli")
+LAYERS = ("config", "geometry", "learning", "cell", "perception", "control", "planning",
+          "visualization", "application", "cli")
 # Where an import inside a function is the design: the command line loads only what
 # its sub-command needs, and the package's top level names its public API lazily.
 LAZY_ALLOWED = {"ramo_drake.cli", "ramo_drake"}

@@ -123,3 +123,59 @@ def test_a_seeded_process_plans_the_same_path_every_run():
     for run in runs:
         assert run.returncode == 0, run.stderr[-2000:]
     assert runs[0].stdout == runs[1].stdout and len(runs[0].stdout) > 100
+
+
+def test_the_approach_to_the_can_of_approach_yaml_is_planned_clear_to_its_pre_grasp():
+    from pydrake.systems.analysis import Simulator
+    from pydrake.systems.framework import DiagramBuilder
+    from pydrake.systems.primitives import ConstantVectorSource
+
+    from ramo_drake.cell.station import build_station
+    from ramo_drake.config.scenario import DEFAULT_SCENARIO
+    from ramo_drake.control.obstacle_field import build_obstacle_field
+    from ramo_drake.control.reach import ReachCheck
+    from ramo_drake.geometry.primitives import grasp_surfaces
+    from ramo_drake.geometry.tool import virtual_tool_spheres
+    from ramo_drake.perception.sources import AddPointCloudSource
+    from ramo_drake.planning.approach_plan import plan_approach
+
+    loaded = load_scenario(DEFAULT_SCENARIO.parent / "approach.yaml")
+    config = loaded.scenario.controller
+    station = build_station(loaded)
+    builder = DiagramBuilder()
+    builder.AddSystem(station.diagram)
+    home = np.concatenate([station.scene.home_q, np.zeros(7)])
+    builder.Connect(builder.AddSystem(ConstantVectorSource(home)).get_output_port(),
+                    station.diagram.GetInputPort("robot_desired_state"))
+    source = AddPointCloudSource(builder, station, loaded, loaded.scenario.perception)
+    simulator = Simulator(builder.Build())
+    simulator.Initialize()
+    cloud = np.array(source.GetOutputPort("point_cloud_W").Eval(
+        source.GetMyContextFromRoot(simulator.get_context())).xyzs(), dtype=float)
+    target = loaded.scenario.task.target
+    plant = station.scene.plant
+    X_WO = plant.EvalBodyPoseInWorld(plant.GetMyContextFromRoot(simulator.get_context()),
+                                     station.scene.objects[target])
+    type_name = station.scene.object_types[target]
+    field = build_obstacle_field(cloud, loaded.catalog, type_name, X_WO.GetAsMatrix4(),
+                                 config.target_margin, False).distance
+    kin = RobotKinematics(loaded)
+    plan = plan_approach(kin, ReachCheck(kin, config.joint_limit_margin_deg), config, field,
+                         virtual_tool_spheres(kin.tool), loaded.catalog.types[type_name],
+                         X_WO, kin.home_q, time_limit=5.0)
+    assert plan.ok, plan.problem
+    clearance = ArmClearance(kin, field, config.robot_clearance)
+    assert all(clearance.valid(q) for q in plan.path.path)
+    # The trajectory ends at the pre-grasp: the cup's lip the approach margin out along
+    # the normal of the chosen grasp point, the cup's axis against it.
+    q_end = plan.trajectory.value(plan.trajectory.end_time()).ravel()
+    np.testing.assert_allclose(q_end, plan.q_pre, atol=1e-9)
+    kin.set_positions(q_end)
+    X_WT = kin.tool_pose()
+    surface = next(s for s in grasp_surfaces(loaded.catalog.types[type_name].shape,
+                                             kin.tool.cup_diameter) if s.name == plan.surface)
+    n_W = X_WO.rotation().matrix() @ surface.normal(np.array(plan.features))
+    p_grasp = X_WO.multiply(surface.point(np.array(plan.features)))
+    np.testing.assert_allclose(X_WT.translation(), p_grasp + config.approach_margin * n_W,
+                               atol=2e-3)
+    assert X_WT.rotation().col(2) @ -n_W > np.cos(np.radians(1.5))

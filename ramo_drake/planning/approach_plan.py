@@ -1,0 +1,102 @@
+"""An approach planned once, as a sense-plan-act pipeline plans it (`plan_approach`):
+from the cloud and the target's pose taken at the start, the same grasp choice as the
+reactive controller's (the surface's preferred point, else the nearest clear
+alternative the arm reaches: `grasp_choice`), the pre-grasp and grasp configurations
+by Drake's `InverseKinematics` (`ReachCheck`), a joint path from the arm's
+configuration to the pre-grasp planned against the cloud (`plan_joint_path`), and
+its timing within the joint limits (`time_path`). The straight contact motion from
+the pre-grasp onto the surface is the same as the reactive controller's.
+"""
+
+import dataclasses as dc
+import time
+import typing
+
+import numpy as np
+from pydrake.trajectories import Trajectory
+
+from ramo_drake.cell.kinematics import RobotKinematics
+from ramo_drake.config.catalog import ObjectType
+from ramo_drake.config.scenario import ControllerConfig
+from ramo_drake.control.grasp_choice import choose_clear_grasp
+from ramo_drake.control.reach import ReachCheck
+from ramo_drake.geometry.distance import CloudDistance, sphere_arrays
+from ramo_drake.geometry.primitives import grasp_surfaces
+from ramo_drake.planning.clearance import ArmClearance
+from ramo_drake.planning.joint_path import JointPlan, plan_joint_path
+from ramo_drake.planning.timing import time_path
+
+# The joint acceleration limit (rad/s^2) the timing keeps where the robot model gives
+# none (the shipped iiwa's SDFormat gives velocity limits only).
+DEFAULT_ACCELERATION_LIMIT = 5.0
+
+
+@dc.dataclass(frozen=True)
+class ApproachPlan:
+    """A planned approach, or why there is none (`problem`, "" when there is one): the
+    grasp (surface name and features), the pre-grasp and grasp configurations, the
+    joint plan to the pre-grasp and its timed trajectory, and the wall time (s) of the
+    whole planning (grasp choice, inverse kinematics, path and timing)."""
+
+    problem: str
+    planning_s: float
+    surface: str = ""
+    features: typing.Tuple[float, ...] = ()
+    q_pre: typing.Optional[np.ndarray] = None
+    q_grasp: typing.Optional[np.ndarray] = None
+    path: typing.Optional[JointPlan] = None
+    trajectory: typing.Optional[Trajectory] = None
+
+    @property
+    def ok(self) -> bool:
+        return self.problem == ""
+
+
+def plan_approach(kin: RobotKinematics, reach: ReachCheck, config: ControllerConfig,
+                  field: CloudDistance, tool_spheres, target: ObjectType, X_WO,
+                  q_start: np.ndarray, *, time_limit: float = 1.0) -> ApproachPlan:
+    """The approach from `q_start` to the target (its catalog type, posed at X_WO),
+    against `field` (the cloud without the target's points), with the controller's
+    clearances and margins (`config`)."""
+    begin = time.perf_counter()
+
+    def failed(problem: str) -> ApproachPlan:
+        return ApproachPlan(problem=problem, planning_s=time.perf_counter() - begin)
+
+    kin.set_positions(q_start)
+    R_start = kin.tool_pose().rotation().matrix()
+    up_O = X_WO.rotation().inverse().multiply(np.array([0.0, 0.0, 1.0]))
+    surfaces = grasp_surfaces(target.shape, kin.tool.cup_diameter, sphere_direction_O=up_O)
+    centers_T, radii = sphere_arrays(tool_spheres)
+    choice = choose_clear_grasp(
+        surfaces, X_WO, X_WO.translation() + np.array([0.0, 0.0, 1.0]), field, centers_T,
+        radii, margin=config.approach_margin, pre_grasp_clearance=config.tool_clearance,
+        grasp_clearance=config.grasp_clearance, R_start=R_start,
+        max_distance=config.damper_influence_distance,
+        reachable=lambda p_pre, p_grasp, axis: reach.reachable(
+            [(p_pre, axis), (p_grasp, axis)], q_start))
+    if choice.clearance < config.min_grasp_clearance:
+        return failed(f"no clear grasp: the tool would come within "
+                      f"{1000 * max(choice.clearance, -1.0):.0f} mm of the bin or the "
+                      f"clutter at every allowable grasp point tried")
+    surface, features = choice.surface, tuple(float(f) for f in choice.features)
+    n_W = X_WO.rotation().matrix() @ surface.normal(np.array(features))
+    p_grasp = X_WO.multiply(surface.point(np.array(features)))
+    p_pre = p_grasp + config.approach_margin * n_W
+    q_pre = reach.solve(p_pre, -n_W, q_start)
+    q_grasp = reach.solve(p_grasp, -n_W, q_pre) if q_pre is not None else None
+    if q_pre is None or q_grasp is None:
+        return failed(f"out of reach: inverse kinematics found no configuration for the "
+                      f"{'pre-grasp' if q_pre is None else 'grasp'} on {surface.name}")
+    clearance = ArmClearance(kin, field, config.robot_clearance)
+    path = plan_joint_path(q_start, q_pre, clearance.valid, kin.q_lower, kin.q_upper,
+                           time_limit=time_limit)
+    if not path.ok:
+        return dc.replace(failed(path.problem), surface=surface.name, features=features,
+                          q_pre=q_pre, q_grasp=q_grasp, path=path)
+    a_max = kin.plant.GetAccelerationUpperLimits()
+    a_max = np.where(np.isfinite(a_max), a_max, DEFAULT_ACCELERATION_LIMIT)
+    trajectory = time_path(path.path, kin.plant, kin.v_upper, a_max)
+    return ApproachPlan(problem="", planning_s=time.perf_counter() - begin,
+                        surface=surface.name, features=features, q_pre=q_pre,
+                        q_grasp=q_grasp, path=path, trajectory=trajectory)
