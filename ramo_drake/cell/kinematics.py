@@ -122,6 +122,26 @@ class RobotKinematics:
         return centers, self._radii, J
 
 
+    def sphere_centers(self) -> np.ndarray:
+        """Centres (n, 3) in W of the spheres at the current positions, without their
+        Jacobians: what a planner's validity check needs."""
+        X_WB = np.array([link.frame.CalcPoseInWorld(self._context).GetAsMatrix34()
+                         for link in self.links])
+        return _sphere_centers(X_WB, self._sphere_link, self._centers_B)
+
+
+@kernel
+def _sphere_centers(X_WB: np.ndarray, link: np.ndarray, centers_B: np.ndarray) -> np.ndarray:
+    """Centres (n, 3) in W of the spheres at `centers_B` (n, 3) on the links `link`
+    (n,) with poses X_WB (links, 3, 4)."""
+    centers = np.empty((link.shape[0], 3))
+    for i in range(link.shape[0]):
+        X, b = X_WB[link[i]], centers_B[i]
+        for k in range(3):
+            centers[i, k] = X[k, 0] * b[0] + X[k, 1] * b[1] + X[k, 2] * b[2] + X[k, 3]
+    return centers
+
+
 @kernel
 def _sphere_kinematics(X_WB: np.ndarray, link: np.ndarray, centers_B: np.ndarray,
                        J_WT: np.ndarray, p_WT: np.ndarray, moved_by: np.ndarray

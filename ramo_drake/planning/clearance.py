@@ -36,8 +36,8 @@ class ArmClearance:
         no point within reach of the check)."""
         self.checks += 1
         self._kin.set_positions(np.asarray(q, dtype=float))
-        centers, radii, _ = self._kin.sphere_kinematics()
-        d, _, _ = self._field.query(centers, radii, max_distance=self._margin + 0.05)
+        d, _, _ = self._field.query(self._kin.sphere_centers(), self._kin.sphere_radii,
+                                    max_distance=self._margin + 0.05)
         return float(np.min(d, initial=np.inf))
 
     def within_limits(self, q: np.ndarray) -> bool:
