@@ -118,7 +118,8 @@ def test_a_held_item_is_let_go_where_it_hangs_clear_of_the_box_walls(default_sce
     # offsets; meeting the rim as it fell, it tumbled and was thrown out of the box.
     from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
 
-    from ramo_drake.application.sequencer import DROP_WALL_CLEARANCE, _Plan
+    from ramo_drake.application.drop_points import DROP_WALL_CLEARANCE
+    from ramo_drake.application.sequencer import _Plan
     from ramo_drake.cell.scene import container_interior
     from ramo_drake.control.depart_plan import DepartSpin, depart_end_turn
     from ramo_drake.geometry.shapes import half_extent_along
@@ -160,7 +161,7 @@ def test_a_held_item_is_let_go_where_it_hangs_clear_of_the_box_walls(default_sce
         for k in range(2):
             reach = half_extent_along(shape, R_OW[:, k])
             assert abs(p[k]) + reach <= half[k] - DROP_WALL_CLEARANCE + 1e-9, (picks, k, p)
-        nominal = dut._drops[picks]
+        nominal = dut._drops.nominal_for(picks)
         assert p_drop[2] == pytest.approx(nominal[2])
         assert np.linalg.norm(p_drop[:2] - X_WX.translation()[:2]) <= 0.12
 

@@ -16,20 +16,16 @@ from pydrake.common.value import AbstractValue, Value
 from pydrake.math import RigidTransform
 from pydrake.systems.framework import BasicVector, Context, LeafSystem, State
 
+from ramo_drake.application.drop_points import DropPoints
 from ramo_drake.cell.scene import Scene, container_interior
 from ramo_drake.config.scenario import SequencerConfig
-from ramo_drake.control.depart_plan import DepartSpin, depart_end_turn
+from ramo_drake.control.depart_plan import DepartSpin
 from ramo_drake.control.memory import ControllerStatus
 from ramo_drake.geometry.pile import Pile
-from ramo_drake.geometry.shapes import half_extent_along
 
 # How much the path variable s must move to count as progress (see
 # SequencerConfig.stall_time).
 STALL_PROGRESS = 0.01
-# A released item falls this far clear of the box's inner walls at least (m): one that
-# meets the rim on its way down tumbles, and lands on a corner faster than its
-# hydroelastic margin catches.
-DROP_WALL_CLEARANCE = 0.02
 # The controller's faults at the start of an approach that put its target aside (it is
 # tried again once another pick has changed the bin) instead of failing the pick.
 DEFERRING_FAULTS = ("no_clear_grasp", "out_of_reach")
@@ -133,9 +129,6 @@ class PickSequencer(LeafSystem):
         config = config if config is not None else SequencerConfig()
         depart_spin = depart_spin if depart_spin is not None else DepartSpin(0.0, 0.0)
         super().__init__()
-        # How the controller spins the cup over a depart (its `depart_spin`): where the
-        # held item will hang over the box.
-        self._depart_spin = depart_spin
         self.set_name("pick_sequencer")
         self._config = config
         self._scene = scene
@@ -164,9 +157,7 @@ class PickSequencer(LeafSystem):
             "task_command", lambda: Value("hold"), self._calc_command, plan)
         self.suction_on_output = self.DeclareVectorOutputPort(
             "suction_on", 1, self._calc_suction, plan)
-        X_WX, box_half = self._box
-        self._drops = [X_WX.multiply([o.x, o.y, 2 * box_half[2] + config.drop_height])
-                       for o in config.drop_offsets]
+        self._drops = DropPoints(scene, loaded, config, depart_spin)
         self.drop_output = self.DeclareVectorOutputPort("drop_W", 3, self._calc_drop, plan)
         self.target_object_output = self.DeclareAbstractOutputPort(
             "target_object", lambda: Value(""), self._calc_target, plan)
@@ -361,30 +352,10 @@ class PickSequencer(LeafSystem):
         return candidates[int(np.argmax(heights))] if candidates else ""
 
     def _drop_point(self, context: Context, plan: _Plan) -> typing.Tuple[float, ...]:
-        """Where the tool lets go of the held item over the box: this pick's drop
-        offset in turn, moved towards the box's centre as far as it takes for the item,
-        as the cup will hold it there (cup down, turned from its pick-up orientation and
-        spun as the depart will turn it, `depart_plan.DepartSpin`), to hang
-        DROP_WALL_CLEARANCE clear of the walls."""
-        p_nominal = self._drops[len(plan.records) % len(self._drops)]
-        X_WB = self.body_poses_input.Eval(context)
-        frame = self._scene.tool_frame
-        X_WT = X_WB[int(frame.body().index())] @ frame.GetFixedPoseInBodyFrame()
-        X_TO = X_WT.inverse() @ X_WB[self._bodies[plan.target]]
-        spin = self._depart_spin.spin(self.robot_state_input.Eval(context)[self._nq - 1])
-        R_end, _ = depart_end_turn(X_WT.rotation().matrix(), spin)
-        R_WO = R_end @ X_TO.rotation().matrix()
-        p_TO_W = R_end @ X_TO.translation()  # the item's centre from the cup, at the drop
-        shape = self._shapes[plan.target]
-        X_WX, half = self._box  # the box's interior, its axes those of its walls
-        R_WX = X_WX.rotation().matrix()
-        reach = np.array([half_extent_along(shape, R_WO.T @ R_WX[:, k]) for k in range(2)])
-        room = np.maximum(half[:2] - reach - DROP_WALL_CLEARANCE, 0.0)
-        # The item's centre in the box frame as the nominal drop would place it, moved in.
-        wanted = X_WX.inverse().multiply(p_nominal + p_TO_W)
-        wanted[:2] = np.clip(wanted[:2], -room, room)
-        placed = X_WX.multiply(wanted) - p_TO_W
-        return (float(placed[0]), float(placed[1]), float(p_nominal[2]))
+        """Where this pick lets go of its held item (`DropPoints.for_item`)."""
+        return self._drops.for_item(len(plan.records), self.body_poses_input.Eval(context),
+                                    self._bodies[plan.target], self._shapes[plan.target],
+                                    self.robot_state_input.Eval(context)[self._nq - 1])
 
     def _position_in(self, container, X_WB, name: str) -> np.ndarray:
         """The item's position in the frame of a container's interior (`_bin`, `_box`)."""
@@ -435,7 +406,7 @@ class PickSequencer(LeafSystem):
     def _calc_drop(self, context: Context, output: BasicVector) -> None:
         plan = self._plan_of(context)
         output.SetFromVector(plan.drop if plan.drop else
-                             self._drops[len(plan.records) % len(self._drops)])
+                             self._drops.nominal_for(len(plan.records)))
 
     def _calc_target(self, context: Context, value: AbstractValue) -> None:
         value.set_value(self._plan_of(context).target)

@@ -1,0 +1,62 @@
+"""Where a held item is let go over the box (`DropPoints`): each pick's drop offset in
+turn, moved towards the box's centre as far as it takes for the item, as the cup will
+hold it there, to hang clear of the box's walls."""
+
+import typing
+
+import numpy as np
+from pydrake.math import RigidTransform
+
+from ramo_drake.cell.scene import Scene, container_interior
+from ramo_drake.config.catalog import ObjectShape
+from ramo_drake.config.scenario import SequencerConfig
+from ramo_drake.control.depart_plan import DepartSpin, depart_end_turn
+from ramo_drake.geometry.shapes import half_extent_along
+
+# A released item falls this far clear of the box's inner walls at least (m): one that
+# meets the rim on its way down tumbles, and lands on a corner faster than its
+# hydroelastic margin catches.
+DROP_WALL_CLEARANCE = 0.02
+
+
+class DropPoints:
+    """The drop points of the box of `loaded`'s cell for `config`'s offsets and height,
+    for a depart that spins the cup as `depart_spin` says."""
+
+    def __init__(self, scene: Scene, loaded, config: SequencerConfig,
+                 depart_spin: DepartSpin):
+        self._scene = scene
+        self._depart_spin = depart_spin
+        self._box = container_interior(loaded.scenario.workcell.box)
+        X_WX, half = self._box
+        self.nominal = [X_WX.multiply([o.x, o.y, 2 * half[2] + config.drop_height])
+                        for o in config.drop_offsets]
+
+    def nominal_for(self, pick: int) -> np.ndarray:
+        """The drop offset of pick number `pick` (from 0), the offsets in turn."""
+        return self.nominal[pick % len(self.nominal)]
+
+    def for_item(self, pick: int, X_WB: typing.Sequence[RigidTransform], item_body: int,
+                 shape: ObjectShape, q_last: float) -> typing.Tuple[float, ...]:
+        """Where the tool lets go of the held item (its body `item_body` among the
+        poses X_WB, its primitive `shape`) on pick number `pick`: the nominal drop
+        offset moved in as far as it takes for the item, as the cup will hold it there
+        (cup down, turned from its pick-up orientation and spun as the depart will turn
+        it for a last joint at `q_last` rad), to hang DROP_WALL_CLEARANCE clear of the
+        walls."""
+        p_nominal = self.nominal_for(pick)
+        frame = self._scene.tool_frame
+        X_WT = X_WB[int(frame.body().index())] @ frame.GetFixedPoseInBodyFrame()
+        X_TO = X_WT.inverse() @ X_WB[item_body]
+        R_end, _ = depart_end_turn(X_WT.rotation().matrix(), self._depart_spin.spin(q_last))
+        R_WO = R_end @ X_TO.rotation().matrix()
+        p_TO_W = R_end @ X_TO.translation()  # the item's centre from the cup, at the drop
+        X_WX, half = self._box  # the box's interior, its axes those of its walls
+        R_WX = X_WX.rotation().matrix()
+        reach = np.array([half_extent_along(shape, R_WO.T @ R_WX[:, k]) for k in range(2)])
+        room = np.maximum(half[:2] - reach - DROP_WALL_CLEARANCE, 0.0)
+        # The item's centre in the box frame as the nominal drop would place it, moved in.
+        wanted = X_WX.inverse().multiply(p_nominal + p_TO_W)
+        wanted[:2] = np.clip(wanted[:2], -room, room)
+        placed = X_WX.multiply(wanted) - p_TO_W
+        return (float(placed[0]), float(placed[1]), float(p_nominal[2]))
