@@ -179,3 +179,39 @@ def test_the_approach_to_the_can_of_approach_yaml_is_planned_clear_to_its_pre_gr
     np.testing.assert_allclose(X_WT.translation(), p_grasp + config.approach_margin * n_W,
                                atol=2e-3)
     assert X_WT.rotation().col(2) @ -n_W > np.cos(np.radians(1.5))
+
+
+def test_a_held_parcel_is_carried_to_the_drop_point_over_a_wall_between_bin_and_box(kin):
+    from pydrake.math import RigidTransform
+
+    from ramo_drake.config.catalog import BoxShape
+    from ramo_drake.control.reach import ReachCheck
+    from ramo_drake.planning.clearance import HeldItem
+    from ramo_drake.planning.depart_path import plan_depart
+
+    config = load_scenario().scenario.controller
+    reach = ReachCheck(kin, config.joint_limit_margin_deg)
+    down = np.array([0.0, 0.0, -1.0])
+    q_start = reach.solve(np.array([0.0, -0.52, 0.30]), down, kin.home_q)
+    p_drop = np.array([0.0, 0.55, 0.40])
+    # Walls of points across the way from the bin (y = -0.52) to the box (y = 0.55) on
+    # either side of the robot's base, 0.75 m high: the held parcel goes over them or
+    # between them, past the base.
+    sides = np.concatenate([np.linspace(-0.8, -0.25, 56), np.linspace(0.25, 0.8, 56)])
+    u, z = np.meshgrid(sides, np.linspace(0.0, 0.75, 76))
+    field = CloudDistance(np.column_stack([u.ravel(), np.full(u.size, 0.0), z.ravel()]))
+    straight = [q_start + a * (reach.solve(p_drop, down, q_start) - q_start)
+                for a in np.linspace(0, 1, 51)]
+    blocked = ArmClearance(kin, field, config.robot_clearance)
+    assert not all(blocked.valid(q) for q in straight), "test setup: nothing in the way"
+    parcel = BoxShape(size=[0.12, 0.08, 0.05])
+    held = HeldItem(shape=parcel, X_TO=RigidTransform([0.0, 0.0, 0.025]), margin=0.01)
+    plan = plan_depart(kin, reach, config, field, held, q_start, p_drop, time_limit=5.0)
+    assert plan.ok, plan.problem
+    kin.set_positions(plan.trajectory.value(plan.trajectory.end_time()).ravel())
+    X_WT = kin.tool_pose()
+    np.testing.assert_allclose(X_WT.translation(), p_drop, atol=2e-3)
+    assert X_WT.rotation().col(2) @ down > np.cos(np.radians(1.5))
+    clearance = ArmClearance(kin, field, config.robot_clearance, held)
+    assert min(clearance.held_clearance(q) for q in plan.path.path) >= 0.01
+    assert min(clearance.clearance(q) for q in plan.path.path) >= config.robot_clearance
