@@ -220,7 +220,9 @@ def _simulate(args) -> None:
                    record_tool_period=RECORD_PERIOD if args.record_demo else None)
     print(f"Simulated {duration:g} s of {loaded.source}.")
     if loaded.scenario.task.command == "approach":
-        controller = run.diagram.GetSubsystemByName("reactive_controller")
+        from ramo_drake.application.pipeline import controller_in
+
+        controller = controller_in(run.diagram)
         status = controller.status_output.Eval(controller.GetMyContextFromRoot(
             run.simulator.get_context()))
         print(f"  controller: {status.phase} {status.message}".rstrip())

@@ -15,7 +15,7 @@ from pydrake.common.value import Value
 from pydrake.math import RigidTransform, RollPitchYaw
 from pydrake.systems.framework import LeafSystem
 
-from ramo_drake.application.pipeline import reactive_commander
+from ramo_drake.application.pipeline import controller_in, reactive_commander
 from ramo_drake.application.report import unwanted_contacts
 from ramo_drake.cell.simulation import SimulationRun, build_simulation, settle
 from ramo_drake.config.scenario import DEFAULT_SCENARIO, ObjectInstance, load_scenario
@@ -71,7 +71,7 @@ def _approach(loaded, duration=6.0, during=None, commander=None) -> Trace:
     run = build_simulation(loaded, commander=commander or reactive_commander(loaded))
     run.simulator.set_target_realtime_rate(0.0)
     run.simulator.Initialize()
-    controller = run.diagram.GetSubsystemByName("reactive_controller")
+    controller = controller_in(run.diagram)
     context = controller.GetMyContextFromRoot(run.simulator.get_context())
     scene = run.station.scene
     plant = scene.plant
@@ -733,3 +733,19 @@ def test_where_the_arms_dampers_bind_the_answer_meets_them_and_agrees_with_inter
         assert (Ax[qp.hard_rows] - qp.l[qp.hard_rows]).min() >= -1e-5
         assert (Ax >= qp.l - 1e-5).all() and (Ax <= qp.u + 1e-5).all()
         np.testing.assert_allclose(qp.x[:nv], qp.interior_point_answer()[:nv], atol=1e-3)
+
+
+def test_the_sense_plan_act_baseline_reaches_the_can_of_the_approach_scenario_clear():
+    # The baseline (controller.kind: sense_plan_act): the approach planned once and
+    # executed open loop, then the same contact motion; it waits at rest while it plans.
+    loaded = _scenario(controller={"kind": "sense_plan_act"})
+    trace = _approach(loaded, duration=8.0)
+    assert trace.final.phase == "at_grasp", trace.final
+    distance, angle, _ = _lip_on_cylinder(trace, trace.run.object_poses()["target_can"])
+    assert distance < 2e-3 and angle < 2.0, (distance, angle)
+    assert trace.contacts == []
+    events = dict(trace.final.events)
+    assert events["contact"] > events["end_reached"] > events["planned"]
+    planning = [status.message for status in trace.statuses if status.message.startswith(
+        "planned in")]
+    assert planning, "the plan's time is reported"

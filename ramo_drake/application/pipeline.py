@@ -21,6 +21,7 @@ from ramo_drake.control.reactive import AddReactiveController, ReactiveControl
 from ramo_drake.perception.cell_model import known_wall_points
 from ramo_drake.perception.pose_estimation import ObjectPoseEstimator
 from ramo_drake.perception.sources import AddPointCloudSource
+from ramo_drake.planning.sense_plan_act import AddSensePlanActController
 from ramo_drake.visualization.clouds import AddPointCloudVisualizer
 from ramo_drake.visualization.controller import ControllerVisualizer
 
@@ -39,6 +40,20 @@ class ReactiveSystems(typing.NamedTuple):
     @property
     def obstacle_field(self) -> ObstacleFieldBuilder:
         return self.control.obstacle_field
+
+
+# The names the controller of either kind has in a diagram.
+CONTROLLER_NAMES = ("reactive_controller", "sense_plan_act_controller")
+
+
+def controller_in(diagram):
+    """The controller (`ReactiveController` or `SensePlanActController`) of a diagram
+    built with `AddReactivePipeline`."""
+    for name in CONTROLLER_NAMES:
+        if diagram.HasSubsystemNamed(name):
+            return diagram.GetSubsystemByName(name)
+    raise RamoInputError(f"the diagram has no controller (a system named one of "
+                         f"{CONTROLLER_NAMES})")
 
 
 def AddReactivePipeline(builder: DiagramBuilder, station: Station, loaded: LoadedScenario,
@@ -76,7 +91,9 @@ def AddReactivePipeline(builder: DiagramBuilder, station: Station, loaded: Loade
     known_points = None
     if scenario.controller.known_walls and not scenario.perception.walls_sensed:
         known_points = known_wall_points(scene, loaded, scenario.perception)
-    control = AddReactiveController(builder, loaded, scenario.controller, known_points)
+    add_control = (AddSensePlanActController if scenario.controller.kind == "sense_plan_act"
+                   else AddReactiveController)
+    control = add_control(builder, loaded, scenario.controller, known_points)
     controller, field = control.controller, control.obstacle_field
     builder.Connect(diagram.GetOutputPort("robot_state"), controller.robot_state_input)
     builder.Connect(source.GetOutputPort("point_cloud_W"), field.point_cloud_input)

@@ -13,6 +13,7 @@ import numpy as np
 from pydrake.geometry import Meshcat
 
 from ramo_drake.application.pick_and_place import pick_and_place_commander
+from ramo_drake.application.pipeline import controller_in
 from ramo_drake.application.sequencer import PickRecord
 from ramo_drake.cell.guard import SimulationDiverged
 from ramo_drake.cell.scene import Scene, items_outside
@@ -90,7 +91,7 @@ def run_pick_and_place(loaded: LoadedScenario, *, meshcat: typing.Optional[Meshc
     if not realtime:
         run.simulator.set_target_realtime_rate(0.0)
     sequencer = run.diagram.GetSubsystemByName("pick_sequencer")
-    controller = run.diagram.GetSubsystemByName("reactive_controller")
+    controller = controller_in(run.diagram)
     gripper = run.diagram.GetSubsystemByName("suction_gripper")
     estimator = run.diagram.GetSubsystemByName("object_pose_estimator")
     context = run.simulator.get_context()

@@ -203,6 +203,13 @@ class ControllerConfig:
     # the arm's dampers bind it took 2 to 3 iterations and 0.08 ms median) or "osqp"
     # (ADMM, warm-started from the last tick: up to its 4000 iterations there).
     qp_solver: str = "daqp"
+    # Which motions: "reactive" (RAMo: the learned motions adapted every tick) or
+    # "sense_plan_act" (the baseline: each motion planned once from the cloud and the
+    # target pose at its start, by OMPL and Toppra, and executed open loop;
+    # `ramo_drake.planning.sense_plan_act`).
+    kind: str = "reactive"
+    # The sense-plan-act baseline's time limit for each joint path (s).
+    planning_time_limit: float = 1.0
     # The approach follows a moving target estimate at most this fast (m/s, deg/s):
     # a jump of the estimate re-conditions the motion over several ticks.
     max_target_speed: float = 0.2
@@ -514,6 +521,9 @@ def _check_controller(config: ControllerConfig, package_map: PackageMap, base_di
     if config.qp_solver not in ("daqp", "osqp"):
         raise RamoInputError(f"{source}: controller.qp_solver: expected 'daqp' or 'osqp', "
                              f"got {config.qp_solver!r}")
+    if config.kind not in ("reactive", "sense_plan_act"):
+        raise RamoInputError(f"{source}: controller.kind: expected 'reactive' or "
+                             f"'sense_plan_act', got {config.kind!r}")
     if config.kinematics_at not in ("command", "measured"):
         raise RamoInputError(f"{source}: controller.kinematics_at: expected 'command' or "
                              f"'measured', got {config.kinematics_at!r}")

@@ -133,7 +133,9 @@ class ReactiveController(LeafSystem):
         # The motions, each with its program, built once.
         self._learned = LearnedMotions(self._kin, inputs, config, loaded.catalog, self._models,
                                        self._tool_spheres)
-        self._straight = StraightMotions(self._kin, inputs, config, self._learned)
+        self._straight = StraightMotions(
+            self._kin, inputs, config, lambda context, memory, held: self._learned.start(
+                context, memory, "depart", held=held))
         self._homing = HomingMotion(self._kin, inputs, config)
         self._memory = self.DeclareAbstractState(
             Value(ControllerMemory(phase="idle", q=self._kin.home_q.copy(), qdot=np.zeros(nq))))

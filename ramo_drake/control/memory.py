@@ -85,6 +85,10 @@ class ControllerMemory:
     warm_start: typing.Optional[WarmStart] = None
     # Since when the approach has stood with a joint at its limit (NaN: it has not).
     at_limit_since: float = math.nan
+    # A planned motion (sense-plan-act baseline): its timed joint trajectory, and the
+    # time it starts (after the planning time has passed); None and NaN otherwise.
+    plan: typing.Optional[object] = None
+    plan_start: float = math.nan
 
     def __deepcopy__(self, memo):
         # Drake copies abstract state values; this one is never mutated in place (each

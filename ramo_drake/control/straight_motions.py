@@ -2,29 +2,35 @@
 and the retreat from it, by resolved rates (a few centimetres in a straight line need
 none of the learned motion's rows)."""
 
+import typing
 
 import numpy as np
+from pydrake.math import RigidTransform
 from pydrake.systems.framework import Context
 
 from ramo_drake.cell.kinematics import RobotKinematics
 from ramo_drake.config.scenario import ControllerConfig
-from ramo_drake.control.learned_motion import LearnedMotions
 from ramo_drake.control.memory import ControllerMemory, ControllerStatus, replaced
 from ramo_drake.geometry.distance import signed_distance_to_shape
 from ramo_drake.geometry.rotations import log_rotation, tool_rotation
+
+# What follows the retreat: (context, memory, (held type, X_TO)) -> the next memory.
+AfterRetreat = typing.Callable[[Context, ControllerMemory, typing.Tuple[str, RigidTransform]],
+                               ControllerMemory]
 
 
 class StraightMotions:
     """The straight motions by resolved rates: the contact (along -n onto the grasp
     point, until the cup's rim touches the item) and the retreat (back out along the
-    cup's axis by the approach margin), whose end starts the learned depart."""
+    cup's axis by the approach margin), whose end starts the depart (`after_retreat`:
+    the learned one, or a planned one)."""
 
     def __init__(self, kin: RobotKinematics, inputs, config: ControllerConfig,
-                 learned: "LearnedMotions"):
+                 after_retreat: AfterRetreat):
         self._kin = kin
         self._inputs = inputs
         self._config = config
-        self._learned = learned
+        self._after_retreat = after_retreat
         self._nq = kin.plant.num_positions()
         # Points on the cup's rim (lip) in the tool frame.
         angles = np.linspace(0, 2 * np.pi, 24, endpoint=False)
@@ -35,8 +41,8 @@ class StraightMotions:
     def start_retreat(self, context: Context, memory: ControllerMemory) -> ControllerMemory:
         """The depart's first motion: straight back out along the cup's axis by the
         approach margin, to where the approach ended (the augmented surface, whose tool
-        pose `grasp_choice` found clear of the clutter), orientation held; the learned
-        depart starts from there."""
+        pose `grasp_choice` found clear of the clutter), orientation held; the depart
+        starts from there."""
         self._kin.set_positions(self._inputs.kinematics_q(context, memory))
         X_WT = self._kin.tool_pose()
         held_type, X_TO = self._inputs.held_item(context, X_WT)
@@ -55,8 +61,8 @@ class StraightMotions:
         offset = X_WT.translation() - memory.p_pick
         travelled = float(out @ offset)
         if travelled >= c.approach_margin:
-            return self._learned.start(context, replaced(memory, qdot=np.zeros(self._nq)), "depart",
-                               held=(memory.held_type, memory.X_TO))
+            return self._after_retreat(context, replaced(memory, qdot=np.zeros(self._nq)),
+                                       (memory.held_type, memory.X_TO))
         lateral = offset - travelled * out
         v_des = -c.tracking_gain * lateral + c.contact_speed * out
         w_des = -c.tracking_gain * log_rotation(X_WT.rotation().matrix() @ memory.R_start.T)

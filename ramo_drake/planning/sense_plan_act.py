@@ -1,0 +1,329 @@
+"""`SensePlanActController`: the baseline the reactive controller is measured against
+(`controller.kind: sense_plan_act`), with the same ports, so that the same cell,
+perception, sequencer and suction run it.
+
+Each motion is planned once, from the cloud and the target pose at its start, and
+executed open loop: the approach by `plan_approach` (the same grasp choice, then the
+pre-grasp by inverse kinematics and an RRTConnect path timed by Toppra); then the
+same straight contact motion as the reactive controller's (`StraightMotions`); the
+depart after the same straight retreat by `plan_depart` to the drop point; the move
+home by a path to the home configuration. A plan that fails is planned once more (the
+planner's random numbers go on), then the arm stops with the reason on ``status``
+(`fault` "no_clear_grasp" or "out_of_reach" for what the sequencer puts aside,
+"no_plan" for a path it could not find). The arm waits at rest for as long as the
+planning took on this machine, so the planning time is part of the cycle time, as
+it is in a cell. The measured state is held to the command as the reactive
+controller holds it: a blocked arm stops.
+"""
+
+import math
+import time
+import typing
+
+import numpy as np
+from pydrake.common.value import AbstractValue, Value
+from pydrake.math import RigidTransform, RotationMatrix
+from pydrake.systems.framework import BasicVector, Context, DiagramBuilder, LeafSystem, State
+
+from ramo_drake.cell.kinematics import RobotKinematics
+from ramo_drake.config.scenario import ControllerConfig, LoadedScenario
+from ramo_drake.control.depart_plan import DepartSpin
+from ramo_drake.control.inputs import ControllerInputs
+from ramo_drake.control.memory import (ControllerFault, ControllerMemory, ControllerStatus,
+                                       holding, replaced, stopped)
+from ramo_drake.control.obstacle_field import ObstacleFieldBuilder
+from ramo_drake.control.reach import ReachCheck
+from ramo_drake.control.reactive import ReactiveControl
+from ramo_drake.control.straight_motions import StraightMotions
+from ramo_drake.control.trajectory_generator import MOTIONS, MotionState, TrajectoryGenerator
+from ramo_drake.geometry.primitives import grasp_surfaces
+from ramo_drake.geometry.rotations import tool_rotation
+from ramo_drake.geometry.tool import virtual_tool_spheres
+from ramo_drake.learning.motion_model import MotionModel
+from ramo_drake.planning.approach_plan import plan_approach
+from ramo_drake.planning.clearance import ArmClearance, HeldItem
+from ramo_drake.planning.depart_path import plan_depart
+from ramo_drake.planning.joint_path import plan_joint_path
+from ramo_drake.planning.timing import time_path
+
+COMMANDS = ("hold", "approach", "depart", "home")
+# The fault code of each kind of planning failure (the first words of its problem).
+FAULT_OF_PROBLEM = {"no clear grasp": "no_clear_grasp", "out of reach": "out_of_reach"}
+
+
+class SensePlanActController(LeafSystem):
+    """Planned approach, depart and homing motions, executed open loop.
+
+    .. pydrake_system::
+
+        name: sense_plan_act_controller
+        input_ports:
+        - robot_state
+        - obstacle_field
+        - X_WO
+        - target_type
+        - task_command
+        - motion_model
+        - drop_W (optional)
+        output_ports:
+        - robot_desired_state
+        - X_WT_target
+        - motion
+        - virtual_tools_W
+        - grasp_surface
+        - status
+
+    The ports are the `ReactiveController`'s (see there); ``motion_model`` is not
+    used, ``virtual_tools_W`` is empty (nothing is predicted), and ``status.s`` is
+    the share of the planned trajectory's time executed (0 while planning).
+    """
+
+    def __init__(self, loaded: LoadedScenario, models: typing.Mapping[str, MotionModel],
+                 config: typing.Optional[ControllerConfig] = None):
+        config = config if config is not None else ControllerConfig()
+        super().__init__()
+        self.set_name("sense_plan_act_controller")
+        self._config = config
+        self._kin = kin = RobotKinematics(loaded)
+        self._nq = nq = kin.plant.num_positions()
+        self._tool_spheres = virtual_tool_spheres(kin.tool)
+        self._reach = ReachCheck(kin, config.joint_limit_margin_deg)
+        self._inputs = inputs = ControllerInputs(self, loaded.catalog, config,
+                                                 {m: models[m] for m in MOTIONS}, nq)
+        for name in ("robot_state", "obstacle_field", "X_WO", "target_type", "task_command",
+                     "drop", "motion_model"):
+            setattr(self, f"{name}_input", getattr(inputs, f"{name}_input"))
+        self._straight = StraightMotions(kin, inputs, config, self._start_depart)
+        a_max = kin.plant.GetAccelerationUpperLimits()
+        self._a_max = np.where(np.isfinite(a_max), a_max, 5.0)
+        self._memory = self.DeclareAbstractState(
+            Value(ControllerMemory(phase="idle", q=kin.home_q.copy(), qdot=np.zeros(nq))))
+        self.DeclareInitializationUnrestrictedUpdateEvent(self._initialize)
+        self.DeclarePeriodicUnrestrictedUpdateEvent(config.period, 0.0, self._tick)
+        memory = {self.abstract_state_ticket(self._memory)}
+        self.desired_state_output = self.DeclareVectorOutputPort(
+            "robot_desired_state", 2 * nq, self._calc_desired_state, memory)
+        self.X_WT_target_output = self.DeclareAbstractOutputPort(
+            "X_WT_target", lambda: Value(RigidTransform()), self._calc_X_WT_target)
+        self.motion_output = self.DeclareAbstractOutputPort(
+            "motion", lambda: Value(MotionState()), self._calc_motion, memory)
+        self.virtual_tools_output = self.DeclareAbstractOutputPort(
+            "virtual_tools_W", lambda: Value([]), lambda context, value: value.set_value([]))
+        self.grasp_surface_output = self.DeclareAbstractOutputPort(
+            "grasp_surface", lambda: AbstractValue.Make(object()),
+            lambda context, value: value.set_value(self._memory_of(context).surface), memory)
+        self.status_output = self.DeclareAbstractOutputPort(
+            "status", lambda: Value(ControllerStatus()),
+            lambda context, value: value.set_value(self._memory_of(context).status), memory)
+
+    @property
+    def config(self) -> ControllerConfig:
+        return self._config
+
+    @property
+    def depart_spin(self) -> DepartSpin:
+        """No spin: the drop pose's inverse kinematics takes the cup's spin it finds."""
+        return DepartSpin(0.0, 0.0)
+
+    # ------------------------------------------------------------------ events
+
+    def _initialize(self, context: Context, state: State) -> None:
+        q = np.array(self._inputs.measured_q(context))
+        state.get_mutable_abstract_state(self._memory).set_value(
+            ControllerMemory(phase="idle", q=q, qdot=np.zeros(self._nq)))
+
+    def _tick(self, context: Context, state: State) -> None:
+        start = time.perf_counter()
+        memory: ControllerMemory = self._memory_of(context)
+        try:
+            self._check_following(context, memory)
+            new = self._step(context, memory)
+        except ControllerFault as fault:
+            if fault.code == "blocked":
+                memory = replaced(memory, q=self._inputs.measured_q(context))
+            new = stopped(memory, str(fault), fault=fault.code)
+        except Exception as error:  # noqa: BLE001 -- the arm stops; the loop goes on
+            new = stopped(memory, f"internal error: {type(error).__name__}: {error}")
+        new = replaced(new, status=replaced(new.status,
+                                            tick_time_s=time.perf_counter() - start))
+        state.get_mutable_abstract_state(self._memory).set_value(new)
+
+    def _check_following(self, context: Context, memory: ControllerMemory) -> None:
+        if memory.phase in ("idle", "stopped"):
+            return
+        deviation = np.abs(memory.q - self._inputs.measured_q(context))
+        joint = int(np.argmax(deviation))
+        if deviation[joint] > math.radians(self._config.max_joint_deviation_deg):
+            raise ControllerFault(f"the arm does not follow its command: joint {joint + 1} "
+                                  f"is {math.degrees(deviation[joint]):.1f} deg from it "
+                                  f"(blocked?)", code="blocked")
+
+    def _step(self, context: Context, memory: ControllerMemory) -> ControllerMemory:
+        command = self._inputs.task_command_input.Eval(context)
+        if command not in COMMANDS:
+            raise ControllerFault(f"unknown task command '{command}'; expected one of "
+                                  f"{COMMANDS}")
+        if command != memory.command:
+            if command == "approach" and self._inputs.target_type_input.Eval(context) == "":
+                return holding(memory, "waiting", "waiting for a target")
+            if command == "approach" and not self._inputs.field_ready(context):
+                return holding(memory, "waiting", "waiting for the target's distance field")
+            memory = replaced(memory, command=command, qdot=np.zeros(self._nq))
+            if command == "hold":
+                return holding(memory, "hold", "holding")
+            if command == "approach":
+                return self._start_approach(context, memory)
+            if command == "depart":
+                return self._straight.start_retreat(context, memory)
+            return self._start_home(context, memory)
+        if memory.phase == "retreat":
+            return self._straight.retreat_step(context, memory)
+        if memory.phase == "contact":
+            return self._straight.contact_step(context, memory)
+        if memory.phase in ("approach", "depart", "homing"):
+            return self._execute(context, memory)
+        return holding(memory, memory.phase, memory.status.message)
+
+    # ------------------------------------------------------------------ planning
+
+    def _planned(self, plan_once: typing.Callable[[], typing.Any]):
+        """A plan, planned once more where the first fails; its problem raised as the
+        fault that stops the arm where both fail."""
+        plan = plan_once()
+        planning_s = plan.planning_s
+        if not plan.ok:
+            plan = plan_once()
+            planning_s += plan.planning_s
+        if not plan.ok:
+            code = FAULT_OF_PROBLEM.get(plan.problem.split(":")[0], "no_plan")
+            raise ControllerFault(f"no plan: {plan.problem}", code=code)
+        return plan, planning_s
+
+    def _start_approach(self, context: Context, memory: ControllerMemory) -> ControllerMemory:
+        object_type, X_WO = self._inputs.target(context)
+        field = self._inputs.field(context, False)
+        if field is None:
+            return holding(memory, "waiting", "waiting for the target's distance field")
+        plan, planning_s = self._planned(lambda: plan_approach(
+            self._kin, self._reach, self._config, field, self._tool_spheres, object_type,
+            X_WO, memory.q, time_limit=self._config.planning_time_limit))
+        surface = next(s for s in self._surfaces(object_type, X_WO) if s.name == plan.surface)
+        self._kin.set_positions(memory.q)
+        return self._executing(context, memory, "approach", plan.trajectory, planning_s,
+                               surface=surface, features=np.array(plan.features),
+                               preferred=np.array(plan.features), alpha=0.0,
+                               R_start=self._kin.tool_pose().rotation().matrix(),
+                               X_WO_followed=X_WO, held_type="")
+
+    def _start_depart(self, context: Context, memory: ControllerMemory,
+                      held: typing.Tuple[str, RigidTransform]) -> ControllerMemory:
+        """After the retreat: the depart planned to the drop point."""
+        field = self._inputs.field(context, True)
+        if field is None:  # the held item's field comes next tick
+            return replaced(memory, qdot=np.zeros(self._nq))
+        if not self._inputs.drop_input.HasValue(context):
+            raise ControllerFault("the sense-plan-act depart needs a drop point (drop_W)")
+        p_drop = np.array(self._inputs.drop_input.Eval(context), dtype=float)
+        held_type, X_TO = held
+        item = None
+        if held_type:
+            item = HeldItem(shape=self._inputs.check_target(held_type, RigidTransform()).shape,
+                            X_TO=X_TO, margin=self._config.tool_clearance)
+        plan, planning_s = self._planned(lambda: plan_depart(
+            self._kin, self._reach, self._config, field, item, memory.q, p_drop,
+            time_limit=self._config.planning_time_limit))
+        return self._executing(context, memory, "depart", plan.trajectory, planning_s,
+                               held_type=held_type, X_TO=X_TO, surface=None, p_drop=p_drop)
+
+    def _start_home(self, context: Context, memory: ControllerMemory) -> ControllerMemory:
+        field = self._inputs.field(context, False)
+        if field is None:
+            return holding(replaced(memory, command=""), "homing",
+                           "waiting for the distance field")
+        clearance = ArmClearance(self._kin, field, self._config.robot_clearance)
+        start = time.perf_counter()
+        path = plan_joint_path(memory.q, self._kin.home_q, clearance.valid, self._kin.q_lower,
+                               self._kin.q_upper, time_limit=self._config.planning_time_limit)
+        if not path.ok:
+            raise ControllerFault(f"the arm cannot get home clear of the point cloud: "
+                                  f"{path.problem}", code="blocked")
+        trajectory = time_path(path.path, self._kin.plant, self._kin.v_upper, self._a_max)
+        return self._executing(context, memory, "homing", trajectory,
+                               time.perf_counter() - start)
+
+    def _surfaces(self, object_type, X_WO):
+        up_O = X_WO.rotation().inverse().multiply(np.array([0.0, 0.0, 1.0]))
+        return grasp_surfaces(object_type.shape, self._kin.tool.cup_diameter,
+                              sphere_direction_O=up_O)
+
+    def _executing(self, context: Context, memory: ControllerMemory, phase: str, trajectory,
+                   planning_s: float, **changes) -> ControllerMemory:
+        """The memory of a planned motion that starts once `planning_s` has passed."""
+        t = context.get_time()
+        status = ControllerStatus(phase=phase, message=f"planned in {1e3 * planning_s:.0f} ms")
+        return replaced(memory, phase=phase, s=0.0, tick=0, events={"planned": t},
+                        plan=trajectory, plan_start=t + planning_s, qdot=np.zeros(self._nq),
+                        status=status, **changes)
+
+    # ------------------------------------------------------------------ execution
+
+    def _execute(self, context: Context, memory: ControllerMemory) -> ControllerMemory:
+        """One tick of the planned trajectory, open loop: its q and qdot at the time
+        since it started; at its end the next phase."""
+        trajectory = memory.plan
+        tau = context.get_time() - memory.plan_start
+        duration = trajectory.end_time() - trajectory.start_time()
+        if tau < 0:  # still planning
+            return replaced(memory, qdot=np.zeros(self._nq), tick=memory.tick + 1)
+        if tau >= duration:
+            q = trajectory.value(trajectory.end_time()).ravel()
+            done = {"approach": "contact", "depart": "departed", "homing": "home"}[memory.phase]
+            events = {**memory.events, "end_reached": context.get_time()}
+            status = replaced(memory.status, phase=done, s=1.0, message="",
+                              events=tuple(sorted(events.items())))
+            return replaced(memory, phase=done, q=q, qdot=np.zeros(self._nq), s=1.0,
+                            events=events, status=status, plan=None, tick=memory.tick + 1)
+        t = trajectory.start_time() + tau
+        q = trajectory.value(t).ravel()
+        qdot = trajectory.EvalDerivative(t, 1).ravel()
+        s = tau / duration
+        return replaced(memory, q=q, qdot=qdot, s=s, tick=memory.tick + 1,
+                        status=replaced(memory.status, phase=memory.phase, s=s))
+
+    # ------------------------------------------------------------------ outputs
+
+    def _memory_of(self, context: Context) -> ControllerMemory:
+        return context.get_abstract_state(self._memory).get_value()
+
+    def _calc_desired_state(self, context: Context, output: BasicVector) -> None:
+        memory = self._memory_of(context)
+        output.SetFromVector(np.concatenate([memory.q, memory.qdot]))
+
+    def _calc_motion(self, context: Context, value: AbstractValue) -> None:
+        value.set_value(MotionState(phase=self._memory_of(context).phase))
+
+    def _calc_X_WT_target(self, context: Context, value: AbstractValue) -> None:
+        memory = self._memory_of(context)
+        X = RigidTransform()
+        if memory.surface is not None and memory.X_WO_followed is not None:
+            X_WO = memory.X_WO_followed
+            n_W = X_WO.rotation().matrix() @ memory.surface.normal(memory.features)
+            R = tool_rotation(-n_W, memory.alpha, memory.R_start)
+            X = RigidTransform(RotationMatrix(R),
+                               X_WO.multiply(memory.surface.point(memory.features)))
+        value.set_value(X)
+
+
+def AddSensePlanActController(builder: DiagramBuilder, loaded: LoadedScenario, config=None,
+                              known_points: typing.Optional[np.ndarray] = None
+                              ) -> ReactiveControl:
+    """Adds a `SensePlanActController` wired as `AddReactiveController` wires the
+    reactive one (the generator only keeps the ports alike: nothing is learned)."""
+    config = config or loaded.scenario.controller
+    generator = builder.AddSystem(TrajectoryGenerator(loaded, config))
+    controller = builder.AddSystem(SensePlanActController(loaded, generator.models, config))
+    field = builder.AddSystem(ObstacleFieldBuilder(loaded.catalog, config, known_points))
+    builder.Connect(generator.motion_model_output, controller.motion_model_input)
+    builder.Connect(controller.motion_output, generator.motion_input)
+    builder.Connect(field.obstacle_field_output, controller.obstacle_field_input)
+    return ReactiveControl(controller, field, generator)
