@@ -48,8 +48,7 @@ def test_a_path_around_a_wall_of_points_is_clear_at_every_state_and_between(kin)
     clearance = ArmClearance(kin, _field_between(kin, start, goal), MARGIN)
     straight = [start + a * (goal - start) for a in np.linspace(0, 1, 101)]
     assert not all(clearance.valid(q) for q in straight), "test setup: nothing in the way"
-    plan = plan_joint_path(start, goal, clearance.valid, kin.q_lower, kin.q_upper,
-                           time_limit=5.0)
+    plan = plan_joint_path(start, goal, clearance.valid, kin.q_lower, kin.q_upper)
     assert plan.ok, plan.problem
     np.testing.assert_allclose(plan.path[0], start)
     np.testing.assert_allclose(plan.path[-1], goal)
@@ -77,8 +76,10 @@ def test_a_goal_the_planner_cannot_reach_gives_no_path(kin):
     # Every configuration but the start's neighbourhood counts as blocked.
     plan = plan_joint_path(start, goal, lambda q: bool(np.abs(q - start).max() < 0.2 or
                                                       np.abs(q - goal).max() < 0.2),
-                           kin.q_lower, kin.q_upper, time_limit=0.5)
-    assert not plan.ok and "no collision-free path found within 0.5 s" in plan.problem
+                           kin.q_lower, kin.q_upper, max_checks=2000)
+    assert not plan.ok and "no collision-free path found within 2000 validity checks" in \
+        plan.problem
+    assert 2000 <= plan.checks < 2100
 
 
 def test_the_timed_path_keeps_the_joint_limits_and_ends_at_rest_at_the_goal(kin):
@@ -108,7 +109,7 @@ seed_planner(7)
 kin = RobotKinematics(load_scenario())
 start, goal = _configurations(kin)
 clearance = ArmClearance(kin, _field_between(kin, start, goal), MARGIN)
-plan = plan_joint_path(start, goal, clearance.valid, kin.q_lower, kin.q_upper, time_limit=5.0)
+plan = plan_joint_path(start, goal, clearance.valid, kin.q_lower, kin.q_upper)
 print(plan.problem or np.round(plan.path, 12).tobytes().hex()[:4000])
 """
 
@@ -162,7 +163,7 @@ def test_the_approach_to_the_can_of_approach_yaml_is_planned_clear_to_its_pre_gr
     kin = RobotKinematics(loaded)
     plan = plan_approach(kin, ReachCheck(kin, config.joint_limit_margin_deg), config, field,
                          virtual_tool_spheres(kin.tool), loaded.catalog.types[type_name],
-                         X_WO, kin.home_q, time_limit=5.0)
+                         X_WO, kin.home_q)
     assert plan.ok, plan.problem
     clearance = ArmClearance(kin, field, config.robot_clearance)
     assert all(clearance.valid(q) for q in plan.path.path)
@@ -206,7 +207,7 @@ def test_a_held_parcel_is_carried_to_the_drop_point_over_a_wall_between_bin_and_
     assert not all(blocked.valid(q) for q in straight), "test setup: nothing in the way"
     parcel = BoxShape(size=[0.12, 0.08, 0.05])
     held = HeldItem(shape=parcel, X_TO=RigidTransform([0.0, 0.0, 0.025]), margin=0.01)
-    plan = plan_depart(kin, reach, config, field, held, q_start, p_drop, time_limit=5.0)
+    plan = plan_depart(kin, reach, config, field, held, q_start, p_drop)
     assert plan.ok, plan.problem
     kin.set_positions(plan.trajectory.value(plan.trajectory.end_time()).ravel())
     X_WT = kin.tool_pose()

@@ -60,7 +60,7 @@ def _scene_cloud(loaded) -> typing.Tuple[np.ndarray, dict]:
     return xyzs, {name: (station.scene.object_types[name], X) for name, X in poses.items()}
 
 
-def benchmark_planner(cases: typing.Sequence[Path] = tuple(CASES), *, time_limit: float = 1.0,
+def benchmark_planner(cases: typing.Sequence[Path] = tuple(CASES), *, max_checks: int = 20000,
                       seed: int = 0) -> dict:
     """Plans every item's approach from home in each scene of `cases`; the planning
     time (all of it: grasp choice, inverse kinematics, path, timing) and its path
@@ -80,7 +80,7 @@ def benchmark_planner(cases: typing.Sequence[Path] = tuple(CASES), *, time_limit
                                          config.target_margin, False).distance
             plan = plan_approach(kin, reach, config, field, spheres,
                                  loaded.catalog.types[type_name], X_WO, kin.home_q,
-                                 time_limit=time_limit)
+                                 max_checks=max_checks)
             planning.append(plan.planning_s)
             if plan.path is not None:
                 path_s.append(plan.path.planning_s)
@@ -99,6 +99,6 @@ def benchmark_planner(cases: typing.Sequence[Path] = tuple(CASES), *, time_limit
         "validity_checks": {"median": float(np.median(checks))} if checks else None,
         "motion_s": ({"median": float(np.median(durations)), "max": float(max(durations))}
                      if durations else None),
-        "time_limit_s": time_limit,
+        "max_checks": max_checks,
         "seed": seed,
     }

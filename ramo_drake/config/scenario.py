@@ -208,8 +208,10 @@ class ControllerConfig:
     # target pose at its start, by OMPL and Toppra, and executed open loop;
     # `ramo_drake.planning.sense_plan_act`).
     kind: str = "reactive"
-    # The sense-plan-act baseline's time limit for each joint path (s).
-    planning_time_limit: float = 1.0
+    # The sense-plan-act baseline's budget for each joint path: the planner gives up
+    # after this many validity checks (a count, not a time: plans do not depend on
+    # how busy the machine is).
+    planning_max_checks: int = 20000
     # The approach follows a moving target estimate at most this fast (m/s, deg/s):
     # a jump of the estimate re-conditions the motion over several ticks.
     max_target_speed: float = 0.2

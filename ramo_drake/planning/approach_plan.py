@@ -54,7 +54,7 @@ class ApproachPlan:
 
 def plan_approach(kin: RobotKinematics, reach: ReachCheck, config: ControllerConfig,
                   field: CloudDistance, tool_spheres, target: ObjectType, X_WO,
-                  q_start: np.ndarray, *, time_limit: float = 1.0) -> ApproachPlan:
+                  q_start: np.ndarray, *, max_checks: int = 20000) -> ApproachPlan:
     """The approach from `q_start` to the target (its catalog type, posed at X_WO),
     against `field` (the cloud without the target's points), with the controller's
     clearances and margins (`config`)."""
@@ -90,7 +90,7 @@ def plan_approach(kin: RobotKinematics, reach: ReachCheck, config: ControllerCon
                       f"{'pre-grasp' if q_pre is None else 'grasp'} on {surface.name}")
     clearance = ArmClearance(kin, field, config.robot_clearance)
     path = plan_joint_path(q_start, q_pre, clearance.valid, kin.q_lower, kin.q_upper,
-                           time_limit=time_limit)
+                           max_checks=max_checks)
     if not path.ok:
         return dc.replace(failed(path.problem), surface=surface.name, features=features,
                           q_pre=q_pre, q_grasp=q_grasp, path=path)

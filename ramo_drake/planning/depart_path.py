@@ -41,7 +41,7 @@ class DepartPlan:
 
 def plan_depart(kin: RobotKinematics, reach: ReachCheck, config: ControllerConfig,
                 field: CloudDistance, held: typing.Optional[HeldItem], q_start: np.ndarray,
-                p_drop: np.ndarray, *, time_limit: float = 1.0) -> DepartPlan:
+                p_drop: np.ndarray, *, max_checks: int = 20000) -> DepartPlan:
     """The depart from `q_start` to the tool at `p_drop` (world) with the cup down,
     against `field` (the cloud without the held item and what touches it), the arm
     `config.robot_clearance` and the held item `held.margin` clear of it (or no
@@ -55,7 +55,7 @@ def plan_depart(kin: RobotKinematics, reach: ReachCheck, config: ControllerConfi
     clearance = ArmClearance(kin, field, config.robot_clearance, held)
     clearance.start_at(q_start)
     path = plan_joint_path(q_start, q_drop, clearance.valid, kin.q_lower, kin.q_upper,
-                           time_limit=time_limit)
+                           max_checks=max_checks)
     if not path.ok:
         return DepartPlan(path.problem, time.perf_counter() - begin, q_drop, path)
     a_max = kin.plant.GetAccelerationUpperLimits()

@@ -4,7 +4,10 @@ every edge (at `resolution` in joint space) checked by a validity function, the 
 shortcut by OMPL's simplifier and sampled densely for timing.
 
 OMPL draws its samples from one random number generator per process, seeded once
-(`seed_planner`); the plans of a process are then the same from run to run.
+(`seed_planner`). The search stops after a number of validity checks, not after a
+wall-clock time: on a busy machine a time limit fails plans that an idle one finds,
+and the plans of a process are then the same from run to run. A time limit remains
+as a safety net.
 """
 
 import dataclasses as dc
@@ -44,12 +47,13 @@ class JointPlan:
 
 def plan_joint_path(start: np.ndarray, goal: np.ndarray,
                     valid: typing.Callable[[np.ndarray], bool], lower: np.ndarray,
-                    upper: np.ndarray, *, time_limit: float = 1.0, resolution: float = 0.02,
-                    samples: int = 100) -> JointPlan:
+                    upper: np.ndarray, *, max_checks: int = 20000, time_limit: float = 30.0,
+                    resolution: float = 0.02, samples: int = 100) -> JointPlan:
     """A path from `start` to `goal` (nq,) inside [lower, upper] whose states are all
     `valid`, or the reason there is none: a start or goal that is not valid is
     refused before planning, and a planner that finds no exact path within
-    `time_limit` seconds gives none (an approximate one is not executed).
+    `max_checks` validity checks (or, at the latest, `time_limit` seconds) gives none
+    (an approximate one is not executed).
     `resolution` is the longest joint-space step between two checks of an edge
     (rad); the path comes sampled at `samples` states."""
     start, goal = np.asarray(start, dtype=float), np.asarray(goal, dtype=float)
@@ -86,10 +90,12 @@ def plan_joint_path(start: np.ndarray, goal: np.ndarray,
         ompl_start[j], ompl_goal[j] = float(start[j]), float(goal[j])
     setup.setStartAndGoalStates(ompl_start, ompl_goal)
     setup.setPlanner(og.RRTConnect(information))
-    status = setup.solve(float(time_limit))
+    budget = ob.PlannerTerminationCondition(lambda: counted[0] >= max_checks)
+    status = setup.solve(ob.plannerOrTerminationCondition(
+        budget, ob.timedPlannerTerminationCondition(float(time_limit))))
     if not setup.haveExactSolutionPath():
-        return result([], f"no collision-free path found within {time_limit:g} s "
-                          f"({status})")
+        return result([], f"no collision-free path found within {max_checks} validity "
+                          f"checks ({status})")
     setup.simplifySolution()
     path = setup.getSolutionPath()
     path.interpolate(samples)

@@ -206,7 +206,7 @@ class SensePlanActController(LeafSystem):
             return holding(memory, "waiting", "waiting for the target's distance field")
         plan, planning_s = self._planned(lambda: plan_approach(
             self._kin, self._reach, self._config, field, self._tool_spheres, object_type,
-            X_WO, memory.q, time_limit=self._config.planning_time_limit))
+            X_WO, memory.q, max_checks=self._config.planning_max_checks))
         surface = next(s for s in self._surfaces(object_type, X_WO) if s.name == plan.surface)
         self._kin.set_positions(memory.q)
         return self._executing(context, memory, "approach", plan.trajectory, planning_s,
@@ -231,7 +231,7 @@ class SensePlanActController(LeafSystem):
                             X_TO=X_TO, margin=self._config.tool_clearance)
         plan, planning_s = self._planned(lambda: plan_depart(
             self._kin, self._reach, self._config, field, item, memory.q, p_drop,
-            time_limit=self._config.planning_time_limit))
+            max_checks=self._config.planning_max_checks))
         return self._executing(context, memory, "depart", plan.trajectory, planning_s,
                                held_type=held_type, X_TO=X_TO, surface=None, p_drop=p_drop)
 
@@ -243,7 +243,7 @@ class SensePlanActController(LeafSystem):
         clearance = ArmClearance(self._kin, field, self._config.robot_clearance)
         start = time.perf_counter()
         path = plan_joint_path(memory.q, self._kin.home_q, clearance.valid, self._kin.q_lower,
-                               self._kin.q_upper, time_limit=self._config.planning_time_limit)
+                               self._kin.q_upper, max_checks=self._config.planning_max_checks)
         if not path.ok:
             raise ControllerFault(f"the arm cannot get home clear of the point cloud: "
                                   f"{path.problem}", code="blocked")
