@@ -749,3 +749,18 @@ def test_the_sense_plan_act_baseline_reaches_the_can_of_the_approach_scenario_cl
     planning = [status.message for status in trace.statuses if status.message.startswith(
         "planned in")]
     assert planning, "the plan's time is reported"
+
+
+def test_the_baseline_reports_a_grasp_it_cannot_plan_and_does_not_move():
+    # The parcel the reactive approach runs into a joint limit for (above): the
+    # baseline's inverse kinematics finds no grasp configuration, it plans once more,
+    # and it stops with the reason before it moves.
+    parcel = RigidTransform([0.0, -0.28, 0.025])
+    loaded = _scenario([_item("target_can", "parcel", parcel)],
+                       controller={"kind": "sense_plan_act"})
+    trace = _approach(loaded, duration=2.0)
+    final = trace.final
+    assert final.phase == "stopped" and final.fault == "out_of_reach", final
+    assert final.message.startswith("no plan: out of reach"), final.message
+    moved = np.linalg.norm(np.array(trace.tool_positions) - trace.tool_positions[0], axis=1)
+    assert moved.max() < 1e-3
