@@ -109,6 +109,24 @@ def test_a_motion_that_stops_making_progress_is_given_up_and_the_item_let_go(
     assert record.grasp_surface == "side"  # where the approach was aiming
 
 
+def test_a_controller_that_plans_its_motion_is_not_taken_for_stalled(default_scenario):
+    # The sense-plan-act baseline waits at rest while it plans; its s does not move.
+    dut, context, config, _, simulator = _driven_sequencer(default_scenario,
+                                                           default_scenario.scenario.sequencer)
+    dut.estimated_object_input.FixValue(context, AbstractValue.Make("high_can"))
+    dut.held_object_input.FixValue(context, AbstractValue.Make(""))
+    dut.seal_input.FixValue(context, [0.0])
+    t = config.start_after + 0.05
+    dut.controller_status_input.FixValue(context, AbstractValue.Make(ControllerStatus(
+        phase="approach", s=0.0, planning=True)))
+    simulator.AdvanceTo(t + 2 * config.stall_time)
+    assert dut.phase(context) == "approach"
+    dut.controller_status_input.FixValue(context, AbstractValue.Make(ControllerStatus(
+        phase="approach", s=0.0, planning=False)))
+    simulator.AdvanceTo(t + 3 * config.stall_time + 0.2)
+    assert dut.phase(context) != "approach"  # then, standing still, it is given up
+
+
 @pytest.mark.parametrize("yaw_deg, grip_offset, wrist", [
     (0, 0.0, None), (0, 0.08, None), (90, -0.08, None), (35, 0.06, None), (0, 0.08, -2.0),
     (35, 0.06, 0.5)])

@@ -278,8 +278,9 @@ class PickSequencer(LeafSystem):
     @staticmethod
     def _watch_progress(plan: _Plan, status: ControllerStatus, t: float) -> _Plan:
         """Notes when the motion's path variable last moved by STALL_PROGRESS (either way:
-        the status may still show the previous motion's s when a new one starts)."""
-        if abs(status.s - plan.progress_s) >= STALL_PROGRESS:
+        the status may still show the previous motion's s when a new one starts); a
+        controller that is planning counts as making progress."""
+        if status.planning or abs(status.s - plan.progress_s) >= STALL_PROGRESS:
             return dc.replace(plan, progress_time=t, progress_s=status.s)
         return plan
 

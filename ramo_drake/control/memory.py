@@ -43,6 +43,9 @@ class ControllerStatus:
     # Events of the current motion and when they happened (s): "end_reached" (the
     # tool at the end of the trajectory, aligned), "contact" (the rim on the item).
     events: typing.Tuple[typing.Tuple[str, float], ...] = ()
+    # Whether the controller is planning its motion (the sense-plan-act baseline waits
+    # at rest for as long as planning took): its path does not move, and is not stalled.
+    planning: bool = False
     # Why the arm stopped, for a sequencer to act on: "" (it did not), "no_clear_grasp"
     # (no allowable grasp point the tool can reach clear of the bin and the clutter),
     # "out_of_reach", "blocked" (a joint stayed behind its command: the arm stops where

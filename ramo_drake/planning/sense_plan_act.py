@@ -260,7 +260,8 @@ class SensePlanActController(LeafSystem):
                    planning_s: float, **changes) -> ControllerMemory:
         """The memory of a planned motion that starts once `planning_s` has passed."""
         t = context.get_time()
-        status = ControllerStatus(phase=phase, message=f"planned in {1e3 * planning_s:.0f} ms")
+        status = ControllerStatus(phase=phase, message=f"planned in {1e3 * planning_s:.0f} ms",
+                                  planning=planning_s > 0)
         return replaced(memory, phase=phase, s=0.0, tick=0, events={"planned": t},
                         plan=trajectory, plan_start=t + planning_s, qdot=np.zeros(self._nq),
                         status=status, **changes)
@@ -275,6 +276,8 @@ class SensePlanActController(LeafSystem):
         duration = trajectory.end_time() - trajectory.start_time()
         if tau < 0:  # still planning
             return replaced(memory, qdot=np.zeros(self._nq), tick=memory.tick + 1)
+        if memory.status.planning:
+            memory = replaced(memory, status=replaced(memory.status, planning=False))
         if tau >= duration:
             q = trajectory.value(trajectory.end_time()).ravel()
             done = {"approach": "contact", "depart": "departed", "homing": "home"}[memory.phase]
