@@ -746,9 +746,9 @@ def test_the_sense_plan_act_baseline_reaches_the_can_of_the_approach_scenario_cl
     assert trace.contacts == []
     events = dict(trace.final.events)
     assert events["contact"] > events["end_reached"] > events["planned"]
-    planning = [status.message for status in trace.statuses if status.message.startswith(
-        "planned in")]
-    assert planning, "the plan's time is reported"
+    planned = [status for status in trace.statuses if status.planning_time_s > 0]
+    assert planned and planned[0].message.startswith("planned in"), "its time is reported"
+    assert planned[0].planning and not trace.final.planning
 
 
 def test_the_baseline_reports_a_grasp_it_cannot_plan_and_does_not_move():

@@ -104,6 +104,7 @@ def run_pick_and_place(loaded: LoadedScenario, *, meshcat: typing.Optional[Meshc
     run.guard.after_step.append(contact_log.on_step)
     ticks: typing.List[typing.Tuple[float, bool]] = []  # (tick time, whether a QP was solved)
     refreshes: typing.Dict[int, float] = {}  # the pose estimator's: number -> wall time
+    plans: typing.Dict[float, float] = {}  # the baseline's: when planned -> wall time
     if meshcat is not None:
         meshcat.StartRecording(set_visualizations_while_recording=realtime)
     run.simulator.Initialize()
@@ -121,6 +122,8 @@ def run_pick_and_place(loaded: LoadedScenario, *, meshcat: typing.Optional[Meshc
             observer(run, tick * period)
         status = controller.status_output.Eval(contexts[controller])
         ticks.append((status.tick_time_s, status.solve_time_s > 0))
+        if status.planning_time_s > 0:
+            plans[dict(status.events).get("planned", 0.0)] = status.planning_time_s
         count, seconds = estimator.refresh_stats_output.Eval(contexts[estimator])
         refreshes[int(count)] = seconds
         if sequencer.done_output.Eval(contexts[sequencer])[0] > 0.5 or tick * period >= limit:
@@ -199,6 +202,8 @@ def run_pick_and_place(loaded: LoadedScenario, *, meshcat: typing.Optional[Meshc
         # fitting every seen item).
         "pose_refresh_ms": _tick_stats([t for n, t in sorted(refreshes.items())
                                         if n > 1 and not math.isnan(t)]),
+        # The sense-plan-act baseline's planning of each motion (none for RAMo).
+        "planning_ms": _planning_stats(list(plans.values())),
     }
     return {"picks": picks, "summary": summary}, run
 
@@ -277,6 +282,13 @@ def _settled_in_box(loaded: LoadedScenario, run: SimulationRun) -> typing.Dict[s
     return {name: name not in outside and np.linalg.norm(
         body.EvalSpatialVelocityInWorld(context).translational()) < AT_REST_SPEED
         for name, body in run.station.scene.objects.items()}
+
+
+def _planning_stats(plans_s: typing.Sequence[float]) -> typing.Dict[str, float]:
+    """Median, 90th percentile and count of the plans' wall times, in ms."""
+    ms = 1e3 * np.asarray(plans_s or [0.0])
+    return {"median": float(np.median(ms)), "p90": float(np.percentile(ms, 90)),
+            "count": len(plans_s)}
 
 
 def _tick_stats(ticks_s: typing.Sequence[float]) -> typing.Dict[str, float]:

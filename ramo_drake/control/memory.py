@@ -46,6 +46,8 @@ class ControllerStatus:
     # Whether the controller is planning its motion (the sense-plan-act baseline waits
     # at rest for as long as planning took): its path does not move, and is not stalled.
     planning: bool = False
+    # The wall time (s) the current motion's plan took (sense-plan-act; 0: none).
+    planning_time_s: float = 0.0
     # Why the arm stopped, for a sequencer to act on: "" (it did not), "no_clear_grasp"
     # (no allowable grasp point the tool can reach clear of the bin and the clutter),
     # "out_of_reach", "blocked" (a joint stayed behind its command: the arm stops where

@@ -261,7 +261,7 @@ class SensePlanActController(LeafSystem):
         """The memory of a planned motion that starts once `planning_s` has passed."""
         t = context.get_time()
         status = ControllerStatus(phase=phase, message=f"planned in {1e3 * planning_s:.0f} ms",
-                                  planning=planning_s > 0)
+                                  planning=planning_s > 0, planning_time_s=planning_s)
         return replaced(memory, phase=phase, s=0.0, tick=0, events={"planned": t},
                         plan=trajectory, plan_start=t + planning_s, qdot=np.zeros(self._nq),
                         status=status, **changes)
