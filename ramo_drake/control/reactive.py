@@ -14,7 +14,9 @@ from ramo_drake.control.trajectory_generator import TrajectoryGenerator
 
 
 class ReactiveControl(typing.NamedTuple):
-    """The systems `AddReactiveController` added."""
+    """The systems `AddReactiveController` added (or, with a `SensePlanActController`
+    in place of the reactive one, `planning.sense_plan_act.AddSensePlanActController`:
+    the ports are the same)."""
 
     controller: ReactiveController
     obstacle_field: ObstacleFieldBuilder
