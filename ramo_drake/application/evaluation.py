@@ -316,6 +316,10 @@ def summarize(directory: Path, seeds: typing.Optional[typing.Sequence[int]] = No
         "tick_ms": _over_runs(runs, "tick_ms"),
         "qp_tick_ms": _over_runs(runs, "qp_tick_ms"),
         "pose_refresh_ms": _over_runs(runs, "pose_refresh_ms"),
+        # The sense-plan-act baseline's planning per motion: median and p90 of the
+        # runs' medians (none for RAMo).
+        "planning_ms": median_p90([s["planning_ms"]["median"] for s in runs
+                                   if s.get("planning_ms", {}).get("count")]),
         "realtime_rate": median_p90([s.get("realtime_rate") for s in runs]),
     }
 

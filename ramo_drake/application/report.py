@@ -15,6 +15,7 @@ from pydrake.geometry import Meshcat
 from ramo_drake.application.pick_and_place import pick_and_place_commander
 from ramo_drake.application.pipeline import controller_in
 from ramo_drake.application.sequencer import PickRecord
+from ramo_drake.application.statistics import median_p90
 from ramo_drake.cell.guard import SimulationDiverged
 from ramo_drake.cell.scene import Scene, items_outside
 from ramo_drake.cell.simulation import SimulationRun, build_simulation
@@ -203,7 +204,7 @@ def run_pick_and_place(loaded: LoadedScenario, *, meshcat: typing.Optional[Meshc
         "pose_refresh_ms": _tick_stats([t for n, t in sorted(refreshes.items())
                                         if n > 1 and not math.isnan(t)]),
         # The sense-plan-act baseline's planning of each motion (none for RAMo).
-        "planning_ms": _planning_stats(list(plans.values())),
+        "planning_ms": median_p90([1e3 * t for t in plans.values()]),
     }
     return {"picks": picks, "summary": summary}, run
 
@@ -282,13 +283,6 @@ def _settled_in_box(loaded: LoadedScenario, run: SimulationRun) -> typing.Dict[s
     return {name: name not in outside and np.linalg.norm(
         body.EvalSpatialVelocityInWorld(context).translational()) < AT_REST_SPEED
         for name, body in run.station.scene.objects.items()}
-
-
-def _planning_stats(plans_s: typing.Sequence[float]) -> typing.Dict[str, float]:
-    """Median, 90th percentile and count of the plans' wall times, in ms."""
-    ms = 1e3 * np.asarray(plans_s or [0.0])
-    return {"median": float(np.median(ms)), "p90": float(np.percentile(ms, 90)),
-            "count": len(plans_s)}
 
 
 def _tick_stats(ticks_s: typing.Sequence[float]) -> typing.Dict[str, float]:
