@@ -747,7 +747,7 @@ def test_the_sense_plan_act_baseline_reaches_the_can_of_the_approach_scenario_cl
     events = dict(trace.final.events)
     assert events["contact"] > events["end_reached"] > events["planned"]
     planned = [status for status in trace.statuses if status.planning_time_s > 0]
-    assert planned and planned[0].message.startswith("planned in"), "its time is reported"
+    assert planned and planned[0].message.startswith("planned with"), "its time is reported"
     assert planned[0].planning and not trace.final.planning
 
 

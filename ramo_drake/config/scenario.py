@@ -212,6 +212,11 @@ class ControllerConfig:
     # after this many validity checks (a count, not a time: plans do not depend on
     # how busy the machine is).
     planning_max_checks: int = 20000
+    # The time (s) the baseline's arm waits for each validity check its plan made: its
+    # planning time as the cycle time counts it, independent of how busy the machine
+    # is (`ramo-drake bench planner` measured 0.25 ms a check on a machine shared with
+    # a campaign, about half of it the kinematics; 0.1 ms is about what it takes alone).
+    planning_check_cost: float = 1e-4
     # The approach follows a moving target estimate at most this fast (m/s, deg/s):
     # a jump of the estimate re-conditions the motion over several ticks.
     max_target_speed: float = 0.2

@@ -23,10 +23,19 @@ from ompl import util as ou
 ou.setLogLevel(ou.LOG_WARN)
 
 
-def seed_planner(seed: int) -> None:
-    """Seeds OMPL's random numbers; call once per process, before the first plan (OMPL
-    refuses a new seed once it has drawn)."""
+# The seed OMPL's process-wide random numbers were given (`seed_planner`), if any.
+_SEEDED: typing.List[int] = []
+
+
+def seed_planner(seed: int) -> bool:
+    """Seeds OMPL's random numbers, the first time it is called in a process (OMPL
+    refuses a new seed once it has drawn: later calls change nothing). Whether this
+    call seeded them."""
+    if _SEEDED:
+        return False
     ou.RNG.setSeed(int(seed) % (2**31 - 1) + 1)
+    _SEEDED.append(int(seed))
+    return True
 
 
 @dc.dataclass(frozen=True)

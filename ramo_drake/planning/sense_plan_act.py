@@ -43,7 +43,7 @@ from ramo_drake.learning.motion_model import MotionModel
 from ramo_drake.planning.approach_plan import plan_approach
 from ramo_drake.planning.clearance import ArmClearance, HeldItem
 from ramo_drake.planning.depart_path import plan_depart
-from ramo_drake.planning.joint_path import plan_joint_path
+from ramo_drake.planning.joint_path import plan_joint_path, seed_planner
 from ramo_drake.planning.timing import time_path
 
 COMMANDS = ("hold", "approach", "depart", "home")
@@ -88,6 +88,10 @@ class SensePlanActController(LeafSystem):
         self._nq = nq = kin.plant.num_positions()
         self._tool_spheres = virtual_tool_spheres(kin.tool)
         self._reach = ReachCheck(kin, config.joint_limit_margin_deg)
+        # The scene's seed seeds the planner (once per process: `seed_planner`), so a
+        # run plans the same paths every time.
+        clutter = loaded.scenario.clutter
+        seed_planner(clutter.seed if clutter is not None else 0)
         self._inputs = inputs = ControllerInputs(self, loaded.catalog, config,
                                                  {m: models[m] for m in MOTIONS}, nq)
         for name in ("robot_state", "obstacle_field", "X_WO", "target_type", "task_command",
@@ -190,26 +194,26 @@ class SensePlanActController(LeafSystem):
         """A plan, planned once more where the first fails; its problem raised as the
         fault that stops the arm where both fail."""
         plan = plan_once()
-        planning_s = plan.planning_s
+        planning_s, checks = plan.planning_s, _checks(plan)
         if not plan.ok:
             plan = plan_once()
-            planning_s += plan.planning_s
+            planning_s, checks = planning_s + plan.planning_s, checks + _checks(plan)
         if not plan.ok:
             code = FAULT_OF_PROBLEM.get(plan.problem.split(":")[0], "no_plan")
             raise ControllerFault(f"no plan: {plan.problem}", code=code)
-        return plan, planning_s
+        return plan, (planning_s, checks)
 
     def _start_approach(self, context: Context, memory: ControllerMemory) -> ControllerMemory:
         object_type, X_WO = self._inputs.target(context)
         field = self._inputs.field(context, False)
         if field is None:
             return holding(memory, "waiting", "waiting for the target's distance field")
-        plan, planning_s = self._planned(lambda: plan_approach(
+        plan, planning = self._planned(lambda: plan_approach(
             self._kin, self._reach, self._config, field, self._tool_spheres, object_type,
             X_WO, memory.q, max_checks=self._config.planning_max_checks))
         surface = next(s for s in self._surfaces(object_type, X_WO) if s.name == plan.surface)
         self._kin.set_positions(memory.q)
-        return self._executing(context, memory, "approach", plan.trajectory, planning_s,
+        return self._executing(context, memory, "approach", plan.trajectory, planning,
                                surface=surface, features=np.array(plan.features),
                                preferred=np.array(plan.features), alpha=0.0,
                                R_start=self._kin.tool_pose().rotation().matrix(),
@@ -229,10 +233,10 @@ class SensePlanActController(LeafSystem):
         if held_type:
             item = HeldItem(shape=self._inputs.check_target(held_type, RigidTransform()).shape,
                             X_TO=X_TO, margin=self._config.tool_clearance)
-        plan, planning_s = self._planned(lambda: plan_depart(
+        plan, planning = self._planned(lambda: plan_depart(
             self._kin, self._reach, self._config, field, item, memory.q, p_drop,
             max_checks=self._config.planning_max_checks))
-        return self._executing(context, memory, "depart", plan.trajectory, planning_s,
+        return self._executing(context, memory, "depart", plan.trajectory, planning,
                                held_type=held_type, X_TO=X_TO, surface=None, p_drop=p_drop)
 
     def _start_home(self, context: Context, memory: ControllerMemory) -> ControllerMemory:
@@ -249,7 +253,7 @@ class SensePlanActController(LeafSystem):
                                   f"{path.problem}", code="blocked")
         trajectory = time_path(path.path, self._kin.plant, self._kin.v_upper, self._a_max)
         return self._executing(context, memory, "homing", trajectory,
-                               time.perf_counter() - start)
+                               (time.perf_counter() - start, path.checks))
 
     def _surfaces(self, object_type, X_WO):
         up_O = X_WO.rotation().inverse().multiply(np.array([0.0, 0.0, 1.0]))
@@ -257,13 +261,19 @@ class SensePlanActController(LeafSystem):
                               sphere_direction_O=up_O)
 
     def _executing(self, context: Context, memory: ControllerMemory, phase: str, trajectory,
-                   planning_s: float, **changes) -> ControllerMemory:
-        """The memory of a planned motion that starts once `planning_s` has passed."""
+                   planning: typing.Tuple[float, int], **changes) -> ControllerMemory:
+        """The memory of a planned motion that starts once its planning time has passed:
+        its validity checks times `planning_check_cost` (a time that does not depend on
+        how busy this machine is; the wall time is in the message)."""
+        wall_s, checks = planning
+        charged = checks * self._config.planning_check_cost
         t = context.get_time()
-        status = ControllerStatus(phase=phase, message=f"planned in {1e3 * planning_s:.0f} ms",
-                                  planning=planning_s > 0, planning_time_s=planning_s)
+        status = ControllerStatus(
+            phase=phase, planning=charged > 0, planning_time_s=charged,
+            message=f"planned with {checks} validity checks: {1e3 * charged:.0f} ms charged, "
+                    f"{1e3 * wall_s:.0f} ms here")
         return replaced(memory, phase=phase, s=0.0, tick=0, events={"planned": t},
-                        plan=trajectory, plan_start=t + planning_s, qdot=np.zeros(self._nq),
+                        plan=trajectory, plan_start=t + charged, qdot=np.zeros(self._nq),
                         status=status, **changes)
 
     # ------------------------------------------------------------------ execution
@@ -315,6 +325,11 @@ class SensePlanActController(LeafSystem):
             X = RigidTransform(RotationMatrix(R),
                                X_WO.multiply(memory.surface.point(memory.features)))
         value.set_value(X)
+
+
+def _checks(plan) -> int:
+    """The validity checks a plan made (0 where it failed before its path search)."""
+    return plan.path.checks if plan.path is not None else 0
 
 
 def AddSensePlanActController(builder: DiagramBuilder, loaded: LoadedScenario, config=None,
