@@ -23,8 +23,6 @@ f(0, chi) pinned to the pick-up position instead of row 2, ending at ``departed`
 exception leaves a tick and no NaN leaves the controller.
 """
 
-import math
-import time
 import typing
 
 import numpy as np
@@ -38,10 +36,10 @@ from ramo_drake.config.errors import RamoInputError
 from ramo_drake.config.scenario import ControllerConfig, LoadedScenario
 from ramo_drake.control.depart_plan import DepartSpin
 from ramo_drake.control.homing import HomingMotion
-from ramo_drake.control.inputs import ControllerInputs
+from ramo_drake.control.inputs import ControllerInputs, tick_safely
 from ramo_drake.control.learned_motion import LearnedMotions
 from ramo_drake.control.memory import (ControllerFault, ControllerMemory, ControllerStatus,
-                                       holding, replaced, stopped)
+                                       holding, replaced)
 from ramo_drake.control.obstacle_field import build_obstacle_field
 from ramo_drake.control.straight_motions import StraightMotions
 from ramo_drake.control.task import CompiledTask
@@ -226,34 +224,9 @@ class ReactiveController(LeafSystem):
             ControllerMemory(phase="idle", q=q, qdot=np.zeros(self._nq)))
 
     def _tick(self, context: Context, state: State) -> None:
-        start = time.perf_counter()
         memory: ControllerMemory = context.get_abstract_state(self._memory).get_value()
-        try:
-            self._check_following(context, memory)
-            new = self._step(context, memory)
-        except ControllerFault as fault:
-            if fault.code == "blocked":  # stop where the arm is, not where it was sent
-                memory = replaced(memory, q=self._inputs.measured_q(context))
-            new = stopped(memory, str(fault), fault=fault.code)
-        except Exception as error:  # noqa: BLE001 -- the arm stops; the loop goes on
-            new = stopped(memory, f"internal error: {type(error).__name__}: {error}")
-        new = replaced(new, status=replaced(new.status,
-                                              tick_time_s=time.perf_counter() - start))
-        state.get_mutable_abstract_state(self._memory).set_value(new)
-
-
-
-    def _check_following(self, context: Context, memory: ControllerMemory) -> None:
-        """Stops the arm when a joint is farther from its command than
-        `max_joint_deviation_deg`: something the cloud does not show holds it."""
-        if memory.phase in ("idle", "stopped"):
-            return
-        deviation = np.abs(memory.q - self._inputs.measured_q(context))
-        joint = int(np.argmax(deviation))
-        if deviation[joint] > math.radians(self._config.max_joint_deviation_deg):
-            raise ControllerFault(f"the arm does not follow its command: joint {joint + 1} is "
-                         f"{math.degrees(deviation[joint]):.1f} deg from it (blocked?)",
-                         code="blocked")
+        state.get_mutable_abstract_state(self._memory).set_value(
+            tick_safely(self._inputs, context, memory, self._step))
 
     def _step(self, context: Context, memory: ControllerMemory) -> ControllerMemory:
         command = self.task_command_input.Eval(context)

@@ -4,6 +4,7 @@ only those they need and when they need them: a depart never checks the target's
 type, a tick that waits for its field reads nothing more."""
 
 import math
+import time
 import typing
 
 import numpy as np
@@ -14,7 +15,7 @@ from pydrake.systems.framework import Context, LeafSystem
 
 from ramo_drake.config.catalog import ObjectCatalog, ObjectType
 from ramo_drake.config.scenario import ControllerConfig
-from ramo_drake.control.memory import ControllerFault, ControllerMemory
+from ramo_drake.control.memory import ControllerFault, ControllerMemory, replaced, stopped
 from ramo_drake.control.obstacle_field import ObstacleField
 from ramo_drake.geometry.distance import CloudDistance
 from ramo_drake.learning.motion_model import MotionModel
@@ -54,8 +55,8 @@ class ControllerInputs:
     def kinematics_q(self, context: Context, memory: ControllerMemory) -> np.ndarray:
         """Where the rows take the arm's kinematics (`ControllerConfig.kinematics_at`):
         at the command (default; the measured state is bounded against it by
-        `ReactiveController._check_following`) or at the measured state (the loop
-        closed on the arm as it is). The command integrates from the command either way: a smooth set-point
+        `check_following`) or at the measured state (the loop closed on the arm as it
+        is). The command integrates from the command either way: a smooth set-point
         for the joints' servos."""
         if self._config.kinematics_at == "measured":
             return self.measured_q(context)
@@ -146,3 +147,35 @@ class ControllerInputs:
                             departing):
             return None
         return field.distance
+
+    def check_following(self, context: Context, memory: ControllerMemory) -> None:
+        """Stops the arm when a joint is farther from its command than
+        `max_joint_deviation_deg`: something the cloud does not show holds it."""
+        if memory.phase in ("idle", "stopped"):
+            return
+        deviation = np.abs(memory.q - self.measured_q(context))
+        joint = int(np.argmax(deviation))
+        if deviation[joint] > math.radians(self._config.max_joint_deviation_deg):
+            raise ControllerFault(f"the arm does not follow its command: joint {joint + 1} is "
+                                  f"{math.degrees(deviation[joint]):.1f} deg from it "
+                                  f"(blocked?)", code="blocked")
+
+
+def tick_safely(inputs: ControllerInputs, context: Context, memory: ControllerMemory,
+                step: typing.Callable[[Context, ControllerMemory], ControllerMemory]
+                ) -> ControllerMemory:
+    """A controller's tick: the measured state checked against the command, then
+    `step`; a fault stops the arm with its reason (a blocked arm where it is, not where
+    it was sent), and no exception leaves the tick. The tick's wall time goes on the
+    status."""
+    start = time.perf_counter()
+    try:
+        inputs.check_following(context, memory)
+        new = step(context, memory)
+    except ControllerFault as fault:
+        if fault.code == "blocked":  # stop where the arm is, not where it was sent
+            memory = replaced(memory, q=inputs.measured_q(context))
+        new = stopped(memory, str(fault), fault=fault.code)
+    except Exception as error:  # noqa: BLE001 -- the arm stops; the loop goes on
+        new = stopped(memory, f"internal error: {type(error).__name__}: {error}")
+    return replaced(new, status=replaced(new.status, tick_time_s=time.perf_counter() - start))

@@ -36,16 +36,19 @@ class ReactiveControl(typing.NamedTuple):
 
 
 def AddReactiveController(builder: DiagramBuilder, loaded: LoadedScenario, config=None,
-                          known_points: typing.Optional[np.ndarray] = None) -> ReactiveControl:
+                          known_points: typing.Optional[np.ndarray] = None,
+                          controller_type=ReactiveController) -> ReactiveControl:
     """Adds a `ReactiveController` (of `config`, default the scenario's), the
     `TrajectoryGenerator` whose models it follows and the `ObstacleFieldBuilder` that
     feeds its obstacle_field, holding the cell's `known_points` (3, M) beside the cloud.
     The caller connects the cloud to the builder, the target to the controller and the
     builder (`ReactiveControl.target_inputs`) and the task command to all three
-    (`ReactiveControl.task_command_inputs`)."""
+    (`ReactiveControl.task_command_inputs`). `controller_type` is the controller's
+    class, constructed as `ReactiveController` is (the sense-plan-act baseline's has
+    the same ports)."""
     config = config or loaded.scenario.controller
     generator = builder.AddSystem(TrajectoryGenerator(loaded, config))
-    controller = builder.AddSystem(ReactiveController(loaded, generator.models, config))
+    controller = builder.AddSystem(controller_type(loaded, generator.models, config))
     field = builder.AddSystem(ObstacleFieldBuilder(loaded.catalog, config, known_points))
     builder.Connect(generator.motion_model_output, controller.motion_model_input)
     builder.Connect(controller.motion_output, generator.motion_input)

@@ -16,7 +16,6 @@ it is in a cell. The measured state is held to the command as the reactive
 controller holds it: a blocked arm stops.
 """
 
-import math
 import time
 import typing
 
@@ -28,14 +27,13 @@ from pydrake.systems.framework import BasicVector, Context, DiagramBuilder, Leaf
 from ramo_drake.cell.kinematics import RobotKinematics
 from ramo_drake.config.scenario import ControllerConfig, LoadedScenario
 from ramo_drake.control.depart_plan import DepartSpin
-from ramo_drake.control.inputs import ControllerInputs
+from ramo_drake.control.inputs import ControllerInputs, tick_safely
 from ramo_drake.control.memory import (ControllerFault, ControllerMemory, ControllerStatus,
-                                       holding, replaced, stopped)
-from ramo_drake.control.obstacle_field import ObstacleFieldBuilder
+                                       holding, replaced)
 from ramo_drake.control.reach import ReachCheck
-from ramo_drake.control.reactive import ReactiveControl
+from ramo_drake.control.reactive import AddReactiveController, ReactiveControl
 from ramo_drake.control.straight_motions import StraightMotions
-from ramo_drake.control.trajectory_generator import MOTIONS, MotionState, TrajectoryGenerator
+from ramo_drake.control.trajectory_generator import MOTIONS, MotionState
 from ramo_drake.geometry.primitives import grasp_surfaces
 from ramo_drake.geometry.rotations import tool_rotation
 from ramo_drake.geometry.tool import virtual_tool_spheres
@@ -137,30 +135,8 @@ class SensePlanActController(LeafSystem):
             ControllerMemory(phase="idle", q=q, qdot=np.zeros(self._nq)))
 
     def _tick(self, context: Context, state: State) -> None:
-        start = time.perf_counter()
-        memory: ControllerMemory = self._memory_of(context)
-        try:
-            self._check_following(context, memory)
-            new = self._step(context, memory)
-        except ControllerFault as fault:
-            if fault.code == "blocked":
-                memory = replaced(memory, q=self._inputs.measured_q(context))
-            new = stopped(memory, str(fault), fault=fault.code)
-        except Exception as error:  # noqa: BLE001 -- the arm stops; the loop goes on
-            new = stopped(memory, f"internal error: {type(error).__name__}: {error}")
-        new = replaced(new, status=replaced(new.status,
-                                            tick_time_s=time.perf_counter() - start))
-        state.get_mutable_abstract_state(self._memory).set_value(new)
-
-    def _check_following(self, context: Context, memory: ControllerMemory) -> None:
-        if memory.phase in ("idle", "stopped"):
-            return
-        deviation = np.abs(memory.q - self._inputs.measured_q(context))
-        joint = int(np.argmax(deviation))
-        if deviation[joint] > math.radians(self._config.max_joint_deviation_deg):
-            raise ControllerFault(f"the arm does not follow its command: joint {joint + 1} "
-                                  f"is {math.degrees(deviation[joint]):.1f} deg from it "
-                                  f"(blocked?)", code="blocked")
+        state.get_mutable_abstract_state(self._memory).set_value(
+            tick_safely(self._inputs, context, self._memory_of(context), self._step))
 
     def _step(self, context: Context, memory: ControllerMemory) -> ControllerMemory:
         command = self._inputs.task_command_input.Eval(context)
@@ -337,11 +313,5 @@ def AddSensePlanActController(builder: DiagramBuilder, loaded: LoadedScenario, c
                               ) -> ReactiveControl:
     """Adds a `SensePlanActController` wired as `AddReactiveController` wires the
     reactive one (the generator only keeps the ports alike: nothing is learned)."""
-    config = config or loaded.scenario.controller
-    generator = builder.AddSystem(TrajectoryGenerator(loaded, config))
-    controller = builder.AddSystem(SensePlanActController(loaded, generator.models, config))
-    field = builder.AddSystem(ObstacleFieldBuilder(loaded.catalog, config, known_points))
-    builder.Connect(generator.motion_model_output, controller.motion_model_input)
-    builder.Connect(controller.motion_output, generator.motion_input)
-    builder.Connect(field.obstacle_field_output, controller.obstacle_field_input)
-    return ReactiveControl(controller, field, generator)
+    return AddReactiveController(builder, loaded, config, known_points,
+                                 controller_type=SensePlanActController)
