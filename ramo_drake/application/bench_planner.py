@@ -17,6 +17,7 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource
 
+from ramo_drake.application.statistics import median_p90
 from ramo_drake.cell.kinematics import RobotKinematics
 from ramo_drake.cell.station import build_station
 from ramo_drake.config.scenario import DEFAULT_SCENARIO, load_scenario
@@ -32,9 +33,8 @@ def _ms(samples_s) -> typing.Optional[dict]:
     """Median, 90th percentile and maximum of durations (s), in ms; None for none."""
     if len(samples_s) == 0:
         return None
-    ms = 1e3 * np.asarray(samples_s)
-    return {"median": float(np.median(ms)), "p90": float(np.percentile(ms, 90)),
-            "max": float(ms.max())}
+    ms = [1e3 * t for t in samples_s]
+    return {**median_p90(ms), "max": max(ms)}
 
 
 CASES = sorted((DEFAULT_SCENARIO.parent / "cases").glob("seed_*_settled.yaml"))

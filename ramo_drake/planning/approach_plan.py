@@ -21,26 +21,23 @@ from ramo_drake.config.scenario import ControllerConfig
 from ramo_drake.control.grasp_choice import choose_clear_grasp
 from ramo_drake.control.reach import ReachCheck
 from ramo_drake.geometry.distance import CloudDistance, sphere_arrays
-from ramo_drake.geometry.primitives import grasp_surfaces
+from ramo_drake.geometry.primitives import GraspSurface, grasp_surfaces
 from ramo_drake.planning.clearance import ArmClearance
 from ramo_drake.planning.joint_path import JointPlan, plan_joint_path
-from ramo_drake.planning.timing import time_path
-
-# The joint acceleration limit (rad/s^2) the timing keeps where the robot model gives
-# none (the shipped iiwa's SDFormat gives velocity limits only).
-DEFAULT_ACCELERATION_LIMIT = 5.0
+from ramo_drake.planning.timing import acceleration_limits, time_path
 
 
 @dc.dataclass(frozen=True)
 class ApproachPlan:
     """A planned approach, or why there is none (`problem`, "" when there is one): the
-    grasp (surface name and features), the pre-grasp and grasp configurations, the
+    grasp (surface name, the surface itself and features), the pre-grasp and grasp configurations, the
     joint plan to the pre-grasp and its timed trajectory, and the wall time (s) of the
     whole planning (grasp choice, inverse kinematics, path and timing)."""
 
     problem: str
     planning_s: float
     surface: str = ""
+    grasp_surface: typing.Optional[GraspSurface] = None
     features: typing.Tuple[float, ...] = ()
     q_pre: typing.Optional[np.ndarray] = None
     q_grasp: typing.Optional[np.ndarray] = None
@@ -92,11 +89,11 @@ def plan_approach(kin: RobotKinematics, reach: ReachCheck, config: ControllerCon
     path = plan_joint_path(q_start, q_pre, clearance.valid, kin.q_lower, kin.q_upper,
                            max_checks=max_checks)
     if not path.ok:
-        return dc.replace(failed(path.problem), surface=surface.name, features=features,
+        return dc.replace(failed(path.problem), surface=surface.name, grasp_surface=surface,
+                          features=features,
                           q_pre=q_pre, q_grasp=q_grasp, path=path)
-    a_max = kin.plant.GetAccelerationUpperLimits()
-    a_max = np.where(np.isfinite(a_max), a_max, DEFAULT_ACCELERATION_LIMIT)
-    trajectory = time_path(path.path, kin.plant, kin.v_upper, a_max)
+    trajectory = time_path(path.path, kin.plant, kin.v_upper, acceleration_limits(kin.plant))
     return ApproachPlan(problem="", planning_s=time.perf_counter() - begin,
-                        surface=surface.name, features=features, q_pre=q_pre,
+                        surface=surface.name, grasp_surface=surface, features=features,
+                        q_pre=q_pre,
                         q_grasp=q_grasp, path=path, trajectory=trajectory)

@@ -16,10 +16,9 @@ from ramo_drake.config.scenario import ControllerConfig
 from ramo_drake.control.depart_plan import DEPART_END_AXIS
 from ramo_drake.control.reach import ReachCheck
 from ramo_drake.geometry.distance import CloudDistance
-from ramo_drake.planning.approach_plan import DEFAULT_ACCELERATION_LIMIT
 from ramo_drake.planning.clearance import ArmClearance, HeldItem
 from ramo_drake.planning.joint_path import JointPlan, plan_joint_path
-from ramo_drake.planning.timing import time_path
+from ramo_drake.planning.timing import acceleration_limits, time_path
 
 
 @dc.dataclass(frozen=True)
@@ -58,7 +57,5 @@ def plan_depart(kin: RobotKinematics, reach: ReachCheck, config: ControllerConfi
                            max_checks=max_checks)
     if not path.ok:
         return DepartPlan(path.problem, time.perf_counter() - begin, q_drop, path)
-    a_max = kin.plant.GetAccelerationUpperLimits()
-    a_max = np.where(np.isfinite(a_max), a_max, DEFAULT_ACCELERATION_LIMIT)
-    trajectory = time_path(path.path, kin.plant, kin.v_upper, a_max)
+    trajectory = time_path(path.path, kin.plant, kin.v_upper, acceleration_limits(kin.plant))
     return DepartPlan("", time.perf_counter() - begin, q_drop, path, trajectory)

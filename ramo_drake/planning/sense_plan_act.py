@@ -34,7 +34,6 @@ from ramo_drake.control.reach import ReachCheck
 from ramo_drake.control.reactive import AddReactiveController, ReactiveControl
 from ramo_drake.control.straight_motions import StraightMotions
 from ramo_drake.control.trajectory_generator import MOTIONS, MotionState
-from ramo_drake.geometry.primitives import grasp_surfaces
 from ramo_drake.geometry.rotations import tool_rotation
 from ramo_drake.geometry.tool import virtual_tool_spheres
 from ramo_drake.learning.motion_model import MotionModel
@@ -42,7 +41,7 @@ from ramo_drake.planning.approach_plan import plan_approach
 from ramo_drake.planning.clearance import ArmClearance, HeldItem
 from ramo_drake.planning.depart_path import plan_depart
 from ramo_drake.planning.joint_path import plan_joint_path, seed_planner
-from ramo_drake.planning.timing import time_path
+from ramo_drake.planning.timing import acceleration_limits, time_path
 
 COMMANDS = ("hold", "approach", "depart", "home")
 # The fault code of each kind of planning failure (the first words of its problem).
@@ -96,8 +95,7 @@ class SensePlanActController(LeafSystem):
                      "drop", "motion_model"):
             setattr(self, f"{name}_input", getattr(inputs, f"{name}_input"))
         self._straight = StraightMotions(kin, inputs, config, self._start_depart)
-        a_max = kin.plant.GetAccelerationUpperLimits()
-        self._a_max = np.where(np.isfinite(a_max), a_max, 5.0)
+        self._a_max = acceleration_limits(kin.plant)
         self._memory = self.DeclareAbstractState(
             Value(ControllerMemory(phase="idle", q=kin.home_q.copy(), qdot=np.zeros(nq))))
         self.DeclareInitializationUnrestrictedUpdateEvent(self._initialize)
@@ -187,7 +185,7 @@ class SensePlanActController(LeafSystem):
         plan, planning = self._planned(lambda: plan_approach(
             self._kin, self._reach, self._config, field, self._tool_spheres, object_type,
             X_WO, memory.q, max_checks=self._config.planning_max_checks))
-        surface = next(s for s in self._surfaces(object_type, X_WO) if s.name == plan.surface)
+        surface = plan.grasp_surface
         self._kin.set_positions(memory.q)
         return self._executing(context, memory, "approach", plan.trajectory, planning,
                                surface=surface, features=np.array(plan.features),
@@ -230,11 +228,6 @@ class SensePlanActController(LeafSystem):
         trajectory = time_path(path.path, self._kin.plant, self._kin.v_upper, self._a_max)
         return self._executing(context, memory, "homing", trajectory,
                                (time.perf_counter() - start, path.checks))
-
-    def _surfaces(self, object_type, X_WO):
-        up_O = X_WO.rotation().inverse().multiply(np.array([0.0, 0.0, 1.0]))
-        return grasp_surfaces(object_type.shape, self._kin.tool.cup_diameter,
-                              sphere_direction_O=up_O)
 
     def _executing(self, context: Context, memory: ControllerMemory, phase: str, trajectory,
                    planning: typing.Tuple[float, int], **changes) -> ControllerMemory:

@@ -13,6 +13,18 @@ from pydrake.trajectories import PathParameterizedTrajectory, PiecewisePolynomia
 LIMIT_SHARE = 0.95
 
 
+# The joint acceleration limit (rad/s^2) kept where the robot model gives none (the
+# shipped iiwa's SDFormat gives velocity limits only).
+DEFAULT_ACCELERATION_LIMIT = 5.0
+
+
+def acceleration_limits(plant: MultibodyPlant) -> np.ndarray:
+    """The plant's joint acceleration limits, DEFAULT_ACCELERATION_LIMIT where it has
+    none."""
+    a_max = plant.GetAccelerationUpperLimits()
+    return np.where(np.isfinite(a_max), a_max, DEFAULT_ACCELERATION_LIMIT)
+
+
 def time_path(path: np.ndarray, plant: MultibodyPlant, v_max: np.ndarray,
               a_max: np.ndarray) -> PathParameterizedTrajectory:
     """The fastest trajectory q(t) along `path` (n, nq) from rest to rest with
