@@ -37,6 +37,9 @@ def test_the_commanded_motion_gets_its_model_and_the_followed_path_is_predicted(
                                   models["depart"].evaluate(np.linspace(0, 1, 50), chi).T)
     generator.motion_input.FixValue(context, MotionState(phase="at_grasp", chi=chi))
     assert generator.trajectory_output.Eval(context).shape == (3, 0)
+    # A planned motion (the sense-plan-act baseline's) has no latent values: no drawing.
+    generator.motion_input.FixValue(context, MotionState(phase="approach"))
+    assert generator.trajectory_output.Eval(context).shape == (3, 0)
 
 
 def _first_status(loaded, models, model=None):

@@ -284,6 +284,8 @@ def summarize(directory: Path, seeds: typing.Optional[typing.Sequence[int]] = No
     wall = sum(s.get("wall_s", 0.0) for s in runs)
     contacts = collections.Counter(c.split(": ", 1)[-1] for p in picks
                                    for c in p.get("contact_phases", []))
+    clearances = [s["intruder_clearance_m"] for s in runs
+                  if s.get("intruder_clearance_m") is not None]
     return {
         "seeds": list(reports),
         "runs": dict(collections.Counter(s.get("outcome", "?") for s in runs)),
@@ -321,7 +323,17 @@ def summarize(directory: Path, seeds: typing.Optional[typing.Sequence[int]] = No
         "planning_ms": median_p90([s["planning_ms"]["median"] for s in runs
                                    if s.get("planning_ms", {}).get("count")]),
         "realtime_rate": median_p90([s.get("realtime_rate") for s in runs]),
+        # With an intruder: its contacts with the arm or tool, and each run's least
+        # distance to them (m), with how many runs came closer than INTRUDER_SEPARATION.
+        "intruder_contacts": sum(s.get("intruder_contacts", 0) for s in runs),
+        "intruder_clearance_m": {
+            **median_p90(clearances), "min": min(clearances, default=None),
+            "runs_closer": sum(1 for c in clearances if c < INTRUDER_SEPARATION)},
     }
+
+
+# The separation from a person's hand and forearm a run is to keep at every tick (m).
+INTRUDER_SEPARATION = 0.03
 
 
 def _over_runs(runs: typing.List[dict], key: str) -> dict:
@@ -455,6 +467,9 @@ def compare(directory_a: Path, directory_b: Path) -> dict:
         "held_item_contacts": {"a": sa["held_item_contacts"], "b": sb["held_item_contacts"]},
         "cycle_s": {"a": sa["cycle_s"], "b": sb["cycle_s"],
                     "difference_ci95": list(paired_bootstrap_interval(cycle_diff))},
+        **{key: {"a": sa[key], "b": sb[key]}
+           for key in ("approach_s", "depart_s", "planning_ms", "intruder_contacts",
+                       "intruder_clearance_m")},
         "per_seed_in_box_difference": dict(zip(map(str, seeds), success_diff)),
     }
 
@@ -478,4 +493,29 @@ def compare_markdown(result: dict) -> str:
         f"{result['held_item_contacts']['b']} | |",
         f"| cycle time | {_fmt(cycle['a'], ' s')} | {_fmt(cycle['b'], ' s')} | "
         f"{cycle['difference_ci95'][0]:+.2f} to {cycle['difference_ci95'][1]:+.2f} s |",
+        *[f"| {name} | {_fmt(part['a'], unit)} | {_fmt(part['b'], unit)} | |"
+          for name, part, unit in (("approach time", result.get("approach_s"), " s"),
+                                   ("depart time", result.get("depart_s"), " s"),
+                                   ("planning per motion", result.get("planning_ms"), " ms"))
+          if part is not None],
+        *_intruder_rows(result),
         ""])
+
+
+def _intruder_rows(result: dict) -> typing.List[str]:
+    """The intruder's rows of a comparison, when either campaign had one."""
+    clearance = result.get("intruder_clearance_m")
+    if not clearance or not (clearance["a"]["count"] or clearance["b"]["count"]):
+        return []
+
+    def least(c: dict) -> str:
+        if not c["count"]:
+            return "-"
+        return (f"{100 * c['min']:.1f} cm least, {100 * c['median']:.1f} cm median; "
+                f"{c['runs_closer']} of {c['count']} runs closer than "
+                f"{100 * INTRUDER_SEPARATION:.0f} cm")
+
+    contacts = result["intruder_contacts"]
+    return [f"| contacts with the intruder | {contacts['a']} | {contacts['b']} | |",
+            f"| clearance to the intruder | {least(clearance['a'])} | "
+            f"{least(clearance['b'])} | |"]

@@ -16,6 +16,7 @@ from ramo_drake.application.pick_and_place import pick_and_place_commander
 from ramo_drake.application.pipeline import controller_in
 from ramo_drake.application.sequencer import PickRecord
 from ramo_drake.application.statistics import median_p90
+from ramo_drake.cell.events import IntruderClearance
 from ramo_drake.cell.guard import SimulationDiverged
 from ramo_drake.cell.scene import Scene, items_outside
 from ramo_drake.cell.simulation import SimulationRun, build_simulation
@@ -106,6 +107,11 @@ def run_pick_and_place(loaded: LoadedScenario, *, meshcat: typing.Optional[Meshc
     ticks: typing.List[typing.Tuple[float, bool]] = []  # (tick time, whether a QP was solved)
     refreshes: typing.Dict[int, float] = {}  # the pose estimator's: number -> wall time
     plans: typing.Dict[float, float] = {}  # the baseline's: when planned -> wall time
+    # A scenario's intruder: its least distance to the arm and tool over the ticks.
+    intruder = IntruderClearance(scene) if scene.intruder is not None else None
+    intruder_clearance = math.inf
+    query_port = run.station.diagram.GetOutputPort("query_object")
+    station_context = run.station.diagram.GetMyContextFromRoot(context)
     if meshcat is not None:
         meshcat.StartRecording(set_visualizations_while_recording=realtime)
     run.simulator.Initialize()
@@ -125,6 +131,9 @@ def run_pick_and_place(loaded: LoadedScenario, *, meshcat: typing.Optional[Meshc
         ticks.append((status.tick_time_s, status.solve_time_s > 0))
         if status.planning_time_s > 0:
             plans[dict(status.events).get("planned", 0.0)] = status.planning_time_s
+        if intruder is not None:
+            intruder_clearance = min(intruder_clearance,
+                                     intruder(query_port.Eval(station_context)))
         count, seconds = estimator.refresh_stats_output.Eval(contexts[estimator])
         refreshes[int(count)] = seconds
         if sequencer.done_output.Eval(contexts[sequencer])[0] > 0.5 or tick * period >= limit:
@@ -193,6 +202,11 @@ def run_pick_and_place(loaded: LoadedScenario, *, meshcat: typing.Optional[Meshc
         "arm_tool_contacts": sum(p["arm_tool_contacts"] for p in picks) + sum(
             entry.get("arm_tool_contacts", 0) for entry in not_attempted),
         "held_item_contacts": sum(p["held_item_contacts"] for p in picks),
+        # With an intruder (a scenario's Intrusion): its contacts with the arm or tool,
+        # and its least distance to them at any tick (m; negative: in contact).
+        "intruder_contacts": sum(1 for found in contact_log.contacts.values()
+                                 for _, other in found if other.startswith("intruder::")),
+        "intruder_clearance_m": intruder_clearance if intruder is not None else None,
         "simulated_s": simulated,
         "wall_s": wall,
         "realtime_rate": simulated / wall,

@@ -23,10 +23,13 @@ from pydrake.multibody.plant import AddMultibodyPlant, CoulombFriction, Multibod
 from pydrake.multibody.tree import Body, Frame, ModelInstanceIndex, SpatialInertia
 from pydrake.systems.framework import DiagramBuilder
 
+from ramo_drake.cell.events import (add_intruder, drop_item_poses, exclude_intruder_from_cell,
+                                    intrusion_event)
 from ramo_drake.cell.tool import read_tool_geometry
 from ramo_drake.config.catalog import EnvelopeShape
 from ramo_drake.config.errors import RamoInputError
-from ramo_drake.config.scenario import ContainerConfig, LoadedScenario, ObjectInstance
+from ramo_drake.config.scenario import (ContainerConfig, LoadedScenario, ObjectInstance,
+                                        container_interior)
 from ramo_drake.geometry.shapes import drake_shape, extents, half_extent_along, spatial_inertia
 from ramo_drake.geometry.tool import ToolGeometry
 
@@ -69,6 +72,8 @@ class Scene:
     # The pickable items by name, and their type names.
     objects: typing.Dict[str, Body]
     object_types: typing.Dict[str, str]
+    # The hand and forearm of a scenario's `Intrusion` event (None without one).
+    intruder: typing.Optional[Body] = None
 
 
 def AddBinPickingScene(loaded: LoadedScenario, builder: DiagramBuilder) -> Scene:
@@ -84,7 +89,7 @@ def AddBinPickingScene(loaded: LoadedScenario, builder: DiagramBuilder) -> Scene
         _add_container(plant, name, getattr(scenario.workcell, name))
 
     objects, object_types = {}, {}
-    placements = list(scenario.objects) + clutter_drop_poses(loaded)
+    placements = list(scenario.objects) + clutter_drop_poses(loaded) + drop_item_poses(loaded)
     _check_landing(loaded, {placement.type for placement in placements})
     for placement in placements:
         object_type = loaded.catalog.types[placement.type]
@@ -106,6 +111,10 @@ def AddBinPickingScene(loaded: LoadedScenario, builder: DiagramBuilder) -> Scene
         object_types[placement.name] = placement.type
 
     _exclude_self_collisions(plant, scene_graph, [robot, tool])
+    intruder = None
+    if intrusion_event(loaded) is not None:
+        intruder = add_intruder(plant, loaded, _contact_properties(0.5))
+        exclude_intruder_from_cell(plant, scene_graph, intruder)
     plant.Finalize()
 
     home_q = np.radians(scenario.robot.home_q_deg)
@@ -126,7 +135,7 @@ def AddBinPickingScene(loaded: LoadedScenario, builder: DiagramBuilder) -> Scene
         plant.SetDefaultFloatingBaseBodyPose(objects[placement.name], placement.X_WO.GetDeterministicValue())
     return Scene(plant=plant, scene_graph=scene_graph, robot=robot, tool=tool,
                  tool_frame=tool_frame, tool_geometry=tool_geometry, home_q=home_q, objects=objects,
-                 object_types=object_types)
+                 object_types=object_types, intruder=intruder)
 
 
 def tool_model_source(loaded: LoadedScenario) -> str:
@@ -209,14 +218,6 @@ _FACES_DOWN = [RotationMatrix(), RotationMatrix.MakeXRotation(np.pi),
                RotationMatrix.MakeXRotation(np.pi / 2), RotationMatrix.MakeXRotation(-np.pi / 2)]
 
 
-def container_interior(config: ContainerConfig):
-    """The interior of a container: its pose X_WI (at the centre of the inner floor)
-    and its half sizes; the rim is at z = half[2] * 2 in I."""
-    X_WC = config.X_WC.GetDeterministicValue()
-    X_WI = X_WC @ RigidTransform([0, 0, config.floor_thickness])
-    return X_WI, np.asarray(config.inner_size) / 2
-
-
 def items_not_in_bin(loaded: LoadedScenario, poses: typing.Dict[str, RigidTransform],
                      tolerance: float = 5e-3) -> typing.List[str]:
     """The items (by name) that reach outside the bin (see `items_outside`)."""
@@ -237,7 +238,8 @@ def items_outside(loaded: LoadedScenario, container: ContainerConfig,
     X_WI, half = container_interior(container)
     wall, floor = container.wall_thickness, container.floor_thickness
     types = {obj.name: obj.type for obj in loaded.scenario.objects}
-    types.update({obj.name: obj.type for obj in clutter_drop_poses(loaded)})
+    types.update({obj.name: obj.type
+                  for obj in clutter_drop_poses(loaded) + drop_item_poses(loaded)})
     outside = []
     for name, X_WO in poses.items():
         shape = loaded.catalog.types[types[name]].shape

@@ -13,6 +13,7 @@ input from outside, as with a real robot's driver.
     input_ports:
     - robot_desired_state
     - applied_spatial_force
+    - motion_phase (with scripted events)
     output_ports:
     - robot_state
     - X_WT
@@ -33,10 +34,11 @@ from pydrake.multibody.plant import MultibodyPlant
 from pydrake.systems.controllers import InverseDynamics
 from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.lcm import ApplyLcmBusConfig
-from pydrake.systems.primitives import SharedPointerSystem
+from pydrake.systems.primitives import ConstantVectorSource, SharedPointerSystem
 from pydrake.systems.sensors import ApplyCameraConfig
 from pydrake.visualization import ApplyVisualizationConfig
 
+from ramo_drake.cell.events import SceneEvents, intruder_hold_force
 from ramo_drake.cell.scene import AddBinPickingScene, Scene, add_robot
 from ramo_drake.cell.sensors import ToolPoseSensor
 from ramo_drake.config.scenario import LoadedScenario, Scenario, check_scenario
@@ -67,7 +69,11 @@ def build_station(scenario: typing.Union[Scenario, LoadedScenario],
     # gravity is compensated inside it.
     builder.ExportInput(plant.get_desired_state_input_port(scene.robot), "robot_desired_state")
     # External forces on bodies, e.g. the suction cup's pull and its reaction.
-    builder.ExportInput(plant.get_applied_spatial_force_input_port(), "applied_spatial_force")
+    if loaded.scenario.events:
+        _add_scene_events(builder, scene, loaded)
+    else:
+        builder.ExportInput(plant.get_applied_spatial_force_input_port(),
+                            "applied_spatial_force")
     # The diagram owns the robot-only plant, which must outlive InverseDynamics.
     robot_plant = make_robot_plant(loaded)
     builder.AddNamedSystem("robot_plant_owner", SharedPointerSystem(robot_plant))
@@ -106,6 +112,27 @@ def build_station(scenario: typing.Union[Scenario, LoadedScenario],
     diagram = builder.Build()
     diagram.set_name("ramo_station")
     return Station(diagram=diagram, scene=scene)
+
+
+def _add_scene_events(builder: DiagramBuilder, scene: Scene, loaded: LoadedScenario) -> None:
+    """The scenario's events, their forces added to those from outside the station,
+    the intruder's joints following its path, and the `motion_phase` input that
+    starts the events triggered by the arm's motion."""
+    plant = scene.plant
+    events = builder.AddNamedSystem("scene_events", SceneEvents(scene, loaded))
+    builder.ExportInput(events.applied_spatial_force_input, "applied_spatial_force")
+    builder.Connect(events.spatial_forces_output, plant.get_applied_spatial_force_input_port())
+    builder.Connect(plant.get_body_poses_output_port(), events.body_poses_input)
+    builder.Connect(plant.get_body_spatial_velocities_output_port(),
+                    events.body_spatial_velocities_input)
+    builder.ExportInput(events.motion_phase_input, "motion_phase")
+    if scene.intruder is not None:
+        instance = scene.intruder.model_instance()
+        builder.Connect(events.intruder_desired_state_output,
+                        plant.get_desired_state_input_port(instance))
+        hold = builder.AddNamedSystem("intruder_weight", ConstantVectorSource(
+            intruder_hold_force()))
+        builder.Connect(hold.get_output_port(), plant.get_actuation_input_port(instance))
 
 
 def make_robot_plant(loaded: LoadedScenario) -> MultibodyPlant:

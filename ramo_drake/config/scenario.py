@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 from pydrake.common.schema import Transform
 from pydrake.geometry import Rgba, SceneGraphConfig
+from pydrake.math import RigidTransform
 from pydrake.multibody.parsing import PackageMap
 from pydrake.multibody.plant import MultibodyPlantConfig
 from pydrake.systems.analysis import SimulatorConfig
@@ -25,6 +26,7 @@ from pydrake.visualization import VisualizationConfig
 
 from ramo_drake.config.catalog import ObjectCatalog, load_object_catalog
 from ramo_drake.config.errors import RamoInputError
+from ramo_drake.config.events import SceneEventConfig, check_events
 from ramo_drake.config.perception import (PerceptionConfig, PoseEstimationConfig,
                                           check_perception_config,
                                           check_pose_estimation_config)
@@ -343,6 +345,8 @@ class Scenario:
     task: TaskConfig = dc.field(default_factory=TaskConfig)
     # When a simulation is stopped as diverged.
     divergence: DivergenceConfig = dc.field(default_factory=DivergenceConfig)
+    # Scripted changes of the bin during the run (`ramo_drake.config.events`).
+    events: typing.List[SceneEventConfig] = dc.field(default_factory=list)
 
 
 @dc.dataclass
@@ -481,6 +485,7 @@ def check_scenario(scenario: Scenario, *, source: str, base_dir: Path) -> Loaded
     if scenario.task.command not in TASK_COMMANDS:
         raise RamoInputError(f"{source}: task.command: unknown command "
                              f"'{scenario.task.command}'; expected one of {list(TASK_COMMANDS)}")
+    check_events(scenario.events, catalog.types, names, source)
     return LoadedScenario(scenario=scenario, source=source, catalog=catalog,
                           package_map=package_map, base_dir=base_dir)
 
@@ -545,6 +550,14 @@ def with_seed(loaded: LoadedScenario, seed: int) -> LoadedScenario:
     perception = dc.replace(loaded.scenario.perception, seed=seed)
     return dc.replace(loaded, scenario=dc.replace(loaded.scenario, clutter=clutter,
                                                   perception=perception))
+
+
+def container_interior(config: ContainerConfig):
+    """The interior of a container: its pose X_WI (at the centre of the inner floor)
+    and its half sizes; the rim is at z = half[2] * 2 in I."""
+    X_WC = config.X_WC.GetDeterministicValue()
+    X_WI = X_WC @ RigidTransform([0, 0, config.floor_thickness])
+    return X_WI, np.asarray(config.inner_size) / 2
 
 
 def _require_positive(values, count: int, where: str, what: str) -> None:

@@ -92,7 +92,8 @@ class TrajectoryGenerator(LeafSystem):
 
     def _calc_trajectory(self, context: Context, value: AbstractValue) -> None:
         motion: MotionState = self.motion_input.Eval(context)
-        if motion.phase not in self._models:
+        if motion.phase not in self._models or motion.chi.size == 0:
+            # No learned motion (the sense-plan-act baseline's motions are planned).
             value.set_value(np.zeros((3, 0)))
             return
         value.set_value(self._models[motion.phase].evaluate(

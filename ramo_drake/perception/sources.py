@@ -264,7 +264,8 @@ class CameraPointCloudSource(_RefreshedCloudSource):
 class GeometryPointCloudSource(_RefreshedCloudSource):
     """The scene's surfaces sampled, as a cloud from a CAD model (paper §V-B): the bin
     (floor and, unless `walls_sensed` is False, walls) and every item, re-posed from
-    `body_poses` at each refresh so that moving items move in the cloud. The robot is
+    `body_poses` at each refresh so that moving items move in the cloud, and the
+    intruder of a scenario's `Intrusion` event. The robot is
     not included at all, nor the item named by ``held_object`` (the one on the suction
     cup, as the camera source's self-filter removes it; unconnected: nothing held).
 
@@ -289,7 +290,10 @@ class GeometryPointCloudSource(_RefreshedCloudSource):
         static = list(solids)
         if not config.walls_sensed:
             solids = [solid for solid in solids if "wall" not in solid.name]
-        for body in scene.objects.values():
+        # The items, and a scenario's intruder (a hand reaching in is seen like them).
+        moving = list(scene.objects.values()) + (
+            [scene.intruder] if scene.intruder is not None else [])
+        for body in moving:
             solids += collision_solids(plant, scene.scene_graph, [body])
         fixed_poses = fixed_body_poses(plant)
         # Per body: samples in the body frame (bin samples hidden inside another slab of

@@ -1,0 +1,470 @@
+"""The scenario's scripted events in the simulated cell (`ramo_drake.config.events`):
+`SceneEvents`, the system that starts them and drives what they move, and the plant
+parts they need (the intruder's hand and forearm, the items a `Drop` brings).
+
+Items are moved by forces on their bodies, not by rewriting the plant's state, so the
+plant's dynamics and contacts stay in charge: a pushed item is servoed at a velocity
+and stops where friction and the pile let it; a dropped item is carried by a
+position servo with its weight compensated, then let go. The intruder is a body on
+PD-actuated joints (x, y, z and yaw) whose desired state follows its path, so it moves
+as a hand does, whatever it meets, and is seen by the cameras and the sampled-geometry
+cloud like any other surface.
+
+.. pydrake_system::
+
+    name: scene_events
+    input_ports:
+    - body_poses
+    - body_spatial_velocities
+    - motion_phase (optional)
+    - applied_spatial_force (optional)
+    output_ports:
+    - spatial_forces
+    - intruder_desired_state
+"""
+
+import dataclasses as dc
+import math
+import typing
+
+import numpy as np
+from pydrake.common.schema import Transform
+from pydrake.common.value import AbstractValue, Value
+from pydrake.geometry import Capsule, CollisionFilterDeclaration, GeometrySet, Sphere
+from pydrake.math import RigidTransform, RotationMatrix
+from pydrake.multibody.math import SpatialForce, SpatialVelocity
+from pydrake.multibody.plant import ExternallyAppliedSpatialForce, MultibodyPlant
+from pydrake.multibody.tree import (Body, BodyIndex, PdControllerGains, PrismaticJoint,
+                                    RevoluteJoint, SpatialInertia, UnitInertia)
+from pydrake.systems.framework import BasicVector, Context, LeafSystem, State
+
+from ramo_drake.config.events import (Drop, Intrusion, Push, SceneEventConfig, Shift, draw,
+                                      drop_name)
+from ramo_drake.config.scenario import LoadedScenario, ObjectInstance, container_interior
+from ramo_drake.geometry.shapes import half_extent_along
+
+GRAVITY = 9.81
+# How often the triggers are checked (s): a quarter of the controller's tick.
+CHECK_PERIOD = 0.0025
+# The velocity servo of a push (1/s): at rest, an item is pushed with 100 times its
+# mass times the speed (5 N for a 0.35 kg can at 0.15 m/s, three times its friction on
+# the floor), up to `max_force`. And the carry's position servo (rad/s).
+PUSH_GAIN = 100.0
+# A push ends when the item has gone its distance, or after this many times the time
+# that takes at its speed.
+PUSH_TIMEOUT = 3.0
+CARRY_FREQUENCY = 25.0
+# The intruder: the mass of each of its three bodies (kg) and its joints' PD gains,
+# stiff enough that a hand at 0.5 m/s lags its path by millimetres.
+INTRUDER_BODY_MASS = 1.0
+INTRUDER_GAINS = PdControllerGains(p=4.0e4, d=6.0e2)
+INTRUDER_YAW_GAINS = PdControllerGains(p=40.0, d=0.6)
+# The forearm's rise from the horizontal, from the hand back towards the person.
+FOREARM_RISE_DEG = 25.0
+# Where the intruder waits: its hand this far (m) beyond the sensed work volume's far
+# side, so that it is seen only once it reaches in.
+INTRUDER_WAIT_GAP = 0.1
+# The speed of a smooth-step segment peaks at 1.5 times its mean.
+SMOOTH_PEAK = 1.5
+
+
+@dc.dataclass(frozen=True)
+class MotionPhase:
+    """What the arm is doing, for events that start at a point of a motion: the
+    controller's phase ("approach", "depart", ...), its path variable, and the item
+    of the pick in progress ("" for none)."""
+
+    motion: str = ""
+    s: float = 0.0
+    target: str = ""
+
+
+@dc.dataclass(frozen=True)
+class _Path:
+    """Straight segments, each with a smooth-step speed profile: (start, end, duration)."""
+
+    segments: typing.Tuple[typing.Tuple[np.ndarray, np.ndarray, float], ...]
+
+    @staticmethod
+    def through(points: typing.Sequence[np.ndarray], speed: float,
+                dwell_after: typing.Dict[int, float] = None) -> "_Path":
+        segments = []
+        for i, (a, b) in enumerate(zip(points[:-1], points[1:])):
+            segments.append((a, b, SMOOTH_PEAK * np.linalg.norm(b - a) / speed))
+            if dwell_after and i + 1 in dwell_after:
+                segments.append((b, b, dwell_after[i + 1]))
+        return _Path(tuple(segments))
+
+    @property
+    def duration(self) -> float:
+        return sum(d for _, _, d in self.segments)
+
+    def at(self, t: float) -> typing.Tuple[np.ndarray, np.ndarray]:
+        """Position and velocity at time t from the path's start (held at its ends)."""
+        for a, b, d in self.segments:
+            if t < d:
+                u = t / d
+                return (a + (b - a) * (3 * u**2 - 2 * u**3),
+                        (b - a) * (6 * u - 6 * u**2) / d)
+            t -= d
+        return self.segments[-1][1], np.zeros(3)
+
+
+@dc.dataclass(frozen=True)
+class _Started:
+    """An event under way: when it started, the bodies it moves, where they were, and
+    its path (for a carry or an intrusion)."""
+
+    time: float
+    bodies: typing.Tuple[int, ...] = ()
+    origins: typing.Tuple[np.ndarray, ...] = ()
+    path: typing.Optional[_Path] = None
+    # A carried item's orientation when it was taken (world).
+    R_WB0: typing.Optional[np.ndarray] = None
+    # An intrusion's forearm yaw (rad).
+    yaw: float = 0.0
+
+
+@dc.dataclass(frozen=True)
+class _EventsState:
+    started: typing.Tuple[typing.Optional[_Started], ...]
+    # Motions begun so far, by kind, and the phase at the last check.
+    motions: typing.Tuple[typing.Tuple[str, int], ...] = ()
+    last_motion: str = ""
+
+
+class SceneEvents(LeafSystem):
+    """Starts the scenario's events at their triggers and drives what they move.
+
+    ``spatial_forces`` are for the plant's applied-spatial-force input: the events'
+    forces after those of ``applied_spatial_force`` (e.g. the suction cup's; none when
+    unconnected), so the station's input keeps its meaning; ``intruder_desired_state`` is for the
+    intruder's desired-state input ([x, y, z, yaw] and their rates, of its joints;
+    its parking place outside an intrusion). ``motion_phase`` (a `MotionPhase`) is needed by the
+    events that start at a point of a motion; unconnected, they never start.
+    """
+
+    def __init__(self, scene, loaded: LoadedScenario):
+        super().__init__()
+        self._loaded = loaded
+        self._events: typing.List[SceneEventConfig] = list(loaded.scenario.events)
+        plant: MultibodyPlant = scene.plant
+        self._objects = {name: int(body.index()) for name, body in scene.objects.items()}
+        self._masses = {int(body.index()): body.default_mass()
+                        for body in scene.objects.values()}
+        self._inertias = {int(body.index()): body.default_rotational_inertia().CopyToFullMatrix3()
+                          for body in scene.objects.values()}
+        seed = loaded.scenario.clutter.seed if loaded.scenario.clutter is not None else 0
+        self._draws = [_draw(config, np.random.default_rng([seed, 0x5EE1, i]))
+                       for i, config in enumerate(self._events)]
+        self._intruder = scene.intruder
+        self._intruder_park = intruder_park(loaded) if scene.intruder is not None else None
+        self.body_poses_input = self.DeclareAbstractInputPort(
+            "body_poses", Value([RigidTransform()] * plant.num_bodies()))
+        self.body_spatial_velocities_input = self.DeclareAbstractInputPort(
+            "body_spatial_velocities", Value([SpatialVelocity()] * plant.num_bodies()))
+        self.motion_phase_input = self.DeclareAbstractInputPort("motion_phase",
+                                                                Value(MotionPhase()))
+        self.applied_spatial_force_input = self.DeclareAbstractInputPort(
+            "applied_spatial_force", AbstractValue.Make([ExternallyAppliedSpatialForce()]))
+        self._state_index = self.DeclareAbstractState(
+            Value(_EventsState(started=(None,) * len(self._events))))
+        self.DeclarePeriodicUnrestrictedUpdateEvent(CHECK_PERIOD, 0.0, self._check)
+        self.spatial_forces_output = self.DeclareAbstractOutputPort(
+            "spatial_forces", lambda: AbstractValue.Make([ExternallyAppliedSpatialForce()]),
+            self._calc_forces,
+            {self.time_ticket(), self.abstract_state_ticket(self._state_index),
+             self.body_poses_input.ticket(), self.body_spatial_velocities_input.ticket(),
+             self.applied_spatial_force_input.ticket()})
+        self.intruder_desired_state_output = self.DeclareVectorOutputPort(
+            "intruder_desired_state", 8, self._calc_intruder,
+            {self.time_ticket(), self.abstract_state_ticket(self._state_index)})
+
+    # -- Triggers ------------------------------------------------------------------
+
+    def _check(self, context: Context, state: State) -> None:
+        old: _EventsState = context.get_abstract_state(self._state_index).get_value()
+        phase = (self.motion_phase_input.Eval(context)
+                 if self.motion_phase_input.HasValue(context) else MotionPhase())
+        motions = dict(old.motions)
+        if phase.motion != old.last_motion and phase.motion:
+            motions[phase.motion] = motions.get(phase.motion, 0) + 1
+        t = context.get_time()
+        started = list(old.started)
+        for i, (config, draws) in enumerate(zip(self._events, self._draws)):
+            if started[i] is not None:
+                continue
+            trigger = config.at
+            if trigger.motion:
+                due = (phase.motion == trigger.motion and motions.get(phase.motion) == trigger.pick
+                       and phase.s >= draws["at.s"])
+            else:
+                due = t >= draws["at.time"]
+            if due:
+                started[i] = self._start(context, t, config.event, draws, phase.target)
+        state.get_mutable_abstract_state(self._state_index).set_value(_EventsState(
+            started=tuple(started), motions=tuple(sorted(motions.items())),
+            last_motion=phase.motion))
+
+    def _start(self, context: Context, t: float, event, draws, target: str) -> _Started:
+        X_WB = self.body_poses_input.Eval(context)
+        X_WI, half = _bin_interior(self._loaded)
+        if isinstance(event, Push):
+            name = target if event.item == "target" else event.item
+            bodies = (self._objects[name],) if name in self._objects else ()
+        elif isinstance(event, Shift):
+            bodies = tuple(body for body in self._objects.values()
+                           if np.all(np.abs((X_WI.inverse() @ X_WB[body]).translation()[:2])
+                                     <= half[:2]))
+        elif isinstance(event, Drop):
+            body = self._objects[drop_name(event)]
+            p0 = X_WB[body].translation()
+            rim = (X_WI @ np.array([0, 0, 2 * half[2]]))[2]
+            release = X_WI @ np.array([draws["release_x"] * half[0], draws["release_y"] * half[1],
+                                       2 * half[2] + draws["release_height"]])
+            lift = np.array([p0[0], p0[1], rim + event.carry_height])
+            over = np.array([release[0], release[1], rim + event.carry_height])
+            return _Started(time=t, bodies=(body,), origins=(p0,),
+                            path=_Path.through([p0, lift, over, release], event.speed),
+                            R_WB0=X_WB[body].rotation().matrix())
+        else:  # Intrusion
+            path, yaw = self._intrusion_path(event, draws, X_WB, target)
+            return _Started(time=t, path=path, yaw=yaw)
+        return _Started(time=t, bodies=bodies,
+                        origins=tuple(X_WB[b].translation() for b in bodies))
+
+    def _intrusion_path(self, event: Intrusion, draws, X_WB, target: str
+                        ) -> typing.Tuple[_Path, float]:
+        """The hand's path, and the yaw that points its forearm back along it."""
+        X_WI, half = _bin_interior(self._loaded)
+        if event.aim == "target" and target in self._objects:
+            aim_xy = X_WB[self._objects[target]].translation()[:2]
+        else:
+            aim_xy = (X_WI @ np.array([draws["aim_x"] * half[0], draws["aim_y"] * half[1], 0]))[:2]
+        rim = (X_WI @ np.array([0, 0, 2 * half[2]]))[2]
+        reach = np.array([aim_xy[0], aim_xy[1], rim + draws["height"]])
+        park = self._intruder_park[:3]
+        back = park[:2] - reach[:2]
+        path = _Path.through([park, reach, park], event.speed, dwell_after={1: draws["dwell"]})
+        return path, math.atan2(back[1], back[0])
+
+    # -- Outputs -------------------------------------------------------------------
+
+    def _calc_forces(self, context: Context, output) -> None:
+        state: _EventsState = context.get_abstract_state(self._state_index).get_value()
+        t = context.get_time()
+        forces = (list(self.applied_spatial_force_input.Eval(context))
+                  if self.applied_spatial_force_input.HasValue(context) else [])
+        X_WB = V_WB = None
+        for config, draws, started in zip(self._events, self._draws, state.started):
+            event = config.event
+            if started is None or not started.bodies or isinstance(event, Intrusion):
+                continue
+            if X_WB is None:
+                X_WB = self.body_poses_input.Eval(context)
+                V_WB = self.body_spatial_velocities_input.Eval(context)
+            elapsed = t - started.time
+            if isinstance(event, (Push, Shift)):
+                if elapsed > PUSH_TIMEOUT * draws["distance"] / event.speed:
+                    continue  # held back by the pile: it goes no further
+                heading = math.radians(draws["heading_deg"])
+                R_WI = _bin_interior(self._loaded)[0].rotation().matrix()
+                direction = R_WI @ [math.cos(heading), math.sin(heading), 0.0]
+                v_goal = event.speed * direction
+                for body, p0 in zip(started.bodies, started.origins):
+                    if (X_WB[body].translation() - p0) @ direction >= draws["distance"]:
+                        continue
+                    v = V_WB[body].translational()
+                    f = self._masses[body] * PUSH_GAIN * (v_goal - v)
+                    f[2] = 0.0
+                    norm = np.linalg.norm(f)
+                    if norm > event.max_force:
+                        f *= event.max_force / norm
+                    forces.append(_force_at_origin(body, np.zeros(3), f))
+            elif isinstance(event, Drop) and elapsed <= started.path.duration:
+                body = started.bodies[0]
+                forces.append(self._carry_force(body, started, elapsed, X_WB[body], V_WB[body]))
+        output.set_value(forces)
+
+    def _carry_force(self, body: int, started: _Started, elapsed: float, X_WB: RigidTransform,
+                     V_WB: SpatialVelocity) -> ExternallyAppliedSpatialForce:
+        """A hand's grip: a position servo along the path with the weight compensated,
+        and the item kept at the orientation it had when it was taken."""
+        p_goal, v_goal = started.path.at(elapsed)
+        m, w = self._masses[body], CARRY_FREQUENCY
+        f = m * (w * w * (p_goal - X_WB.translation()) + 2 * w * (v_goal - V_WB.translational())
+                 + [0.0, 0.0, GRAVITY])
+        R = X_WB.rotation().matrix()
+        I_W = R @ self._inertias[body] @ R.T
+        # The rotation since it was taken, as an axis-angle vector, is the error.
+        error = RotationMatrix(R @ started.R_WB0.T).ToAngleAxis()
+        tau = I_W @ (-w * w * error.angle() * error.axis() - 2 * w * V_WB.rotational())
+        return _force_at_origin(body, tau, f)
+
+    def _calc_intruder(self, context: Context, output: BasicVector) -> None:
+        if self._intruder_park is None:
+            output.SetFromVector(np.zeros(8))
+            return
+        state: _EventsState = context.get_abstract_state(self._state_index).get_value()
+        p, v, yaw = self._intruder_park[:3], np.zeros(3), self._intruder_park[3]
+        latest = max((started for config, started in zip(self._events, state.started)
+                      if isinstance(config.event, Intrusion) and started is not None),
+                     key=lambda started: started.time, default=None)
+        if latest is not None:
+            p, v = latest.path.at(context.get_time() - latest.time)
+            yaw = latest.yaw
+        output.SetFromVector(np.concatenate([p, [yaw], v, [0.0]]))
+
+
+# ---------------------------------------------------------------------------------------
+# The plant's parts for the events.
+
+def drop_item_poses(loaded: LoadedScenario):
+    """Where the items that `Drop` events bring wait: on the cell floor beyond the bin's
+    -x wall, `park_distance` out, one behind the other (`ObjectInstance`s)."""
+    bin_config = loaded.scenario.workcell.bin
+    X_WC = bin_config.X_WC.GetDeterministicValue()
+    instances = []
+    out = bin_config.inner_size[0] / 2 + bin_config.wall_thickness
+    for config in loaded.scenario.events:
+        event = config.event
+        if not isinstance(event, Drop):
+            continue
+        shape = loaded.catalog.types[event.type].shape
+        reach = [half_extent_along(shape, axis) for axis in np.eye(3)]
+        out += event.park_distance + reach[0]
+        X_CO = RigidTransform([-out, 0.0, reach[2] + 1e-3])
+        out += reach[0]
+        instances.append(ObjectInstance(name=drop_name(event), type=event.type,
+                                        X_WO=Transform(X_WC @ X_CO)))
+    return instances
+
+
+def intrusion_event(loaded: LoadedScenario) -> typing.Optional[Intrusion]:
+    """The scenario's `Intrusion`, if it has one."""
+    for config in loaded.scenario.events:
+        if isinstance(config.event, Intrusion):
+            return config.event
+    return None
+
+
+def intruder_park(loaded: LoadedScenario) -> np.ndarray:
+    """Where the intruder waits, [x, y, z, yaw] (world, m and rad): INTRUDER_WAIT_GAP
+    beyond the far side of the sensed work volume (away from the robot), at its top,
+    its forearm pointing away from the bin."""
+    X_WI, half = _bin_interior(loaded)
+    perception = loaded.scenario.perception
+    top = (X_WI @ np.array([0, 0, 2 * half[2] + perception.height_above_rim]))[2]
+    away = _far_side_direction(loaded)
+    # The volume's half width along `away` (a box in the bin's frame).
+    R_IW = X_WI.rotation().matrix().T
+    reach = np.abs(R_IW @ away) @ (half + perception.work_volume_margin)
+    centre = X_WI.translation()
+    p = np.array([centre[0], centre[1], top]) + (reach + INTRUDER_WAIT_GAP) * away
+    return np.append(p, math.atan2(away[1], away[0]))
+
+
+def add_intruder(plant: MultibodyPlant, loaded: LoadedScenario, friction_properties) -> Body:
+    """The intruder's hand and forearm on x, y and z prismatic joints and a yaw joint,
+    all with PD-controlled actuators, at its parking place; returns the hand's body
+    ("intruder"). The forearm points along the hand's +x, rising FOREARM_RISE_DEG: the
+    yaw turns it back towards where the hand came from, as a person's would."""
+    event = intrusion_event(loaded)
+    instance = plant.AddModelInstance("intruder")
+    inertia = SpatialInertia(INTRUDER_BODY_MASS, np.zeros(3), UnitInertia.SolidSphere(0.05))
+    carriages = [plant.AddRigidBody(f"intruder_carriage_{axis}", instance, inertia)
+                 for axis in "xyz"]
+    hand = plant.AddRigidBody("intruder", instance, inertia)
+    park = intruder_park(loaded)
+    frames = [plant.world_frame()] + [body.body_frame() for body in carriages + [hand]]
+    for k, axis in enumerate(np.eye(3)):
+        joint = plant.AddJoint(PrismaticJoint(f"intruder_{'xyz'[k]}", frames[k], frames[k + 1],
+                                              axis))
+        joint.set_default_translation(park[k])
+        plant.AddJointActuator(f"intruder_{'xyz'[k]}", joint).set_controller_gains(
+            INTRUDER_GAINS)
+    yaw = plant.AddJoint(RevoluteJoint("intruder_yaw", frames[3], frames[4], [0.0, 0.0, 1.0]))
+    yaw.set_default_angle(park[3])
+    plant.AddJointActuator("intruder_yaw", yaw).set_controller_gains(INTRUDER_YAW_GAINS)
+    skin = [0.85, 0.65, 0.55, 1.0]
+    length, rise = event.forearm_length, math.radians(FOREARM_RISE_DEG)
+    # The forearm's capsule (along its z) from the hand's centre outwards along +x.
+    R_BF = RotationMatrix.MakeYRotation(math.pi / 2 - rise)
+    centre = (event.hand_radius / 2 + length / 2) * np.array([math.cos(rise), 0, math.sin(rise)])
+    for name, X_BG, shape in (
+            ("hand", RigidTransform(), Sphere(event.hand_radius)),
+            ("forearm", RigidTransform(R_BF, centre), Capsule(event.forearm_radius, length))):
+        plant.RegisterCollisionGeometry(hand, X_BG, shape, f"intruder_{name}",
+                                        friction_properties)
+        plant.RegisterVisualGeometry(hand, X_BG, shape, f"intruder_{name}", skin)
+    return hand
+
+
+def exclude_intruder_from_cell(plant: MultibodyPlant, scene_graph, intruder: Body) -> None:
+    """The intruder passes through the cell's fixed parts (it stands for a person's
+    arm, which would reach over a wall, not into it); it meets the arm and the items."""
+    fixed = [geometry for body_name in ("bin", "box")
+             for geometry in plant.GetCollisionGeometriesForBody(plant.GetBodyByName(body_name))]
+    fixed += plant.GetCollisionGeometriesForBody(plant.world_body())
+    scene_graph.collision_filter_manager().Apply(CollisionFilterDeclaration().ExcludeBetween(
+        GeometrySet(plant.GetCollisionGeometriesForBody(intruder)), GeometrySet(fixed)))
+
+
+def intruder_hold_force() -> np.ndarray:
+    """The intruder's joint forces that carry its weight (its actuation input): the z
+    joint carries its last carriage and the hand."""
+    return np.array([0.0, 0.0, 2 * INTRUDER_BODY_MASS * GRAVITY, 0.0])
+
+
+# ---------------------------------------------------------------------------------------
+
+def _draw(config: SceneEventConfig, rng: np.random.Generator) -> typing.Dict[str, float]:
+    """The event's drawn values, by field name (the trigger's as "at.time", "at.s"),
+    then points over the bin drawn as fractions of its half sizes in [-0.8, 0.8]."""
+    draws = {"at.time": draw(config.at.time, rng), "at.s": draw(config.at.s, rng)}
+    event = config.event
+    for field in dc.fields(event):
+        value = getattr(event, field.name)
+        if isinstance(value, list):
+            draws[field.name] = draw(value, rng)
+    for name in ("release_x", "release_y", "aim_x", "aim_y"):
+        draws[name] = float(rng.uniform(-0.8, 0.8))
+    return draws
+
+
+def _bin_interior(loaded: LoadedScenario):
+    return container_interior(loaded.scenario.workcell.bin)
+
+
+def _far_side_direction(loaded: LoadedScenario) -> np.ndarray:
+    """The horizontal unit vector from the robot's base over the bin: the side of the
+    bin a person across from the robot stands."""
+    X_WI, _ = _bin_interior(loaded)
+    base = loaded.scenario.robot.X_WB.GetDeterministicValue().translation()
+    d = X_WI.translation()[:2] - base[:2]
+    return np.append(d / np.linalg.norm(d), 0.0)
+
+
+def _force_at_origin(body: int, tau_W: np.ndarray, f_W: np.ndarray
+                     ) -> ExternallyAppliedSpatialForce:
+    applied = ExternallyAppliedSpatialForce()
+    applied.body_index = BodyIndex(body)
+    applied.p_BoBq_B = np.zeros(3)
+    applied.F_Bq_W = SpatialForce(np.asarray(tau_W, float), np.asarray(f_W, float))
+    return applied
+
+
+class IntruderClearance:
+    """The least distance (m) from the intruder's hand and forearm to the arm and the
+    tool, from a SceneGraph query object: negative in contact."""
+
+    def __init__(self, scene):
+        plant = scene.plant
+        self._intruder = plant.GetCollisionGeometriesForBody(scene.intruder)
+        self._robot = [geometry for instance in (scene.robot, scene.tool)
+                       for index in plant.GetBodyIndices(instance)
+                       for geometry in plant.GetCollisionGeometriesForBody(plant.get_body(index))]
+
+    def __call__(self, query_object) -> float:
+        return min(query_object.ComputeSignedDistancePairClosestPoints(a, b).distance
+                   for a in self._intruder for b in self._robot)
