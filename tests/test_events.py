@@ -6,6 +6,7 @@ import dataclasses as dc
 import numpy as np
 import pytest
 
+from ramo_drake.application.report import run_pick_and_place
 from ramo_drake.cell.events import MotionPhase, SceneEvents, intruder_park
 from ramo_drake.cell.scene import items_not_in_bin
 from ramo_drake.cell.simulation import build_simulation
@@ -174,3 +175,44 @@ def test_an_unknown_event_tag_is_refused(tmp_path):
 def test_the_dynamic_scenarios_load(name):
     loaded = load_scenario(f"diagrams/dynamic/{name}.yaml")
     assert loaded.scenario.events
+
+
+@pytest.fixture(scope="module")
+def hand_over_the_can(approach_scenario):
+    """The approach scene's can picked and placed, while a hand reaches to 5 cm above
+    the bin's rim over it as the approach starts and stays there for a second."""
+    loaded = _with_events(approach_scenario, [SceneEventConfig(
+        at=EventTrigger(motion="approach", s=[0.0]),
+        event=Intrusion(aim="target", height=[0.05], dwell=[1.0]))])
+    scenario = dc.replace(loaded.scenario, task=dc.replace(loaded.scenario.task,
+                                                           command="pick_and_place", target=""),
+                          sequencer=dc.replace(loaded.scenario.sequencer, time_limit=40.0))
+    return check_scenario(scenario, source="test", base_dir=loaded.base_dir)
+
+
+def _report(loaded, kind):
+    scenario = dc.replace(loaded.scenario,
+                          controller=dc.replace(loaded.scenario.controller, kind=kind))
+    report, _ = run_pick_and_place(check_scenario(scenario, source="test",
+                                                  base_dir=loaded.base_dir))
+    return report
+
+
+@pytest.mark.xdist_group("intrusion")
+def test_an_intrusion_during_a_reactive_approach_keeps_its_distance(hand_over_the_can):
+    report = _report(hand_over_the_can, "reactive")
+    summary = report["summary"]
+    assert summary["intruder_clearance_m"] >= 0.03
+    assert summary["intruder_contacts"] == 0 and summary["arm_tool_contacts"] == 0
+    assert summary["picked"] == 1, report["picks"]
+
+
+@pytest.mark.xdist_group("intrusion")
+def test_the_same_intrusion_during_a_planned_approach_is_a_contact_or_a_stop(
+        hand_over_the_can):
+    report = _report(hand_over_the_can, "sense_plan_act")
+    summary = report["summary"]
+    stopped = any("blocked" in p["outcome"] or "stopped" in p["outcome"]
+                  for p in report["picks"])
+    assert summary["intruder_contacts"] > 0 or stopped, report["picks"]
+    assert summary["intruder_clearance_m"] < 0.03

@@ -6,17 +6,14 @@ task is "pick_and_place".
 
 import typing
 
-from pydrake.common.value import Value
 from pydrake.geometry import Meshcat
-from pydrake.systems.framework import DiagramBuilder, LeafSystem, OutputPort
+from pydrake.systems.framework import DiagramBuilder, OutputPort
 
 from ramo_drake.application.pipeline import AddReactivePipeline, ReactiveSystems
 from ramo_drake.application.sequencer import PickSequencer
-from ramo_drake.cell.events import MotionPhase
 from ramo_drake.cell.station import Station
 from ramo_drake.cell.suction import AddSuctionGripper, SuctionGripper
 from ramo_drake.config.scenario import LoadedScenario
-from ramo_drake.control.memory import ControllerStatus
 
 
 class PickAndPlaceSystems(typing.NamedTuple):
@@ -51,43 +48,10 @@ def AddPickAndPlace(builder: DiagramBuilder, station: Station, loaded: LoadedSce
     builder.Connect(sequencer.target_object_output, estimator.GetInputPort("target_object"))
     builder.Connect(gripper.GetOutputPort("held_object"), estimator.GetInputPort("held_object"))
     builder.Connect(sequencer.suction_on_output, gripper.GetInputPort("suction_on"))
-    if diagram.HasInputPort("motion_phase"):  # the scenario's events follow the arm
-        phase = builder.AddNamedSystem("motion_phase", MotionPhaseOfStatus())
-        builder.Connect(controller.status_output, phase.controller_status_input)
-        builder.Connect(sequencer.target_object_output, phase.target_object_input)
-        builder.Connect(phase.motion_phase_output, diagram.GetInputPort("motion_phase"))
     source = reactive.point_cloud_source
     if source.HasInputPort("held_object"):  # cameras: the held item is not clutter
         builder.Connect(gripper.GetOutputPort("held_object"), source.GetInputPort("held_object"))
     return PickAndPlaceSystems(reactive=reactive, gripper=gripper, sequencer=sequencer)
-
-
-class MotionPhaseOfStatus(LeafSystem):
-    """The arm's motion as the station's scripted events see it (`MotionPhase`): the
-    controller's phase and path variable, and the sequencer's target.
-
-    .. pydrake_system::
-
-        name: motion_phase
-        input_ports:
-        - controller_status
-        - target_object
-        output_ports:
-        - motion_phase
-    """
-
-    def __init__(self):
-        super().__init__()
-        self.controller_status_input = self.DeclareAbstractInputPort(
-            "controller_status", Value(ControllerStatus()))
-        self.target_object_input = self.DeclareAbstractInputPort("target_object", Value(""))
-        self.motion_phase_output = self.DeclareAbstractOutputPort(
-            "motion_phase", lambda: Value(MotionPhase()), self._calc)
-
-    def _calc(self, context, output) -> None:
-        status = self.controller_status_input.Eval(context)
-        output.set_value(MotionPhase(motion=status.phase, s=status.s,
-                                     target=self.target_object_input.Eval(context)))
 
 
 def pick_and_place_commander(loaded: LoadedScenario):

@@ -7,15 +7,17 @@ approach (see `ramo_drake.cell.simulation` for commanders).
 
 import typing
 
-from pydrake.common.value import AbstractValue
+from pydrake.common.value import AbstractValue, Value
 from pydrake.geometry import Meshcat
-from pydrake.systems.framework import DiagramBuilder, OutputPort
+from pydrake.systems.framework import DiagramBuilder, LeafSystem, OutputPort
 from pydrake.systems.primitives import ConstantValueSource
 
+from ramo_drake.cell.events import MotionPhase
 from ramo_drake.cell.station import Station
 from ramo_drake.config.errors import RamoInputError
 from ramo_drake.config.scenario import LoadedScenario
 from ramo_drake.control.controller import ReactiveController
+from ramo_drake.control.memory import ControllerStatus
 from ramo_drake.control.obstacle_field import ObstacleFieldBuilder
 from ramo_drake.control.reactive import AddReactiveController, ReactiveControl
 from ramo_drake.perception.cell_model import known_wall_points
@@ -105,8 +107,12 @@ def AddReactivePipeline(builder: DiagramBuilder, station: Station, loaded: Loade
         for port in control.task_command_inputs():
             builder.Connect(task_command, port)
 
+    if diagram.HasInputPort("motion_phase"):  # the scenario's events follow the arm
+        phase = builder.AddNamedSystem("motion_phase", MotionPhaseOfStatus())
+        builder.Connect(controller.status_output, phase.controller_status_input)
+        builder.Connect(estimator.GetOutputPort("object_name"), phase.target_object_input)
+        builder.Connect(phase.motion_phase_output, diagram.GetInputPort("motion_phase"))
     if meshcat is not None:
-
         AddPointCloudVisualizer(builder, source, meshcat)
         drawing = builder.AddSystem(ControllerVisualizer(meshcat, controller))
         builder.Connect(control.generator.trajectory_output, drawing.trajectory_input)
@@ -115,6 +121,35 @@ def AddReactivePipeline(builder: DiagramBuilder, station: Station, loaded: Loade
         builder.Connect(estimator.GetOutputPort("X_WO"), drawing.GetInputPort("X_WO"))
     return ReactiveSystems(point_cloud_source=source, pose_estimator=estimator,
                            control=control)
+
+
+class MotionPhaseOfStatus(LeafSystem):
+    """The arm's motion as the station's scripted events see it (`MotionPhase`): the
+    controller's phase and path variable, and the item the pose estimator follows
+    (the target).
+
+    .. pydrake_system::
+
+        name: motion_phase
+        input_ports:
+        - controller_status
+        - target_object
+        output_ports:
+        - motion_phase
+    """
+
+    def __init__(self):
+        super().__init__()
+        self.controller_status_input = self.DeclareAbstractInputPort(
+            "controller_status", Value(ControllerStatus()))
+        self.target_object_input = self.DeclareAbstractInputPort("target_object", Value(""))
+        self.motion_phase_output = self.DeclareAbstractOutputPort(
+            "motion_phase", lambda: Value(MotionPhase()), self._calc)
+
+    def _calc(self, context, output) -> None:
+        status = self.controller_status_input.Eval(context)
+        output.set_value(MotionPhase(motion=status.phase, s=status.s,
+                                     target=self.target_object_input.Eval(context)))
 
 
 def reactive_commander(loaded: LoadedScenario, command: typing.Optional[str] = None):
