@@ -114,6 +114,29 @@ def test_compare_pairs_items_by_seed(tmp_path, capsys):
     assert (tmp_path / "cmp" / "compare.png").stat().st_size > 1000
 
 
+def test_the_intruder_is_summed_up_and_compared_when_runs_had_one(tmp_path, capsys):
+    a, b = tmp_path / "a", tmp_path / "b"
+    _write(a, [_record(0, [("can_0", True, 0)], intruder_contacts=0, intruder_clearance_m=0.12),
+               _record(1, [("can_0", True, 0)], intruder_contacts=0, intruder_clearance_m=0.05)])
+    _write(b, [_record(0, [("can_0", False, 2)], intruder_contacts=2,
+                       intruder_clearance_m=-0.004),
+               _record(1, [("can_0", True, 0)], intruder_contacts=0, intruder_clearance_m=0.2)])
+    s = summarize(b)
+    assert s["intruder_contacts"] == 2
+    assert s["intruder_clearance_m"]["min"] == pytest.approx(-0.004)
+    assert s["intruder_clearance_m"]["runs_closer"] == 1
+    result = compare(a, b)
+    assert result["per_seed_intruder_clearance_m"]["0"] == [0.12, -0.004]
+    assert main(["evaluate", "compare", str(a), str(b), "-o", str(tmp_path / "cmp")]) == 0
+    table = capsys.readouterr().out
+    assert "| contacts with the intruder | 0 | 2 |" in table
+    assert "-0.4 cm least" in table and "1 of 2 runs closer than 3 cm" in table
+    # Runs without an intruder have no such rows.
+    plain = tmp_path / "plain"
+    _write(plain, [_record(0, [("can_0", True, 0)])])
+    assert "clearance to the intruder" not in evaluation.compare_markdown(compare(plain, plain))
+
+
 def test_summary_counts_by_type_and_failures(tmp_path):
     d = tmp_path / "c"
     _write(d, [_record(0, [("can_0", True, 0), ("ball_1", False, 2)]),

@@ -471,6 +471,11 @@ def compare(directory_a: Path, directory_b: Path) -> dict:
            for key in ("approach_s", "depart_s", "planning_ms", "intruder_contacts",
                        "intruder_clearance_m")},
         "per_seed_in_box_difference": dict(zip(map(str, seeds), success_diff)),
+        "per_seed_intruder_clearance_m": {
+            str(seed): [a[seed]["summary"].get("intruder_clearance_m"),
+                        b[seed]["summary"].get("intruder_clearance_m")] for seed in seeds
+            if a[seed]["summary"].get("intruder_clearance_m") is not None
+            or b[seed]["summary"].get("intruder_clearance_m") is not None},
     }
 
 

@@ -79,12 +79,34 @@ def plot_campaign(directory: Path, summary: dict, reports: typing.Dict[int, dict
 
 
 def plot_comparison(result: dict, path: Path) -> None:
-    """Per seed, the share of items in the box in B minus that in A."""
-    figure, axes = _figure(1)
+    """A and B side by side: the share of items in the box with its 95% interval, the
+    per-seed difference B - A, and with an intruder each seed's least clearance to it."""
+    clearances = result.get("per_seed_intruder_clearance_m") or {}
+    figure, axes = _figure(3 if clearances else 2)
+    names = [Path(result["a"]).name or "A", Path(result["b"]).name or "B"]
+    rates = [result["in_box_a"], result["in_box_b"]]
+    values = [100 * (r["rate"] or 0) for r in rates]
+    errors = [[100 * ((r["rate"] or 0) - r["ci95"][0]) for r in rates],
+              [100 * (r["ci95"][1] - (r["rate"] or 0)) for r in rates]]
+    axes[0, 0].bar(names, values, yerr=errors, capsize=6, color=["tab:gray", "tab:blue"])
+    axes[0, 0].set(title=f"Items in the box ({result['items']} items, 95% CI)", ylabel="%",
+                   ylim=(0, 105))
     diffs = result["per_seed_in_box_difference"]
     counts = collections.Counter(round(100 * d) for d in diffs.values())
-    axes[0, 0].bar([str(k) for k in sorted(counts)], [counts[k] for k in sorted(counts)])
-    axes[0, 0].set(title=f"Items in the box, B - A per seed ({len(diffs)} seeds; McNemar "
+    axes[0, 1].bar([str(k) for k in sorted(counts)], [counts[k] for k in sorted(counts)])
+    axes[0, 1].set(title=f"B - A per seed ({len(diffs)} seeds; McNemar "
                          f"p = {result['mcnemar_p']:.3g})",
                    xlabel="difference (percentage points of the seed's items)", ylabel="seeds")
+    if clearances:
+        seeds = sorted(clearances, key=int)
+        for k, (name, marker, color) in enumerate(zip(names, ("s", "o"),
+                                                       ("tab:gray", "tab:blue"))):
+            axes[0, 2].plot([int(s) for s in seeds],
+                            [100 * c[k] if c[k] is not None else np.nan
+                             for c in (clearances[s] for s in seeds)], marker, color=color,
+                            label=name)
+        axes[0, 2].axhline(3.0, color="tab:red", linewidth=1, label="3 cm")
+        axes[0, 2].set(title="Least clearance to the intruder per run", xlabel="seed",
+                       ylabel="cm")
+        axes[0, 2].legend(fontsize=8)
     _save(figure, Path(path))
