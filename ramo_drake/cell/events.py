@@ -62,8 +62,9 @@ INTRUDER_YAW_GAINS = PdControllerGains(p=40.0, d=0.6)
 # The forearm's rise from the horizontal, from the hand back towards the person.
 FOREARM_RISE_DEG = 25.0
 # Where the intruder waits: its hand this far (m) beyond the sensed work volume's far
-# side, so that it is seen only once it reaches in.
-INTRUDER_WAIT_GAP = 0.1
+# side, so that it is seen only once it reaches in, and out of the arm's way (at
+# 0.1 m, the elbow of an arm reaching to the bin's far half touched it there).
+INTRUDER_WAIT_GAP = 0.35
 # The speed of a smooth-step segment peaks at 1.5 times its mean.
 SMOOTH_PEAK = 1.5
 
