@@ -139,10 +139,11 @@ class SceneEvents(LeafSystem):
 
     ``spatial_forces`` are for the plant's applied-spatial-force input: the events'
     forces after those of ``applied_spatial_force`` (e.g. the suction cup's; none when
-    unconnected), so the station's input keeps its meaning; ``intruder_desired_state`` is for the
-    intruder's desired-state input ([x, y, z, yaw] and their rates, of its joints;
-    its parking place outside an intrusion). ``motion_phase`` (a `MotionPhase`) is needed by the
-    events that start at a point of a motion; unconnected, they never start.
+    unconnected), so the station's input of that name keeps its meaning.
+    ``intruder_desired_state`` is for the intruder's desired-state input ([x, y, z,
+    yaw] and their rates, of its joints; its parking place outside an intrusion).
+    ``motion_phase`` (a `MotionPhase`) is needed by the events that start at a point of
+    a motion; unconnected, they never start.
     """
 
     def __init__(self, scene, loaded: LoadedScenario):
@@ -158,7 +159,6 @@ class SceneEvents(LeafSystem):
         seed = loaded.scenario.clutter.seed if loaded.scenario.clutter is not None else 0
         self._draws = [_draw(config, np.random.default_rng([seed, 0x5EE1, i]))
                        for i, config in enumerate(self._events)]
-        self._intruder = scene.intruder
         self._intruder_park = intruder_park(loaded) if scene.intruder is not None else None
         self.body_poses_input = self.DeclareAbstractInputPort(
             "body_poses", Value([RigidTransform()] * plant.num_bodies()))
