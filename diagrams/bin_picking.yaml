@@ -1,7 +1,8 @@
 # The default scenario: a KUKA iiwa 14 with a suction cup between a red bin (at -y)
 # and a cardboard box (at +y), five random items dropped into the bin, then picked
 # one by one with reactive approach motions and dropped into the box.
-# Every field is documented in ramo_drake/config/scenario.py; omitted fields keep defaults.
+# Every field is documented in ramo_drake/config/ (scenario.py and the modules it
+# names); omitted fields keep defaults.
 robot:
   model: package://ramo_drake/iiwa14_primitive.sdf
   tool_model: package://ramo_drake/suction_tool.sdf

@@ -3,7 +3,8 @@
 # refreshes lost and the bin's walls not sensed (as the paper's sensor did not see
 # them), and the items' poses fitted to the cameras' points (`pose_estimation: fit`)
 # instead of read from the plant.
-# Every field is documented in ramo_drake/config/scenario.py; omitted fields keep defaults.
+# Every field is documented in ramo_drake/config/ (scenario.py and the modules it
+# names); omitted fields keep defaults.
 robot:
   model: package://ramo_drake/iiwa14_primitive.sdf
   tool_model: package://ramo_drake/suction_tool.sdf

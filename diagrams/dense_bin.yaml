@@ -2,7 +2,8 @@
 # and a cardboard box) with twelve random items of all four types dropped into the
 # bin, settled, then picked one by one into the box. Items lie on and against each
 # other, so grasp surfaces are partly covered and the arm works close to clutter.
-# Every field is documented in ramo_drake/config/scenario.py; omitted fields keep defaults.
+# Every field is documented in ramo_drake/config/ (scenario.py and the modules it
+# names); omitted fields keep defaults.
 robot:
   model: package://ramo_drake/iiwa14_primitive.sdf
   tool_model: package://ramo_drake/suction_tool.sdf

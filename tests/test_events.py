@@ -5,6 +5,7 @@ import dataclasses as dc
 
 import numpy as np
 import pytest
+from pydrake.common.yaml import yaml_dump_typed
 
 from ramo_drake.application.report import run_pick_and_place
 from ramo_drake.cell.events import MotionPhase, SceneEvents, intruder_park
@@ -172,9 +173,12 @@ def test_an_unknown_event_tag_is_refused(tmp_path):
 
 
 @pytest.mark.parametrize("name", ["push", "drop", "intrusion", "shift"])
-def test_the_dynamic_scenarios_load(name):
+def test_the_dynamic_scenarios_are_the_default_one_with_events(name, default_scenario):
     loaded = load_scenario(f"diagrams/dynamic/{name}.yaml")
     assert loaded.scenario.events
+    # (Drake's config structs compare by identity: compare what they write.)
+    assert yaml_dump_typed(dc.replace(loaded.scenario, events=[])) == yaml_dump_typed(
+        default_scenario.scenario)
 
 
 @pytest.fixture(scope="module")

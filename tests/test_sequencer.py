@@ -12,7 +12,7 @@ from pydrake.systems.analysis import Simulator
 
 from ramo_drake.application.sequencer import PickSequencer
 from ramo_drake.cell.station import build_station
-from ramo_drake.config.scenario import SequencerConfig
+from ramo_drake.config.sequencer import SequencerConfig
 from ramo_drake.control.memory import ControllerStatus
 
 ITEMS = [placed("low_can", "can", [0.1, -0.6, 0.053], [90, 0, 0]),

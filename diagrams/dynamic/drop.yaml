@@ -1,7 +1,8 @@
 # A dynamic scene: the default cell and clutter (five random items), and a sixth item
 # (a can) lifted from beside the bin during the first approach and dropped onto the
 # pile from 5 to 15 cm above the rim while the arm is in the bin.
-# Every field is documented in ramo_drake/config/scenario.py; omitted fields keep defaults.
+# Every field is documented in ramo_drake/config/ (scenario.py and the modules it
+# names); omitted fields keep defaults.
 robot:
   model: package://ramo_drake/iiwa14_primitive.sdf
   tool_model: package://ramo_drake/suction_tool.sdf

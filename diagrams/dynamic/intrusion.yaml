@@ -3,7 +3,8 @@
 # the third approach, to 0 to 12 cm above the rim over the target, staying 0.5 to 1.5 s
 # and leaving again (the paper's human-robot collaboration outlook). The hand waits
 # just outside the sensed work volume, so the arm sees it only as it reaches in.
-# Every field is documented in ramo_drake/config/scenario.py; omitted fields keep defaults.
+# Every field is documented in ramo_drake/config/ (scenario.py and the modules it
+# names); omitted fields keep defaults.
 robot:
   model: package://ramo_drake/iiwa14_primitive.sdf
   tool_model: package://ramo_drake/suction_tool.sdf

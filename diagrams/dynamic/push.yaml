@@ -1,7 +1,8 @@
 # A dynamic scene: the default cell and clutter (five random items), and during the
 # approaches of the first and the third pick the target is pushed 3 to 8 cm along the
 # floor in a heading drawn from the seed, as when a neighbour gives way.
-# Every field is documented in ramo_drake/config/scenario.py; omitted fields keep defaults.
+# Every field is documented in ramo_drake/config/ (scenario.py and the modules it
+# names); omitted fields keep defaults.
 robot:
   model: package://ramo_drake/iiwa14_primitive.sdf
   tool_model: package://ramo_drake/suction_tool.sdf

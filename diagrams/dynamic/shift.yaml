@@ -1,7 +1,8 @@
 # A dynamic scene: the default cell and clutter (five random items), and during the
 # approaches of the first and the third pick everything in the bin is shifted 2 to
 # 5 cm at once in a heading drawn from the seed, as when the bin is bumped.
-# Every field is documented in ramo_drake/config/scenario.py; omitted fields keep defaults.
+# Every field is documented in ramo_drake/config/ (scenario.py and the modules it
+# names); omitted fields keep defaults.
 robot:
   model: package://ramo_drake/iiwa14_primitive.sdf
   tool_model: package://ramo_drake/suction_tool.sdf

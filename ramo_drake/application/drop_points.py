@@ -9,7 +9,7 @@ from pydrake.math import RigidTransform
 
 from ramo_drake.cell.scene import Scene, container_interior
 from ramo_drake.config.catalog import ObjectShape
-from ramo_drake.config.scenario import SequencerConfig
+from ramo_drake.config.sequencer import SequencerConfig
 from ramo_drake.control.depart_plan import DepartSpin, depart_end_turn
 from ramo_drake.geometry.shapes import half_extent_along
 

@@ -18,7 +18,7 @@ from pydrake.systems.framework import BasicVector, Context, LeafSystem, State
 
 from ramo_drake.application.drop_points import DropPoints
 from ramo_drake.cell.scene import Scene, container_interior
-from ramo_drake.config.scenario import SequencerConfig
+from ramo_drake.config.sequencer import SequencerConfig
 from ramo_drake.control.depart_plan import DepartSpin
 from ramo_drake.control.memory import ControllerStatus
 from ramo_drake.geometry.pile import Pile

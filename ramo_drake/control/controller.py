@@ -32,8 +32,9 @@ from pydrake.systems.framework import BasicVector, Context, LeafSystem, State
 
 from ramo_drake.cell.kinematics import RobotKinematics
 from ramo_drake.cell.scene import container_interior
+from ramo_drake.config.controller import ControllerConfig
 from ramo_drake.config.errors import RamoInputError
-from ramo_drake.config.scenario import ControllerConfig, LoadedScenario
+from ramo_drake.config.scenario import LoadedScenario
 from ramo_drake.control.depart_plan import DepartSpin
 from ramo_drake.control.homing import HomingMotion
 from ramo_drake.control.inputs import ControllerInputs, tick_safely

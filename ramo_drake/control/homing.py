@@ -8,7 +8,7 @@ import numpy as np
 from pydrake.systems.framework import Context
 
 from ramo_drake.cell.kinematics import RobotKinematics
-from ramo_drake.config.scenario import ControllerConfig
+from ramo_drake.config.controller import ControllerConfig
 from ramo_drake.control.damper_rows import arm_damper_rows
 from ramo_drake.control.memory import (ControllerFault, ControllerMemory, holding, replaced,
                                        stopped)

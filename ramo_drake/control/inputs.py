@@ -14,7 +14,7 @@ from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.systems.framework import Context, LeafSystem
 
 from ramo_drake.config.catalog import ObjectCatalog, ObjectType
-from ramo_drake.config.scenario import ControllerConfig
+from ramo_drake.config.controller import ControllerConfig
 from ramo_drake.control.memory import ControllerFault, ControllerMemory, replaced, stopped
 from ramo_drake.control.obstacle_field import ObstacleField
 from ramo_drake.geometry.distance import CloudDistance

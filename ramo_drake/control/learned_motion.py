@@ -11,7 +11,7 @@ from pydrake.systems.framework import Context
 
 from ramo_drake.cell.kinematics import RobotKinematics
 from ramo_drake.config.catalog import ObjectCatalog
-from ramo_drake.config.scenario import ControllerConfig
+from ramo_drake.config.controller import ControllerConfig
 from ramo_drake.control.damper_rows import arm_damper_rows, tool_damper_rows
 from ramo_drake.control.depart_plan import (DEPART_END_AXIS, DepartSpin, SwingProgress,
                                             depart_end_turn, spun_down)

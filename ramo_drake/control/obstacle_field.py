@@ -34,7 +34,7 @@ from pydrake.perception import PointCloud
 from pydrake.systems.framework import Context, LeafSystem, State, ValueProducer
 
 from ramo_drake.config.catalog import ObjectCatalog
-from ramo_drake.config.scenario import ControllerConfig
+from ramo_drake.config.controller import ControllerConfig
 from ramo_drake.geometry.distance import CloudDistance, points_near_shape
 from ramo_drake.geometry.jit import kernel
 

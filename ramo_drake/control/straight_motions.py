@@ -9,7 +9,7 @@ from pydrake.math import RigidTransform
 from pydrake.systems.framework import Context
 
 from ramo_drake.cell.kinematics import RobotKinematics
-from ramo_drake.config.scenario import ControllerConfig
+from ramo_drake.config.controller import ControllerConfig
 from ramo_drake.control.memory import ControllerMemory, ControllerStatus, replaced
 from ramo_drake.geometry.distance import signed_distance_to_shape
 from ramo_drake.geometry.rotations import log_rotation, tool_rotation

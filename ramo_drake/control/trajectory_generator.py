@@ -18,7 +18,8 @@ import numpy as np
 from pydrake.common.value import AbstractValue, Value
 from pydrake.systems.framework import Context, LeafSystem
 
-from ramo_drake.config.scenario import ControllerConfig, LoadedScenario
+from ramo_drake.config.controller import ControllerConfig
+from ramo_drake.config.scenario import LoadedScenario
 from ramo_drake.learning.motion_model import MotionModel
 
 # The motions a model is learned for.

@@ -17,7 +17,7 @@ from pydrake.trajectories import Trajectory
 
 from ramo_drake.cell.kinematics import RobotKinematics
 from ramo_drake.config.catalog import ObjectType
-from ramo_drake.config.scenario import ControllerConfig
+from ramo_drake.config.controller import ControllerConfig
 from ramo_drake.control.grasp_choice import choose_clear_grasp
 from ramo_drake.control.reach import ReachCheck
 from ramo_drake.geometry.distance import CloudDistance, sphere_arrays

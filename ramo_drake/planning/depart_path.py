@@ -12,7 +12,7 @@ import numpy as np
 from pydrake.trajectories import Trajectory
 
 from ramo_drake.cell.kinematics import RobotKinematics
-from ramo_drake.config.scenario import ControllerConfig
+from ramo_drake.config.controller import ControllerConfig
 from ramo_drake.control.depart_plan import DEPART_END_AXIS
 from ramo_drake.control.reach import ReachCheck
 from ramo_drake.geometry.distance import CloudDistance

@@ -25,7 +25,8 @@ from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.systems.framework import BasicVector, Context, DiagramBuilder, LeafSystem, State
 
 from ramo_drake.cell.kinematics import RobotKinematics
-from ramo_drake.config.scenario import ControllerConfig, LoadedScenario
+from ramo_drake.config.controller import ControllerConfig
+from ramo_drake.config.scenario import LoadedScenario
 from ramo_drake.control.depart_plan import DepartSpin
 from ramo_drake.control.inputs import ControllerInputs, tick_safely
 from ramo_drake.control.memory import (ControllerFault, ControllerMemory, ControllerStatus,

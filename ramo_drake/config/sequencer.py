@@ -1,0 +1,73 @@
+"""The pick-and-place sequence's limits and waits (`Scenario.sequencer`) and their
+check."""
+
+import dataclasses as dc
+import typing
+
+import numpy as np
+
+from ramo_drake.config.errors import RamoInputError
+
+
+@dc.dataclass
+class DropOffset:
+    """Where an item is dropped, from the centre of the box in its x and y (m)."""
+
+    x: float = 0.0
+    y: float = 0.0
+
+
+@dc.dataclass
+class SequencerConfig:
+    """Limits and waits of the pick-and-place sequence."""
+
+    # The first pick waits this long (s), e.g. for dropped clutter to come to rest.
+    start_after: float = 0.0
+    # Items another item rests on (`ramo_drake.geometry.pile`) are taken after the others: a
+    # held item with clutter on it is dragged, peeled off the cup or caught.
+    uncovered_first: bool = True
+    # Stop after this many attempted picks, or this many simulated seconds.
+    max_picks: int = 10
+    time_limit: float = 120.0
+    # The seal must hold this long before the depart starts (s)...
+    seal_time: float = 0.2
+    # ...and is given up after this long (s).
+    seal_timeout: float = 1.0
+    # How long the cup stays off over the box before the next pick (s).
+    release_time: float = 0.8
+    # A failed seal is retried this many times before the item is skipped.
+    max_retries: int = 1
+    # An approach that stalls, or a depart that stalls or loses its item while over
+    # the bin (the item falls back into it), puts its item aside this many times (it
+    # is tried again once another pick has changed the bin) before it fails the pick.
+    max_put_asides: int = 1
+    # An approach or a depart whose path variable s has not grown by 0.01 in this long
+    # (s) is given up as stalled (e.g. a held item caught under clutter); the cup lets
+    # go of a held item, and the next target is taken.
+    stall_time: float = 5.0
+    # Items are dropped this high above the box's rim (m; the depart demonstrations'
+    # drop height), at these (x, y) offsets from the box's centre in turn (m), so they
+    # spread over the box instead of piling up (within the demonstrations' spread).
+    drop_height: float = 0.27
+    drop_offsets: typing.List[DropOffset] = dc.field(default_factory=lambda: [
+        DropOffset(-0.06, -0.05), DropOffset(0.06, 0.05), DropOffset(-0.06, 0.05),
+        DropOffset(0.06, -0.05)])
+    # Seconds between plan updates.
+    period: float = 0.01
+
+
+def check_sequencer_config(config: SequencerConfig, box_inner_size, source: str) -> None:
+    """Refuses a sequence that cannot run in a box of `box_inner_size`, naming the field."""
+    if not config.stall_time > 0:
+        raise RamoInputError(f"{source}: sequencer.stall_time: expected a positive number of "
+                             f"seconds, got {config.stall_time}")
+    offsets = config.drop_offsets
+    if not offsets:
+        raise RamoInputError(f"{source}: sequencer.drop_offsets: expected one or more "
+                             f"offsets {{x: ..., y: ...}} in m")
+    box_half = np.asarray(box_inner_size[:2]) / 2
+    for i, offset in enumerate(offsets):
+        if np.any(np.abs([offset.x, offset.y]) >= box_half):
+            raise RamoInputError(f"{source}: sequencer.drop_offsets[{i}]: ({offset.x}, "
+                                 f"{offset.y}) is outside the box (inner half size "
+                                 f"{box_half.tolist()})")
