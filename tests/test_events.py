@@ -209,6 +209,10 @@ def test_an_intrusion_during_a_reactive_approach_keeps_its_distance(hand_over_th
     assert summary["intruder_clearance_m"] >= 0.03
     assert summary["intruder_contacts"] == 0 and summary["arm_tool_contacts"] == 0
     assert summary["picked"] == 1, report["picks"]
+    (event,) = summary["events"]
+    # It started as the approach did (at s = 0).
+    assert event["event"] == "Intrusion"
+    assert event["start_s"] == pytest.approx(report["picks"][0]["start_s"], abs=0.05)
 
 
 @pytest.mark.xdist_group("intrusion")

@@ -207,6 +207,8 @@ def run_pick_and_place(loaded: LoadedScenario, *, meshcat: typing.Optional[Meshc
         "intruder_contacts": sum(1 for found in contact_log.contacts.values()
                                  for _, other in found if other.startswith("intruder::")),
         "intruder_clearance_m": intruder_clearance if intruder is not None else None,
+        # The scenario's scripted events that happened: kind, start, items moved.
+        "events": _events_happened(run),
         "simulated_s": simulated,
         "wall_s": wall,
         "realtime_rate": simulated / wall,
@@ -297,6 +299,14 @@ def _settled_in_box(loaded: LoadedScenario, run: SimulationRun) -> typing.Dict[s
     return {name: name not in outside and np.linalg.norm(
         body.EvalSpatialVelocityInWorld(context).translational()) < AT_REST_SPEED
         for name, body in run.station.scene.objects.items()}
+
+
+def _events_happened(run: SimulationRun) -> typing.List[dict]:
+    station = run.station.diagram
+    if not station.HasSubsystemNamed("scene_events"):
+        return []
+    events = station.GetSubsystemByName("scene_events")
+    return events.happened(events.GetMyContextFromRoot(run.simulator.get_context()))
 
 
 def _tick_stats(ticks_s: typing.Sequence[float]) -> typing.Dict[str, float]:

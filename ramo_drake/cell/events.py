@@ -181,6 +181,17 @@ class SceneEvents(LeafSystem):
             "intruder_desired_state", 8, self._calc_intruder,
             {self.time_ticket(), self.abstract_state_ticket(self._state_index)})
 
+    def happened(self, context: Context) -> typing.List[dict]:
+        """The events started so far, for a run's report: each one's kind, start time
+        (s), the items it moved and its drawn values."""
+        state: _EventsState = context.get_abstract_state(self._state_index).get_value()
+        names = {body: name for name, body in self._objects.items()}
+        return [{"event": type(config.event).__name__, "start_s": started.time,
+                 "items": [names[body] for body in started.bodies],
+                 "drawn": {k: round(v, 4) for k, v in draws.items()}}
+                for config, draws, started in zip(self._events, self._draws, state.started)
+                if started is not None]
+
     # -- Triggers ------------------------------------------------------------------
 
     def _check(self, context: Context, state: State) -> None:
