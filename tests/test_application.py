@@ -62,8 +62,12 @@ def test_report_has_every_field_and_is_written_whole(default_run, tmp_path):
                 "first_motion_s", "min_clearance_m", "robot_contacts", "retries"} <= set(pick)
         if pick["success"]:
             assert 0 < pick["first_motion_s"] < 0.1  # the arm moves at once
-    assert {"attempted", "picked", "robot_contacts", "realtime_rate", "tick_ms"} <= set(
-        loaded["summary"])
+    summary = loaded["summary"]
+    assert {"attempted", "picked", "robot_contacts", "realtime_rate", "tick_ms"} <= set(summary)
+    # The slowest tick is the maximum, with when it was.
+    assert summary["slowest_tick"]["ms"] == pytest.approx(summary["tick_ms"]["max"])
+    assert 0 < summary["slowest_tick"]["t"] <= summary["simulated_s"]
+    assert summary["events"] == [] and summary["intruder_clearance_m"] is None
     assert [p.name for p in tmp_path.iterdir()] == ["report.json"]  # no temporary left
 
 

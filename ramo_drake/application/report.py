@@ -105,6 +105,7 @@ def run_pick_and_place(loaded: LoadedScenario, *, meshcat: typing.Optional[Meshc
     contact_log = _ContactLog(scene, sequencer, gripper, context)
     run.guard.after_step.append(contact_log.on_step)
     ticks: typing.List[typing.Tuple[float, bool]] = []  # (tick time, whether a QP was solved)
+    slowest = {"ms": 0.0, "t": None, "phase": ""}  # the slowest tick after the first
     refreshes: typing.Dict[int, float] = {}  # the pose estimator's: number -> wall time
     plans: typing.Dict[float, float] = {}  # the baseline's: when planned -> wall time
     # A scenario's intruder: its least distance to the arm and tool over the ticks.
@@ -129,6 +130,9 @@ def run_pick_and_place(loaded: LoadedScenario, *, meshcat: typing.Optional[Meshc
             observer(run, tick * period)
         status = controller.status_output.Eval(contexts[controller])
         ticks.append((status.tick_time_s, status.solve_time_s > 0))
+        if len(ticks) > 1 and 1e3 * status.tick_time_s > slowest["ms"]:
+            slowest = {"ms": 1e3 * status.tick_time_s, "t": round(tick * period, 4),
+                       "phase": status.phase}
         if status.planning_time_s > 0:
             plans[dict(status.events).get("planned", 0.0)] = status.planning_time_s
         if intruder is not None:
@@ -215,6 +219,8 @@ def run_pick_and_place(loaded: LoadedScenario, *, meshcat: typing.Optional[Meshc
         # Controller ticks: all of them, and those that solved a QP (a motion's ticks).
         "tick_ms": _tick_stats([t for t, _ in ticks[1:]]),
         "qp_tick_ms": _tick_stats([t for t, qp in ticks[1:] if qp]),
+        # When the slowest of them was, and in which phase: to trace an outlier.
+        "slowest_tick": slowest,
         # The pose estimator's refreshes (with fitted poses: segmenting, tracking and
         # fitting every seen item).
         "pose_refresh_ms": _tick_stats([t for n, t in sorted(refreshes.items())
