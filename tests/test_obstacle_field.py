@@ -8,8 +8,9 @@ from pydrake.systems.analysis import Simulator
 
 from ramo_drake.application.bench_controller import bin_cloud
 from ramo_drake.config.scenario import DEFAULT_SCENARIO, load_scenario
-from ramo_drake.control.obstacle_field import (CLOUD_TOLERANCE, TARGET_TOLERANCE,
+from ramo_drake.control.obstacle_field import (CLOUD_TOLERANCE, TARGET_TOLERANCE, AboveRim,
                                                ObstacleFieldBuilder, build_obstacle_field)
+from ramo_drake.geometry.distance import CloudDistance
 
 APPROACH = DEFAULT_SCENARIO.parent / "approach.yaml"
 CAN_POSE = RigidTransform(RollPitchYaw(0, np.pi / 2, 0), [0.02, -0.52, 0.053])
@@ -129,3 +130,28 @@ def test_the_field_built_a_tick_late_leaves_the_motion_within_a_millimetre():
     assert np.linalg.norm(now[-1] - now[0]) > 0.2  # it went somewhere
     gap = np.linalg.norm(now - then, axis=1)
     assert gap.max() < 1e-3, gap.max()
+
+
+def test_points_above_the_rim_are_kept_a_separation_farther_away():
+    """A hand above the bin is kept `separation_above_rim` farther from than the
+    clutter in it; without points above the rim the field is the plain one."""
+    loaded = load_scenario(APPROACH)
+    separation = loaded.scenario.controller.separation_above_rim
+    assert separation == 0.03
+    rim = 0.2  # the shipped bin's rim height
+    clutter = np.array([[0.1, -0.5, 0.1]]).T  # in the bin
+    hand = np.array([[-0.1, -0.5, 0.3]]).T  # 10 cm above the rim
+    wall_top = np.array([[0.0, -0.37, rim + 0.004]]).T  # a wall's top face, with noise
+    field = build_obstacle_field(np.hstack([clutter, hand, wall_top]), loaded.catalog, "",
+                                 np.full((4, 4), np.nan), 0.0, False,
+                                 above_rim=AboveRim(rim, separation)).distance
+    centers = np.array([[0.1, -0.5, 0.15], [-0.1, -0.5, 0.35], [0.0, -0.37, 0.25]])
+    d, grad, nearest = field.query(centers, 0.01)
+    np.testing.assert_allclose(d, [0.05 - 0.01, 0.05 - 0.01 - separation, 0.046 - 0.01],
+                               atol=1e-6)
+    np.testing.assert_allclose(nearest[1], hand[:, 0], atol=1e-6)
+    np.testing.assert_allclose(grad[1], [0, 0, 1], atol=1e-6)
+    plain = build_obstacle_field(np.hstack([clutter, wall_top]), loaded.catalog, "",
+                                 np.full((4, 4), np.nan), 0.0, False,
+                                 above_rim=AboveRim(rim, separation)).distance
+    assert isinstance(plain, CloudDistance)

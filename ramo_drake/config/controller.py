@@ -32,6 +32,11 @@ class ControllerConfig:
     # Clearance kept to the point cloud by the virtual tools and by the arm (m).
     tool_clearance: float = 0.01
     robot_clearance: float = 0.01
+    # ...and this much more (m) from cloud points above the bin's rim: nothing of the
+    # bin's content belongs there, so what is there has moved in (a person's hand, an
+    # item carried in or falling) and is kept at a distance, in the manner of speed
+    # and separation monitoring. 0: no more than from the clutter.
+    separation_above_rim: float = 0.03
     # A clearance damper is active only within this distance of the cloud (m): farther
     # out it would allow approach speeds beyond the arm's, and no search is needed.
     damper_influence_distance: float = 0.2
@@ -118,6 +123,10 @@ class ControllerConfig:
     max_target_turn_rate_deg: float = 90.0
 
 
+# The settings that may be 0 (every other number must be positive).
+NON_NEGATIVE = ("separation_above_rim",)
+
+
 def check_controller_config(config: ControllerConfig,
                             resolve: typing.Callable[[str, str], typing.Any],
                             source: str) -> None:
@@ -127,7 +136,11 @@ def check_controller_config(config: ControllerConfig,
         resolve(getattr(config, field), f"controller.{field}")
     for field in dc.fields(config):
         value = getattr(config, field.name)
-        if isinstance(value, float) and not (np.isfinite(value) and value > 0):
+        if field.name in NON_NEGATIVE:
+            if not (np.isfinite(value) and value >= 0):
+                raise RamoInputError(f"{source}: controller.{field.name}: expected 0 or a "
+                                     f"positive number, got {value}")
+        elif isinstance(value, float) and not (np.isfinite(value) and value > 0):
             raise RamoInputError(f"{source}: controller.{field.name}: expected a positive "
                                  f"number, got {value}")
     if not config.lookahead or not all(0 < x <= 1 for x in config.lookahead):

@@ -35,7 +35,8 @@ from pydrake.systems.framework import Context, LeafSystem, State, ValueProducer
 
 from ramo_drake.config.catalog import ObjectCatalog
 from ramo_drake.config.controller import ControllerConfig
-from ramo_drake.geometry.distance import CloudDistance, points_near_shape
+from ramo_drake.geometry.distance import (CloudDistance, SeparatedCloudDistance,
+                                          points_near_shape)
 from ramo_drake.geometry.jit import kernel
 
 # The field is kept while no cloud point has moved farther than this (m).
@@ -81,14 +82,30 @@ class ObstacleField:
         return _within(np.asarray(X_WO, dtype=float), self.X_WO, *tolerance)
 
 
+@dc.dataclass(frozen=True)
+class AboveRim:
+    """The space above the bin, whose points a field keeps `separation` (m) farther
+    from: world heights above `rim_z` + RIM_TOLERANCE."""
+
+    rim_z: float
+    separation: float
+
+
+# Points this close above the rim (m) are the walls' top faces (and their noise).
+RIM_TOLERANCE = 0.01
+
+
 def build_obstacle_field(xyzs: np.ndarray, catalog: ObjectCatalog, target_type: str,
                          X_WO: np.ndarray, margin: float, departing: bool,
                          builds: int = 0,
-                         known_points: typing.Optional[np.ndarray] = None) -> ObstacleField:
+                         known_points: typing.Optional[np.ndarray] = None,
+                         above_rim: typing.Optional[AboveRim] = None) -> ObstacleField:
     """The field of the cloud `xyzs` (3, N) and the `known_points` (3, M) of the cell
     the cloud does not show (none by default), without the points within `margin` of
-    the target (its type in `catalog`, posed at X_WO (4, 4)); an empty or non-finite
-    cloud gives a field with its `problem` and no distance."""
+    the target (its type in `catalog`, posed at X_WO (4, 4)); with `above_rim`, the
+    points above the bin's rim are kept `above_rim.separation` farther from (a
+    `SeparatedCloudDistance`). An empty or non-finite cloud gives a field with its
+    `problem` and no distance."""
     start = time.perf_counter()
     X_WO = np.asarray(X_WO, dtype=float)
     made = dict(target_type=target_type, margin=margin, departing=departing, X_WO=X_WO,
@@ -106,6 +123,12 @@ def build_obstacle_field(xyzs: np.ndarray, catalog: ObjectCatalog, target_type: 
         points = points[~points_near_shape(points, X_WO, catalog.types[target_type].shape,
                                            margin)]
     distance = CloudDistance(points)
+    if above_rim is not None and above_rim.separation > 0:
+        above = points[:, 2] > above_rim.rim_z + RIM_TOLERANCE
+        if above.any():
+            distance = SeparatedCloudDistance(CloudDistance(points[~above]),
+                                              CloudDistance(points[above]),
+                                              above_rim.separation)
     return ObstacleField(distance=distance, problem="", **made,
                          build_time_s=time.perf_counter() - start)
 
@@ -130,16 +153,21 @@ class ObstacleFieldBuilder(LeafSystem):
     margin is `ControllerConfig.target_margin`, or `held_item_margin` while the
     command is "depart". `known_points` (3, M), fixed, are the cell's surfaces the
     cloud does not show (the bin's walls, `ramo_drake.perception.cell_model`): every
-    field holds them beside the cloud's points.
+    field holds them beside the cloud's points. With the bin's rim height `rim_z`
+    (world, m), points above it are kept `controller.separation_above_rim` farther
+    from (`AboveRim`).
     """
 
     def __init__(self, catalog: ObjectCatalog, config: typing.Optional[ControllerConfig] = None,
-                 known_points: typing.Optional[np.ndarray] = None):
+                 known_points: typing.Optional[np.ndarray] = None,
+                 rim_z: typing.Optional[float] = None):
         config = config if config is not None else ControllerConfig()
         super().__init__()
         self.set_name("obstacle_field_builder")
         self._catalog = catalog
         self._config = config
+        self._above_rim = (AboveRim(rim_z, config.separation_above_rim)
+                           if rim_z is not None else None)
         self._known_points = None
         if known_points is not None:
             self._known_points = np.array(known_points, dtype=float).reshape(3, -1)
@@ -185,7 +213,7 @@ class ObstacleFieldBuilder(LeafSystem):
                 return
         state.get_mutable_abstract_state(self._field).set_value(build_obstacle_field(
             xyzs, self._catalog, target_type, X_WO, margin, departing, field.builds,
-            self._known_points))
+            self._known_points, self._above_rim))
 
 
 @kernel

@@ -307,6 +307,43 @@ class CloudDistance:
         return _clearances(centers, radii, self._points, searched, nearest_index)
 
 
+class SeparatedCloudDistance:
+    """Two clouds queried as one (`CloudDistance.query`'s contract): the points of
+    `near` as they are, and those of `apart` as if `separation` (m) nearer, so that a
+    clearance kept to this field keeps `separation` more from `apart`'s points.
+
+    As a set of points (`points`, `nearest_indices`, `num_points`: what `crowding`
+    looks at around a grasp) it is `near`: the clutter a grasp point slides away from.
+    """
+
+    def __init__(self, near: CloudDistance, apart: CloudDistance, separation: float) -> None:
+        self.near, self.apart, self.separation = near, apart, float(separation)
+
+    @property
+    def num_points(self) -> int:
+        return self.near.num_points
+
+    @property
+    def points(self) -> np.ndarray:
+        return self.near.points
+
+    def nearest_indices(self, centers_W: np.ndarray, k: int = 1,
+                        max_distance: float = np.inf) -> np.ndarray:
+        return self.near.nearest_indices(centers_W, k, max_distance)
+
+    def query(self, centers_W, radii, max_distance: float = np.inf
+              ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        centers = np.asarray(centers_W, dtype=float).reshape(-1, 3)
+        radii = np.broadcast_to(np.asarray(radii, dtype=float), (len(centers),))
+        d, grad, nearest = self.near.query(centers, radii, max_distance)
+        d_apart, grad_apart, nearest_apart = self.apart.query(
+            centers, radii + self.separation, max_distance)
+        apart = d_apart < d
+        d[apart], grad[apart], nearest[apart] = (d_apart[apart], grad_apart[apart],
+                                                 nearest_apart[apart])
+        return d, grad, nearest
+
+
 @kernel
 def _searched(centers: np.ndarray, radii: np.ndarray, lower: np.ndarray, upper: np.ndarray,
               max_distance: float) -> tuple[np.ndarray, float]:
