@@ -265,3 +265,23 @@ def test_least_signed_distance_is_the_least_over_posed_shapes_of_each_kind():
     np.testing.assert_allclose(capsule, [0.07, 0.07, -0.03], atol=1e-15)
     with pytest.raises(RamoInputError, match="unsupported shape"):
         signed_distance_to_shape(points.T, "teapot")
+
+
+def test_a_separated_field_answers_with_the_kernels_a_plain_one_loaded():
+    """The two clouds queried as one: `apart`'s points `separation` nearer, and no
+    kernel compiled again for another array layout (a broadcast radius did that, and
+    a tick took 1.6 s when a hand first reached above the bin)."""
+    from ramo_drake.geometry.distance import SeparatedCloudDistance
+    from ramo_drake.geometry.jit import loaded_kernels
+
+    near = CloudDistance(np.array([[0.0, 0.0, 0.0]]))
+    apart = CloudDistance(np.array([[1.0, 0.0, 0.0]]))
+    field = SeparatedCloudDistance(near, apart, 0.03)
+    centers = np.array([[0.2, 0.0, 0.0], [0.9, 0.0, 0.0]])
+    near.query(centers, np.full(2, 0.01))  # the specialisations a tick loads
+    before = loaded_kernels()
+    d, grad, nearest = field.query(centers, 0.01)
+    assert loaded_kernels() == before
+    np.testing.assert_allclose(d, [0.19, 0.1 - 0.01 - 0.03])
+    np.testing.assert_allclose(grad, [[1, 0, 0], [-1, 0, 0]])
+    np.testing.assert_allclose(nearest[1], [1.0, 0.0, 0.0])

@@ -334,7 +334,9 @@ class SeparatedCloudDistance:
     def query(self, centers_W, radii, max_distance: float = np.inf
               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         centers = np.asarray(centers_W, dtype=float).reshape(-1, 3)
-        radii = np.broadcast_to(np.asarray(radii, dtype=float), (len(centers),))
+        # A contiguous copy: a broadcast view would make the compiled kernels compile
+        # again for its layout, in the tick (0.5 s).
+        radii = np.array(np.broadcast_to(np.asarray(radii, dtype=float), (len(centers),)))
         d, grad, nearest = self.near.query(centers, radii, max_distance)
         d_apart, grad_apart, nearest_apart = self.apart.query(
             centers, radii + self.separation, max_distance)
