@@ -754,6 +754,17 @@ def test_the_sense_plan_act_baseline_reaches_the_can_of_the_approach_scenario_cl
     assert planned[0].planning and not trace.final.planning
 
 
+def test_the_baseline_sent_home_from_home_is_home_at_once():
+    # After an approach put aside before it moved (no clear grasp), the sequencer sends
+    # the arm home: from home there is no path to plan (it failed in Toppra, and the
+    # run ended as if the arm could not get home).
+    loaded = _scenario(controller={"kind": "sense_plan_act"})
+    trace = _approach(loaded, duration=0.3, commander=reactive_commander(loaded, "home"))
+    assert trace.final.phase == "home" and not trace.final.message, trace.final
+    moved = np.linalg.norm(np.array(trace.tool_positions) - trace.tool_positions[0], axis=1)
+    assert moved.max() < 1e-4
+
+
 def test_the_baseline_reports_a_grasp_it_cannot_plan_and_does_not_move():
     # The parcel the reactive approach runs into a joint limit for (above): the
     # baseline's inverse kinematics finds no grasp configuration, it plans once more,

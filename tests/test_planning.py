@@ -95,6 +95,8 @@ def test_the_timed_path_keeps_the_joint_limits_and_ends_at_rest_at_the_goal(kin)
     np.testing.assert_allclose(qdot[-1], 0.0, atol=1e-6)
     # The first joint turns a quarter turn at most at its speed limit.
     assert trajectory.end_time() >= np.radians(90.0) / v_max[0]
+    with pytest.raises(ValueError, match="does not move"):
+        time_path(np.array([start, start]), kin.plant, v_max, a_max)
 
 
 _PLAN_IN_A_PROCESS = """

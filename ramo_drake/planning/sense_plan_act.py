@@ -49,6 +49,11 @@ COMMANDS = ("hold", "approach", "depart", "home")
 FAULT_OF_PROBLEM = {"no clear grasp": "no_clear_grasp", "out of reach": "out_of_reach"}
 
 
+# The arm is home when every joint is this close to it (rad): a homing from there
+# (after an approach put aside before it moved) has no path to plan or time.
+AT_HOME = 1e-6
+
+
 class SensePlanActController(LeafSystem):
     """Planned approach, depart and homing motions, executed open loop.
 
@@ -219,6 +224,9 @@ class SensePlanActController(LeafSystem):
         if field is None:
             return holding(replaced(memory, command=""), "homing",
                            "waiting for the distance field")
+        if np.max(np.abs(memory.q - self._kin.home_q)) < AT_HOME:  # nothing to plan
+            return replaced(memory, phase="home", qdot=np.zeros(self._nq), s=1.0, plan=None,
+                            status=ControllerStatus(phase="home", s=1.0))
         clearance = ArmClearance(self._kin, field, self._config.robot_clearance)
         start = time.perf_counter()
         path = plan_joint_path(memory.q, self._kin.home_q, clearance.valid, self._kin.q_lower,

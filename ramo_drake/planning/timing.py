@@ -36,6 +36,8 @@ def time_path(path: np.ndarray, plant: MultibodyPlant, v_max: np.ndarray,
     steps = np.linalg.norm(np.diff(path, axis=0), axis=1)
     s = np.concatenate([[0.0], np.cumsum(steps)])
     keep = np.concatenate([[True], steps > 1e-9])
+    if keep.sum() < 2:
+        raise ValueError("time_path: the path does not move (all its states are one)")
     shape = PiecewisePolynomial.CubicShapePreserving(s[keep], path[keep].T,
                                                      zero_end_point_derivatives=True)
     toppra = Toppra(shape, plant, Toppra.CalcGridPoints(shape, CalcGridPointsOptions()))
