@@ -88,7 +88,10 @@ def plot_comparison(result: dict, path: Path) -> None:
     values = [100 * (r["rate"] or 0) for r in rates]
     errors = [[100 * ((r["rate"] or 0) - r["ci95"][0]) for r in rates],
               [100 * (r["ci95"][1] - (r["rate"] or 0)) for r in rates]]
-    axes[0, 0].bar(names, values, yerr=errors, capsize=6, color=["tab:gray", "tab:blue"])
+    labels = [f"{ab}: " + "\n".join(name[i:i + 26] for i in range(0, len(name), 26))
+              for ab, name in zip("AB", names)]
+    axes[0, 0].bar(labels, values, yerr=errors, capsize=6, color=["tab:gray", "tab:blue"])
+    axes[0, 0].tick_params(axis="x", labelsize=7)
     axes[0, 0].set(title=f"Items in the box ({result['items']} items, 95% CI)", ylabel="%",
                    ylim=(0, 105))
     diffs = result["per_seed_in_box_difference"]
