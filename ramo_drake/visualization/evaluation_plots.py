@@ -86,8 +86,8 @@ def plot_comparison(result: dict, path: Path) -> None:
     names = [Path(result["a"]).name or "A", Path(result["b"]).name or "B"]
     rates = [result["in_box_a"], result["in_box_b"]]
     values = [100 * (r["rate"] or 0) for r in rates]
-    errors = [[100 * ((r["rate"] or 0) - r["ci95"][0]) for r in rates],
-              [100 * (r["ci95"][1] - (r["rate"] or 0)) for r in rates]]
+    errors = [[max(0.0, 100 * ((r["rate"] or 0) - r["ci95"][0])) for r in rates],
+              [max(0.0, 100 * (r["ci95"][1] - (r["rate"] or 0))) for r in rates]]
     labels = [f"{ab}: " + "\n".join(name[i:i + 26] for i in range(0, len(name), 26))
               for ab, name in zip("AB", names)]
     axes[0, 0].bar(labels, values, yerr=errors, capsize=6, color=["tab:gray", "tab:blue"])
