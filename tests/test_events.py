@@ -174,11 +174,15 @@ def test_an_unknown_event_tag_is_refused(tmp_path):
 
 @pytest.mark.parametrize("name", ["push", "drop", "intrusion", "shift"])
 def test_the_dynamic_scenarios_are_the_default_one_with_events(name, default_scenario):
+    """...and, where people or items come in above the bin, the separation from them."""
     loaded = load_scenario(f"diagrams/dynamic/{name}.yaml")
     assert loaded.scenario.events
+    separation = loaded.scenario.controller.separation_above_rim
+    assert separation == (0.03 if name in ("intrusion", "drop") else 0.0)
+    plain = dc.replace(loaded.scenario, events=[], controller=dc.replace(
+        loaded.scenario.controller, separation_above_rim=0.0))
     # (Drake's config structs compare by identity: compare what they write.)
-    assert yaml_dump_typed(dc.replace(loaded.scenario, events=[])) == yaml_dump_typed(
-        default_scenario.scenario)
+    assert yaml_dump_typed(plain) == yaml_dump_typed(default_scenario.scenario)
 
 
 @pytest.fixture(scope="module")

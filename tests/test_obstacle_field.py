@@ -136,7 +136,9 @@ def test_points_above_the_rim_are_kept_a_separation_farther_away():
     """A hand above the bin is kept `separation_above_rim` farther from than the
     clutter in it; without points above the rim the field is the plain one."""
     loaded = load_scenario(APPROACH)
-    separation = loaded.scenario.controller.separation_above_rim
+    assert loaded.scenario.controller.separation_above_rim == 0.0  # off by default
+    separation = load_scenario(DEFAULT_SCENARIO.parent / "dynamic" / "intrusion.yaml") \
+        .scenario.controller.separation_above_rim
     assert separation == 0.03
     rim = 0.2  # the shipped bin's rim height
     clutter = np.array([[0.1, -0.5, 0.1]]).T  # in the bin

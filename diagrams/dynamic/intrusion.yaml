@@ -99,6 +99,10 @@ sequencer:
   start_after: 2.0  # the clutter's settle time
   # About 14 s per pick, and time for an item put aside to be taken again.
   time_limit: 120.0
+# People and items come in above the bin: the arm keeps 3 cm more from what is there
+# than from the clutter (the default is 0).
+controller:
+  separation_above_rim: 0.03
 events:
   - at: {motion: approach, s: [0.0, 0.1], pick: 1}
     event: !Intrusion {aim: target}

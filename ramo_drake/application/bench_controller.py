@@ -5,7 +5,6 @@ Called by `ramo-drake bench NAME --json FILE`; never by tests (speed targets are
 measured, not asserted).
 """
 
-import dataclasses as dc
 import subprocess
 import sys
 import time
@@ -170,11 +169,7 @@ def _run_controller_bench(loaded: LoadedScenario, n_points: int, ticks: int,
                           shift_std: float = 0.003, noise_std: float = 0.0,
                           cloud_lead: float = 0.0) -> dict:
     builder = DiagramBuilder()
-    # The ball of points stands for clutter on the arm's path (it is above the rim only
-    # because the path is): it is measured as clutter, without the separation kept
-    # from what is above the rim (which adds a query of its few points per tick).
-    config = dc.replace(loaded.scenario.controller, separation_above_rim=0.0)
-    control = AddReactiveController(builder, loaded, config)
+    control = AddReactiveController(builder, loaded)
     dut, field = control.controller, control.obstacle_field
     # The arm follows its command exactly: the desired state is the measured state.
     builder.Connect(dut.desired_state_output, dut.robot_state_input)

@@ -35,8 +35,10 @@ class ControllerConfig:
     # ...and this much more (m) from cloud points above the bin's rim: nothing of the
     # bin's content belongs there, so what is there has moved in (a person's hand, an
     # item carried in or falling) and is kept at a distance, in the manner of speed
-    # and separation monitoring. 0: no more than from the clutter.
-    separation_above_rim: float = 0.03
+    # and separation monitoring. 0 (the default): no more than from the clutter, so
+    # that the arm still passes close by an obstacle that appears on its path; a cell
+    # shared with people sets it (diagrams/dynamic/intrusion.yaml: 0.03).
+    separation_above_rim: float = 0.0
     # A clearance damper is active only within this distance of the cloud (m): farther
     # out it would allow approach speeds beyond the arm's, and no search is needed.
     damper_influence_distance: float = 0.2
