@@ -149,6 +149,8 @@ class SceneEvents(LeafSystem):
     def __init__(self, scene, loaded: LoadedScenario):
         super().__init__()
         self._loaded = loaded
+        # The bin's interior (pose, half sizes), fixed: the forces use it every step.
+        self._X_WI, self._half = _bin_interior(loaded)
         self._events: typing.List[SceneEventConfig] = list(loaded.scenario.events)
         plant: MultibodyPlant = scene.plant
         self._objects = {name: int(body.index()) for name, body in scene.objects.items()}
@@ -220,7 +222,7 @@ class SceneEvents(LeafSystem):
 
     def _start(self, context: Context, t: float, event, draws, target: str) -> _Started:
         X_WB = self.body_poses_input.Eval(context)
-        X_WI, half = _bin_interior(self._loaded)
+        X_WI, half = self._X_WI, self._half
         if isinstance(event, Push):
             name = target if event.item == "target" else event.item
             bodies = (self._objects[name],) if name in self._objects else ()
@@ -248,7 +250,7 @@ class SceneEvents(LeafSystem):
     def _intrusion_path(self, event: Intrusion, draws, X_WB, target: str
                         ) -> typing.Tuple[_Path, float]:
         """The hand's path, and the yaw that points its forearm back along it."""
-        X_WI, half = _bin_interior(self._loaded)
+        X_WI, half = self._X_WI, self._half
         if event.aim == "target" and target in self._objects:
             aim_xy = X_WB[self._objects[target]].translation()[:2]
         else:
@@ -280,7 +282,7 @@ class SceneEvents(LeafSystem):
                 if elapsed > PUSH_TIMEOUT * draws["distance"] / event.speed:
                     continue  # held back by the pile: it goes no further
                 heading = math.radians(draws["heading_deg"])
-                R_WI = _bin_interior(self._loaded)[0].rotation().matrix()
+                R_WI = self._X_WI.rotation().matrix()
                 direction = R_WI @ [math.cos(heading), math.sin(heading), 0.0]
                 v_goal = event.speed * direction
                 for body, p0 in zip(started.bodies, started.origins):
