@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from ramo_drake.config.errors import RamoInputError
-from ramo_drake.control.task import TaskSpec
+from ramo_drake.control.task_spec import TaskSpec
 
 TOL = 1e-3  # OSQP without polishing: about eps_abs/eps_rel = 1e-5 relative, with margin
 

@@ -12,7 +12,8 @@ from ramo_drake.config.controller import ControllerConfig
 from ramo_drake.control.damper_rows import arm_damper_rows
 from ramo_drake.control.memory import (ControllerFault, ControllerMemory, holding, replaced,
                                        stopped)
-from ramo_drake.control.task import CompiledTask, TaskSpec
+from ramo_drake.control.task import CompiledTask
+from ramo_drake.control.task_spec import TaskSpec
 
 # A move home held by the dampers this long without getting 0.5 deg closer stops (s).
 HOMING_STALL_TIME = 2.0

@@ -19,7 +19,8 @@ from ramo_drake.control.grasp_choice import choose_clear_grasp
 from ramo_drake.control.memory import (END_OF_PATH, ControllerFault, ControllerMemory,
                                        ControllerStatus, path_variable, replaced, stopped)
 from ramo_drake.control.reach import ReachCheck
-from ramo_drake.control.task import CompiledTask, TaskSpec
+from ramo_drake.control.task import CompiledTask
+from ramo_drake.control.task_spec import TaskSpec
 from ramo_drake.geometry.distance import Sphere, crowding, shape_clearance, shape_seeds
 from ramo_drake.geometry.primitives import augmented_point, grasp_surfaces
 from ramo_drake.geometry.rotations import log_rotation, rotations_along, skew, tool_turn

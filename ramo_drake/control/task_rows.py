@@ -1,0 +1,448 @@
+"""The numbers of a task's QP, laid out once (`TaskRows`): each row group's Jacobian J
+and value e, the gains, weights, regularisation, variable limits and limit dampers,
+held in the arrays of OSQP's form ``l <= A x <= u`` and checked there.
+
+The decision variables are ``x = [v; sigma_eq; sigma_in]`` (the velocities, then the
+slacks of the soft equality and of the soft inequality rows), and A stacks:
+
+- the soft equality rows: ``J v - sigma_eq = -K e``;
+- the inequality rows: ``J v + S sigma_in >= lb`` (S selects the soft rows' slacks; a
+  hard row's lb is ``min(-K e, 0)``), ub = +inf;
+- x itself: v within its limits and its limit dampers, ``sigma_in >= 0``;
+
+and the cost's Hessian is the diagonal ``2 [eps; w]`` (regularisation, slack weights).
+Each group's J, e and K are views into these arrays, so a setter is one copy and a
+tick's bounds one compiled pass over all rows (`_push_bounds`). Each row group names
+the variable groups its Jacobian touches, which fixes A's sparsity pattern once.
+
+Setters never raise on non-finite numbers (a controller's tick must not): what is not
+finite is recorded, and `TaskRows._faults` names it so that the solve can stop.
+"""
+
+from __future__ import annotations
+
+import dataclasses as dc
+import math
+from typing import Literal, Mapping
+
+import numpy as np
+import scipy.sparse
+
+from ramo_drake.config.errors import RamoInputError
+from ramo_drake.geometry.jit import kernel
+
+RowKind = Literal["soft_equality", "soft_inequality", "hard_inequality"]
+
+
+@dc.dataclass(frozen=True)
+class RowGroup:
+    """A declared row group: its kind and size, its weight and gain per row, and the
+    entries of v its Jacobian may touch."""
+
+    name: str
+    kind: RowKind
+    n_rows: int
+    weight: np.ndarray  # (n_rows,), unused for hard rows
+    gain: np.ndarray  # (n_rows,)
+    columns: np.ndarray  # (nv,) bool: the entries of v its Jacobian may touch
+
+
+
+@dc.dataclass(frozen=True)
+class Monitor:
+    """A one-shot threshold on a scalar signal (`TaskSpec.add_monitor`)."""
+
+    name: str
+    threshold: float
+    direction: Literal["below", "above"]
+
+
+
+def per_row(value, n: int, what: str) -> np.ndarray:
+    """A scalar or (n,) array as a float (n,) array (may contain non-finite values)."""
+    array = np.asarray(value, dtype=float)
+    if array.ndim == 0:
+        return np.full(n, float(array))
+    array = array.reshape(-1)
+    if array.shape != (n,):
+        raise ValueError(f"{what}: expected a scalar or {n} values, got {array.shape[0]}")
+    return array.copy()
+
+
+def nonnegative(value, n: int, what: str) -> np.ndarray:
+    """`per_row`, refused unless every value is finite and >= 0."""
+    array = per_row(value, n, what)
+    if not np.all(np.isfinite(array) & (array >= 0)):
+        raise RamoInputError(f"{what}: expected finite values >= 0, got {value}")
+    return array
+
+
+@kernel
+def _gather_and_check(A: np.ndarray, pattern: np.ndarray, Ax: np.ndarray, outside: np.ndarray,
+                      e_eq: np.ndarray, e_one_sided: np.ndarray) -> bool:
+    """A's values (flat) at `pattern` into Ax, OSQP's values in CSC order; and whether
+    this tick's numbers can be solved: J finite and 0 at `outside` (its group's other
+    columns), e of the equality rows finite, e of the inequality rows and limit
+    dampers never NaN or -inf (+inf: inactive)."""
+    fine = True
+    for i in range(pattern.shape[0]):
+        Ax[i] = A[pattern[i]]
+        fine &= math.isfinite(Ax[i])
+    for i in range(outside.shape[0]):
+        fine &= A[outside[i]] == 0.0
+    for i in range(e_eq.shape[0]):
+        fine &= math.isfinite(e_eq[i])
+    for i in range(e_one_sided.shape[0]):
+        fine &= e_one_sided[i] > -np.inf
+    return fine
+
+
+@kernel
+def _push_bounds(e_eq: np.ndarray, gain_eq: np.ndarray, e_in: np.ndarray, gain_in: np.ndarray,
+                 hard_in: np.ndarray, damper_gain: np.ndarray, e_lower: np.ndarray,
+                 e_upper: np.ndarray, lower: np.ndarray, upper: np.ndarray, l: np.ndarray,
+                 u: np.ndarray, l_osqp: np.ndarray, u_osqp: np.ndarray,
+                 infinity: float) -> None:
+    """The bounds l <= A x <= u of this tick's e, in the rows' order (equality rows,
+    inequality rows, then x):
+
+    - equality rows J v - slack = -K e;
+    - inequality rows J v (+ slack) >= -K e, hard ones >= min(-K e, 0) so that v = 0
+      is always feasible;
+    - v within its limits and its limit dampers' min(-K e_lower, 0) <= v <=
+      max(K e_upper, 0) (the slacks' bounds after them stay as they are).
+
+    e = +inf (safe, far away) makes a row inactive, also where K = 0 (0 * inf is not
+    computed). l_osqp and u_osqp are l and u clipped to OSQP's infinity."""
+    n_eq, n_in = e_eq.shape[0], e_in.shape[0]
+    for i in range(n_eq):
+        l[i] = u[i] = -gain_eq[i] * e_eq[i]
+    for i in range(n_in):
+        rhs = -np.inf if e_in[i] == np.inf else -gain_in[i] * e_in[i]
+        l[n_eq + i] = min(rhs, 0.0) if hard_in[i] else rhs
+    first = n_eq + n_in
+    for j in range(lower.shape[0]):
+        rhs_lower = -np.inf if e_lower[j] == np.inf else min(-damper_gain[j] * e_lower[j], 0.0)
+        rhs_upper = np.inf if e_upper[j] == np.inf else max(damper_gain[j] * e_upper[j], 0.0)
+        l[first + j] = max(lower[j], rhs_lower)
+        u[first + j] = min(upper[j], rhs_upper)
+    for i in range(l.shape[0]):
+        l_osqp[i] = min(max(l[i], -infinity), infinity)
+        u_osqp[i] = min(max(u[i], -infinity), infinity)
+
+
+def nonnegative_finite(values: np.ndarray) -> bool:
+    return bool(np.isfinite(values).all() and (values >= 0).all())
+
+
+class TaskRows:
+    """The per-tick numbers of a task's QP in their fixed layout, with their setters and
+    checks (the base of `CompiledTask`, which solves them).
+
+    Attributes:
+        nv: size of v.
+        num_slacks: number of slack variables (one per soft row).
+        num_rows: total number of constraint rows (soft equality + inequality).
+    """
+
+    def __init__(self, variables: Mapping[str, slice], groups: Mapping[str, RowGroup],
+                 limit_dampers: Mapping[str, tuple[str, np.ndarray]], lower: np.ndarray,
+                 upper: np.ndarray, regularization: np.ndarray, infinity: float) -> None:
+        """The layout of `groups` on v (`variables`: each group's slice); `lower`,
+        `upper` and `regularization` per entry of v; `limit_dampers` name -> (variable
+        group, gain per entry); `infinity` is what an unbounded side of l or u is
+        clipped to in `_l_osqp`, `_u_osqp`."""
+        self.nv = max(sl.stop for sl in variables.values())
+        self._var_slices = dict(variables)
+        self._groups = dict(groups)
+        self._infinity = float(infinity)
+
+        # Row layout: equality block and inequality block, each in declaration order.
+        eq = [g for g in self._groups.values() if g.kind == "soft_equality"]
+        ineq = [g for g in self._groups.values() if g.kind != "soft_equality"]
+        self._n_eq = sum(g.n_rows for g in eq)
+        self._n_in = sum(g.n_rows for g in ineq)
+        n_soft_in = sum(g.n_rows for g in ineq if g.kind == "soft_inequality")
+        self.num_slacks = self._n_eq + n_soft_in
+        self.num_rows = self._n_eq + self._n_in
+        self._nx = self.nv + self.num_slacks
+
+        self._row_slice: dict[str, slice] = {}  # rows within its block
+        self._slack_slice: dict[str, slice] = {}  # within the slack vector
+        row, slack = 0, 0
+        for g in eq:
+            self._row_slice[g.name] = slice(row, row + g.n_rows)
+            self._slack_slice[g.name] = slice(slack, slack + g.n_rows)
+            row, slack = row + g.n_rows, slack + g.n_rows
+        row = 0
+        for g in ineq:
+            self._row_slice[g.name] = slice(row, row + g.n_rows)
+            if g.kind == "soft_inequality":
+                self._slack_slice[g.name] = slice(slack, slack + g.n_rows)
+                slack += g.n_rows
+            row += g.n_rows
+
+        # Per-tick numbers (rows not set yet: J = 0, e = 0, i.e. trivially satisfied),
+        # stored where the QP's coefficients are. OSQP's ``l <= A x <= u`` stacks the
+        # equality rows, the inequality rows and the variable bounds; the blocks of A,
+        # l, u and each group's J, e, K are views into single arrays, so `set_row` is
+        # one copy and `_push_numbers` one compiled pass over all rows.
+        nv, n_eq, n_in, nx = self.nv, self._n_eq, self._n_in, self._nx
+        self._A = np.zeros((n_eq + n_in + nx, nx))
+        self._l = np.zeros(n_eq + n_in + nx)
+        self._u = np.zeros(n_eq + n_in + nx)
+        self._A_eq, self._A_in = self._A[:n_eq], self._A[n_eq:n_eq + n_in]
+        self._b_eq = self._u[:n_eq]  # l = u there (`_push_bounds`)
+        self._lb_in, self._ub_in = self._l[n_eq:n_eq + n_in], self._u[n_eq:n_eq + n_in]
+        self._ub_in[:] = np.inf
+        self._A_eq[:, nv:nv + n_eq] = -np.eye(n_eq)
+        for name, sl in self._slack_slice.items():
+            if self._groups[name].kind == "soft_inequality":
+                rows = self._row_slice[name]
+                self._A_in[rows, nv + sl.start:nv + sl.stop] = np.eye(sl.stop - sl.start)
+        self._A[n_eq + n_in:] = np.eye(nx)
+        # e of the equality rows; and of the inequality rows, then the limit dampers'
+        # lower and upper sides (which may be +inf), in one array.
+        self._e_eq = np.zeros(n_eq)
+        self._e_one_sided = np.concatenate([np.zeros(n_in), np.full(2 * nv, np.inf)])
+        self._e_in = self._e_one_sided[:n_in]
+        self._damper_e_lower = self._e_one_sided[n_in:n_in + nv]
+        self._damper_e_upper = self._e_one_sided[n_in + nv:]
+        self._gain_eq, self._gain_in = np.zeros(n_eq), np.zeros(n_in)
+        self._hard_in = np.zeros(n_in, dtype=bool)
+        self._slack_weight = np.zeros(self.num_slacks)
+        self._J, self._e, self._gain, self._weight = {}, {}, {}, {}
+        for name, g in self._groups.items():
+            rows = self._row_slice[name]
+            eq = g.kind == "soft_equality"
+            self._J[name] = (self._A_eq if eq else self._A_in)[rows, :nv]
+            self._e[name] = (self._e_eq if eq else self._e_in)[rows]
+            self._gain[name] = (self._gain_eq if eq else self._gain_in)[rows]
+            self._gain[name][:] = g.gain
+            if g.kind == "hard_inequality":
+                self._hard_in[rows] = True
+            else:
+                self._weight[name] = self._slack_weight[self._slack_slice[name]]
+                self._weight[name][:] = g.weight
+        self._lower = np.array(lower, dtype=float)
+        self._upper = np.array(upper, dtype=float)
+        # The limit dampers' e (+inf: inactive) and gains, per entry of v.
+        self._dampers = {name: self._var_slices[group]
+                         for name, (group, _) in limit_dampers.items()}
+        self._damper_gain = np.ones(nv)  # (where no damper is, e stays +inf)
+        for name, (group, gain) in limit_dampers.items():
+            self._damper_gain[self._var_slices[group]] = gain
+        self._regularization = np.array(regularization, dtype=float)
+        self._bad: dict[str, str] = {}  # what setters found non-finite -> message
+        # The bounds of v in l and u; the slacks' after them are fixed: free for the
+        # equality rows, >= 0 for the soft inequalities.
+        self._v_bounds = slice(n_eq + n_in, n_eq + n_in + nv)
+        self._l[n_eq + n_in:], self._u[n_eq + n_in:] = -np.inf, np.inf
+        self._l[n_eq + n_in + nv + n_eq:] = 0.0
+        # l and u as OSQP takes them, with +-inf clipped to its infinity.
+        self._l_osqp, self._u_osqp = np.empty_like(self._l), np.empty_like(self._u)
+        self._push_numbers()
+
+        # The fixed sparsity pattern of A: each row's J where its group's columns are;
+        # slacks and bounds are identities. Column-major (CSC) order, as OSQP stores it.
+        pattern = self._A != 0
+        for name, g in self._groups.items():
+            first = self._row_slice[name].start + (0 if g.kind == "soft_equality" else n_eq)
+            pattern[first:first + g.n_rows, :nv] = g.columns
+        # Flat indices into A: where the rows' J must stay 0 (outside their groups'
+        # columns), and OSQP's values in CSC order (`_Ax`, gathered per tick).
+        outside = np.zeros_like(pattern)
+        outside[:n_eq + n_in, :nv] = ~pattern[:n_eq + n_in, :nv]
+        self._outside = np.flatnonzero(outside)
+        cols, rows = np.nonzero(pattern.T)
+        self._pattern = np.ravel_multi_index((rows, cols), self._A.shape)
+        self._Ax = self._A.take(self._pattern)
+        self._A_flat = self._A.reshape(-1)  # a view
+        indptr = np.concatenate([[0], np.cumsum(np.bincount(cols, minlength=nx))])
+        self._A_indices = rows, indptr  # the CSC structure (`_sparse_A`)
+        # The hard rows' indices in A (the dampers whose binding a solution reports).
+        self._hard_rows = n_eq + np.flatnonzero(self._hard_in)
+        self._dirty_rows = True
+        self._in_place = False  # views handed out (`row`, `limit_damper`): numbers change unseen
+        self._dirty_cost = False
+        self._dirty_box = False
+
+    # ----- layout --------------------------------------------------------------------
+    def slice(self, name: str) -> slice:
+        """The indices of variable group `name` in v."""
+        if name not in self._var_slices:
+            raise KeyError(f"unknown variable group {name!r}; groups: {list(self._var_slices)}")
+        return self._var_slices[name]
+
+    def slack_slice(self, name: str) -> slice:
+        """Indices of a soft row group's slacks in `TaskSolution.slacks`."""
+        self._group(name)
+        if name not in self._slack_slice:
+            raise KeyError(f"row group {name!r} is hard and has no slacks")
+        return self._slack_slice[name]
+
+    def row_names(self) -> tuple[str, ...]:
+        return tuple(self._groups)
+
+    def _group(self, name: str) -> RowGroup:
+        if name not in self._groups:
+            raise KeyError(f"unknown row group {name!r}; groups: {list(self._groups)}")
+        return self._groups[name]
+
+    def _hessian_diagonal(self) -> np.ndarray:
+        return 2.0 * np.concatenate([self._regularization, self._slack_weight])
+
+    def _hessian(self) -> np.ndarray:
+        return np.diag(self._hessian_diagonal())
+
+    def _P(self) -> scipy.sparse.csc_matrix:
+        """The Hessian for OSQP: its upper triangle, here the (full) diagonal."""
+        index = np.arange(self._nx)
+        return scipy.sparse.csc_matrix((self._hessian_diagonal(), index,
+                                        np.arange(self._nx + 1)), shape=(self._nx, self._nx))
+
+    # ----- per-tick inputs (never raise on non-finite numbers) ----------------------
+    # Rows are stored as given and checked by `_faults` when solving, in one compiled
+    # pass over all of them instead of a check per call; the other setters (seldom
+    # called) check their numbers at once.
+    def set_row(self, name: str, J, e) -> None:
+        """This tick's Jacobian J (n_rows, nv) and value e (n_rows,) of a row group.
+
+        Non-finite J or e (other than e = +inf on an inequality row) make the next
+        `solve` a stop that names this group, until finite values are set again."""
+        g = self._group(name)
+        J = np.asarray(J, dtype=float)
+        e = np.asarray(e, dtype=float).reshape(-1)
+        if J.ndim == 1 and g.n_rows == 1:
+            J = J.reshape(1, -1)
+        if J.shape != (g.n_rows, self.nv) or e.shape != (g.n_rows,):
+            raise ValueError(
+                f"set_row({name!r}): expected J {(g.n_rows, self.nv)} and e "
+                f"({g.n_rows},), got J {J.shape} and e {e.shape}")
+        self._J[name][:] = J
+        self._e[name][:] = e
+        self._dirty_rows = True
+
+    def row(self, name: str) -> tuple[np.ndarray, np.ndarray]:
+        """The Jacobian J (n_rows, nv) and value e (n_rows,) of a row group as writable
+        views of the program's own arrays, for a caller that fills them in place each
+        tick (no copies, no shape checks): from then on every `solve` reads all rows
+        anew, and checks them as it checks `set_row`'s (non-finite values, J nonzero
+        outside the group's columns). Entries not written keep their last values."""
+        self._group(name)
+        self._in_place = True
+        return self._J[name], self._e[name]
+
+    def limit_damper(self, name: str) -> tuple[np.ndarray, np.ndarray]:
+        """e_lower and e_upper (n,) of a limit damper as writable views, like `row`:
+        from then on every `solve` reads (and checks) them anew."""
+        if name not in self._dampers:
+            raise KeyError(f"unknown limit damper {name!r}; limit dampers: {list(self._dampers)}")
+        self._in_place = True
+        sl = self._dampers[name]
+        return self._damper_e_lower[sl], self._damper_e_upper[sl]
+
+    def set_values(self, name: str, e) -> None:
+        """This tick's value e (n_rows,) of a row group whose Jacobian stays as last set
+        (rows with a constant Jacobian, e.g. a prior, set it once), or of a limit damper
+        (2 n values: the lower sides, then the upper ones)."""
+        if name in self._dampers:
+            sl = self._dampers[name]
+            n = sl.stop - sl.start
+            e = np.asarray(e, dtype=float).reshape(-1)
+            if e.shape != (2 * n,):
+                raise ValueError(f"set_values({name!r}): expected e ({2 * n},), got {e.shape}")
+            self._damper_e_lower[sl], self._damper_e_upper[sl] = e[:n], e[n:]
+            self._dirty_box = True
+            return
+        g = self._group(name)
+        e = np.asarray(e, dtype=float).reshape(-1)
+        if e.shape != (g.n_rows,):
+            raise ValueError(f"set_values({name!r}): expected e ({g.n_rows},), got {e.shape}")
+        self._e[name][:] = e
+        self._dirty_rows = True
+
+    def set_gain(self, name: str, gain) -> None:
+        """This tick's gain K of a row group (scalar or per row, >= 0)."""
+        g = self._group(name)
+        self._gain[name][:] = per_row(gain, g.n_rows, f"gain of {name!r}")
+        self._check(f"gain:{name}", self._gain[name], f"gain of {name!r}")
+        self._dirty_rows = True
+
+    def set_weight(self, name: str, weight) -> None:
+        """This tick's weight of a soft row group (scalar or per row, >= 0)."""
+        g = self._group(name)
+        if g.kind == "hard_inequality":
+            raise KeyError(f"row group {name!r} is hard and has no weight")
+        self._weight[name][:] = per_row(weight, g.n_rows, f"weight of {name!r}")
+        self._check(f"weight:{name}", self._weight[name], f"weight of {name!r}")
+        self._dirty_cost = True
+
+    def set_regularization(self, name: str, weight) -> None:
+        """This tick's regularisation weight of a variable group (>= 0)."""
+        sl = self.slice(name)
+        self._regularization[sl] = per_row(weight, sl.stop - sl.start,
+                                            f"regularization of {name!r}")
+        self._check(f"regularization:{name}", self._regularization[sl],
+                    f"regularization of {name!r}")
+        self._dirty_cost = True
+
+    def set_variable_limits(self, name: str, lower, upper) -> None:
+        """This tick's bounds on a variable group, widened to contain 0 (+-inf allowed;
+        NaN makes the next solve a stop)."""
+        sl = self.slice(name)
+        n = sl.stop - sl.start
+        lo = per_row(lower, n, f"limits of {name!r} lower")
+        hi = per_row(upper, n, f"limits of {name!r} upper")
+        key = f"limits:{name}"
+        if np.isnan(lo).any() or np.isnan(hi).any():
+            self._bad[key] = f"limits of {name!r} have NaN values"
+            return
+        self._bad.pop(key, None)
+        self._lower[sl], self._upper[sl] = np.minimum(lo, 0.0), np.maximum(hi, 0.0)
+        self._dirty_box = True
+
+    def _check(self, key: str, values: np.ndarray, what: str) -> None:
+        if nonnegative_finite(values):
+            self._bad.pop(key, None)
+        else:
+            self._bad[key] = f"{what} is not finite and >= 0"
+
+    def _rows_fine(self) -> bool:
+        """The quick check that no row is at fault (`_gather_and_check`), which also
+        gathers this tick's values of A into OSQP's order."""
+        return _gather_and_check(self._A_flat, self._pattern, self._Ax, self._outside,
+                                 self._e_eq, self._e_one_sided)
+
+    def _faults(self) -> str:
+        """Why this tick's numbers cannot be solved ("" when they can): the groups with
+        non-finite rows or rows outside their columns (checked here, all rows at once),
+        and the non-finite or negative gains, weights or regularisation and NaN limits
+        that their setters recorded."""
+        faults = set(self._bad.values())
+        if not self._rows_fine():
+            for name, g in self._groups.items():
+                e = self._e[name]
+                e_ok = (np.isfinite(e) if g.kind == "soft_equality"
+                        else ~np.isnan(e) & (e > -np.inf))
+                if not (np.isfinite(self._J[name]).all() and e_ok.all()):
+                    faults.add(f"row {name!r} has non-finite values")
+                elif self._J[name][:, ~g.columns].any():
+                    faults.add(f"row {name!r} is nonzero outside its columns")
+            for name, sl in self._dampers.items():
+                e = np.concatenate([self._damper_e_lower[sl], self._damper_e_upper[sl]])
+                if (np.isnan(e) | (e == -np.inf)).any():
+                    faults.add(f"limit damper {name!r} has non-finite values")
+        return "; ".join(sorted(faults))
+
+    def _push_numbers(self) -> None:
+        """The bounds l and u from this tick's e and K and the limits (`_push_bounds`)."""
+        _push_bounds(self._e_eq, self._gain_eq, self._e_in, self._gain_in, self._hard_in,
+                     self._damper_gain, self._damper_e_lower, self._damper_e_upper,
+                     self._lower, self._upper, self._l, self._u, self._l_osqp, self._u_osqp,
+                     self._infinity)
+
+    def _sparse_A(self) -> scipy.sparse.csc_matrix:
+        """A in its fixed sparsity pattern, with this tick's values (`_Ax`)."""
+        rows, indptr = self._A_indices
+        return scipy.sparse.csc_matrix((self._Ax, rows, indptr), shape=self._A.shape)
