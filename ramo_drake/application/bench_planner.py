@@ -20,6 +20,7 @@ from pydrake.systems.primitives import ConstantVectorSource
 from ramo_drake.application.statistics import median_p90
 from ramo_drake.cell.kinematics import RobotKinematics
 from ramo_drake.cell.station import build_station
+from ramo_drake.config.controller import ControllerConfig
 from ramo_drake.config.scenario import DEFAULT_SCENARIO, load_scenario
 from ramo_drake.control.obstacle_field import build_obstacle_field
 from ramo_drake.control.reach import ReachCheck
@@ -60,7 +61,8 @@ def _scene_cloud(loaded) -> typing.Tuple[np.ndarray, dict]:
     return xyzs, {name: (station.scene.object_types[name], X) for name, X in poses.items()}
 
 
-def benchmark_planner(cases: typing.Sequence[Path] = tuple(CASES), *, max_checks: int = 20000,
+def benchmark_planner(cases: typing.Sequence[Path] = tuple(CASES), *,
+                      max_checks: int = ControllerConfig.planning_max_checks,
                       seed: int = 0) -> dict:
     """Plans every item's approach from home in each scene of `cases`; the planning
     time (all of it: grasp choice, inverse kinematics, path, timing) and its path

@@ -112,8 +112,10 @@ class ControllerConfig:
     kind: str = "reactive"
     # The sense-plan-act baseline's budget for each joint path: the planner gives up
     # after this many validity checks (a count, not a time: plans do not depend on
-    # how busy the machine is).
-    planning_max_checks: int = 20000
+    # how busy the machine is). 50,000 are 5 s at `planning_check_cost`, MoveIt's
+    # default planning time; at 20,000, 12 of the baseline's 19 losses on seeds 300 to
+    # 311 were departs (tilted items lifted beside a wall) that 44,000 checks solved.
+    planning_max_checks: int = 50000
     # The time (s) the baseline's arm waits for each validity check its plan made: its
     # planning time as the cycle time counts it, independent of how busy the machine
     # is (`ramo-drake bench planner` measured 0.25 ms a check on a machine shared with

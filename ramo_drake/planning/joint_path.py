@@ -19,6 +19,8 @@ from ompl import base as ob
 from ompl import geometric as og
 from ompl import util as ou
 
+from ramo_drake.config.controller import ControllerConfig
+
 # OMPL's log goes to stderr; only its warnings and errors are wanted.
 ou.setLogLevel(ou.LOG_WARN)
 
@@ -56,13 +58,16 @@ class JointPlan:
 
 def plan_joint_path(start: np.ndarray, goal: np.ndarray,
                     valid: typing.Callable[[np.ndarray], bool], lower: np.ndarray,
-                    upper: np.ndarray, *, max_checks: int = 20000, time_limit: float = 30.0,
-                    resolution: float = 0.02, samples: int = 100) -> JointPlan:
+                    upper: np.ndarray, *,
+                    max_checks: int = ControllerConfig.planning_max_checks,
+                    time_limit: float = 600.0, resolution: float = 0.02,
+                    samples: int = 100) -> JointPlan:
     """A path from `start` to `goal` (nq,) inside [lower, upper] whose states are all
     `valid`, or the reason there is none: a start or goal that is not valid is
     refused before planning, and a planner that finds no exact path within
     `max_checks` validity checks (or, at the latest, `time_limit` seconds) gives none
-    (an approximate one is not executed).
+    (an approximate one is not executed). The time limit is only a backstop: were it
+    reached before the budget on a busy machine, plans would depend on its load.
     `resolution` is the longest joint-space step between two checks of an edge
     (rad); the path comes sampled at `samples` states."""
     start, goal = np.asarray(start, dtype=float), np.asarray(goal, dtype=float)
