@@ -89,7 +89,9 @@ def test_a_dropped_item_waits_outside_the_cloud_then_lands_in_the_bin(timed_even
     loaded, seen = timed_events
     before, after = seen[0.05], seen[7.5]
     assert "dropped_can" in items_not_in_bin(loaded, before["poses"])
-    assert before["dropped"][2] < 0.1  # on the cell floor beside the bin
+    assert before["dropped"][2] < 0.1  # on the cell floor
+    # Across the bin from the robot (at the origin; the bin's far wall at y = -0.685).
+    assert before["dropped"][1] < -0.685 - 0.3 and abs(before["dropped"][0]) < 0.05
     assert "dropped_can" not in items_not_in_bin(loaded, after["poses"])
 
     def near(cloud, p, radius):

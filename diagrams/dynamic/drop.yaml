@@ -1,6 +1,7 @@
 # A dynamic scene: the default cell and clutter (five random items), and a sixth item
-# (a can) lifted from beside the bin during the first approach and dropped onto the
-# pile from 5 to 15 cm above the rim while the arm is in the bin.
+# (a can) lifted from the floor across the bin from the robot during the first
+# approach and dropped onto the pile from 5 to 15 cm above the rim while the arm is in
+# the bin.
 # Every field is documented in ramo_drake/config/ (scenario.py and the modules it
 # names); omitted fields keep defaults.
 robot:

@@ -335,22 +335,28 @@ class SceneEvents(LeafSystem):
 
 def drop_item_poses(loaded: LoadedScenario):
     """Where the items that `Drop` events bring wait: on the cell floor beyond the bin's
-    -x wall, `park_distance` out, one behind the other (`ObjectInstance`s)."""
+    far side (across from the robot, where a person stands), `park_distance` out, one
+    behind the other (`ObjectInstance`s). Carried in from there, an item comes over the
+    far wall, not through the space the arm reaches into the bin from."""
     bin_config = loaded.scenario.workcell.bin
     X_WC = bin_config.X_WC.GetDeterministicValue()
+    away = _far_side_direction(loaded)
+    R_CW = X_WC.rotation().matrix().T
+    outer = np.asarray(bin_config.inner_size[:2], dtype=float) / 2 + bin_config.wall_thickness
+    out = float(np.abs(R_CW @ away)[:2] @ outer)  # the bin's half extent along `away`
     instances = []
-    out = bin_config.inner_size[0] / 2 + bin_config.wall_thickness
     for config in loaded.scenario.events:
         event = config.event
         if not isinstance(event, Drop):
             continue
         shape = loaded.catalog.types[event.type].shape
-        reach = [half_extent_along(shape, axis) for axis in np.eye(3)]
-        out += event.park_distance + reach[0]
-        X_CO = RigidTransform([-out, 0.0, reach[2] + 1e-3])
-        out += reach[0]
+        along = half_extent_along(shape, R_CW @ away)
+        out += event.park_distance + along
+        p_W = X_WC.translation() + out * away
+        p_W[2] = X_WC.translation()[2] + half_extent_along(shape, R_CW[:, 2]) + 1e-3
+        out += along
         instances.append(ObjectInstance(name=drop_name(event), type=event.type,
-                                        X_WO=Transform(X_WC @ X_CO)))
+                                        X_WO=Transform(RigidTransform(X_WC.rotation(), p_W))))
     return instances
 
 

@@ -63,11 +63,11 @@ class Shift:
 
 @dc.dataclass
 class Drop:
-    """A new item of catalog `type` carried in from beside the bin and let go above
+    """A new item of catalog `type` carried in from across the bin and let go above
     the pile. Until the event it rests on the cell floor `park_distance` beyond the
-    bin's -x wall; then it is lifted, carried at `carry_height` above the rim to a
-    point over the bin interior drawn from the seed, lowered to `release_height`
-    above the rim and released. It is named `name` (default "dropped_<type>")."""
+    bin's far side (across from the robot); then it is lifted, carried at
+    `carry_height` above the rim to a point over the bin interior drawn from the seed,
+    lowered to `release_height` above the rim and released. It is named `name` (default "dropped_<type>")."""
 
     type: str = "can"
     name: str = ""
