@@ -8,7 +8,8 @@ import pytest
 from pydrake.common.yaml import yaml_dump_typed
 
 from ramo_drake.application.report import run_pick_and_place
-from ramo_drake.cell.events import MotionPhase, SceneEvents, intruder_park
+from ramo_drake.cell.events import MotionPhase, SceneEvents
+from ramo_drake.cell.intruder import intruder_park
 from ramo_drake.cell.scene import items_not_in_bin
 from ramo_drake.cell.simulation import build_simulation
 from ramo_drake.config.errors import RamoInputError

@@ -16,8 +16,8 @@ from ramo_drake.application.pick_and_place import pick_and_place_commander
 from ramo_drake.application.pipeline import controller_in
 from ramo_drake.application.sequencer import PickRecord
 from ramo_drake.application.statistics import median_p90
-from ramo_drake.cell.events import IntruderClearance
 from ramo_drake.cell.guard import SimulationDiverged
+from ramo_drake.cell.intruder import IntruderClearance
 from ramo_drake.cell.scene import Scene, items_outside
 from ramo_drake.cell.simulation import SimulationRun, build_simulation
 from ramo_drake.config.files import write_text_atomically

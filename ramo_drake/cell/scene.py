@@ -23,8 +23,8 @@ from pydrake.multibody.plant import AddMultibodyPlant, CoulombFriction, Multibod
 from pydrake.multibody.tree import Body, Frame, ModelInstanceIndex, SpatialInertia
 from pydrake.systems.framework import DiagramBuilder
 
-from ramo_drake.cell.events import (add_intruder, drop_item_poses, exclude_intruder_from_cell,
-                                    intrusion_event)
+from ramo_drake.cell.events import drop_item_poses
+from ramo_drake.cell.intruder import add_intruder, exclude_intruder_from_cell, intrusion_event
 from ramo_drake.cell.tool import read_tool_geometry
 from ramo_drake.config.catalog import EnvelopeShape
 from ramo_drake.config.errors import RamoInputError

@@ -38,7 +38,8 @@ from pydrake.systems.primitives import ConstantVectorSource, SharedPointerSystem
 from pydrake.systems.sensors import ApplyCameraConfig
 from pydrake.visualization import ApplyVisualizationConfig
 
-from ramo_drake.cell.events import SceneEvents, intruder_hold_force
+from ramo_drake.cell.events import SceneEvents
+from ramo_drake.cell.intruder import intruder_hold_force
 from ramo_drake.cell.scene import AddBinPickingScene, Scene, add_robot
 from ramo_drake.cell.sensors import ToolPoseSensor
 from ramo_drake.config.scenario import LoadedScenario, Scenario, check_scenario
