@@ -10,9 +10,9 @@ from pydrake.math import RigidTransform, RollPitchYaw
 from ramo_drake.config.catalog import BoxShape, CylinderShape, EnvelopeShape, SphereShape
 from ramo_drake.config.errors import RamoInputError
 from ramo_drake.geometry.distance import (CloudDistance, Sphere, exclude_points,
-                                          points_in_approach_zone, points_near_shape,
-                                          shape_clearance, shape_seeds,
-                                          signed_distance_to_shape)
+                                          points_in_approach_zone)
+from ramo_drake.geometry.signed_distance import (points_near_shape, shape_clearance,
+                                                 shape_seeds, signed_distance_to_shape)
 
 
 def _brute(points, centers, radii):
@@ -247,7 +247,7 @@ def test_least_signed_distance_is_the_least_over_posed_shapes_of_each_kind():
     from pydrake.geometry import Box, Capsule, Cylinder
     from pydrake.geometry import Sphere as DrakeSphere
 
-    from ramo_drake.geometry.distance import least_signed_distance
+    from ramo_drake.geometry.signed_distance import least_signed_distance
     rng = np.random.default_rng(4)
     shapes = [Box(0.3, 0.02, 0.2), DrakeSphere(0.05), Cylinder(0.04, 0.2), Capsule(0.03, 0.3),
               EnvelopeShape(length=0.2, width=0.1, thickness=0.01)]

@@ -19,7 +19,7 @@ from ramo_drake.cell.station import build_station
 from ramo_drake.config.errors import RamoInputError
 from ramo_drake.config.perception import PerceptionConfig, TimedCloudFile
 from ramo_drake.config.scenario import check_scenario
-from ramo_drake.geometry.distance import signed_distance_to_shape
+from ramo_drake.geometry.signed_distance import signed_distance_to_shape
 from ramo_drake.perception.cell_model import known_wall_points
 from ramo_drake.perception.cloud_files import load_cloud_file, save_cloud_file
 from ramo_drake.perception.self_filter import bin_wall_solids, distance_to_solids, work_volume

@@ -122,7 +122,7 @@ def test_a_flipped_estimate_is_no_jump():
 
 @pytest.mark.parametrize("shape", [CAN, PARCEL, BALL], ids=type)
 def test_closed_form_distances_and_normals_match_the_signed_distance(shape):
-    from ramo_drake.geometry.distance import signed_distance_to_shape
+    from ramo_drake.geometry.signed_distance import signed_distance_to_shape
     from ramo_drake.perception.pose_tracking import distance_and_normal
     signed_distance = lambda p_G, shape_G: signed_distance_to_shape(p_G.T, shape_G)
     shape_G = drake_shape(shape)

@@ -8,10 +8,10 @@ from pydrake.math import RigidTransform, RollPitchYaw
 
 from ramo_drake.config.catalog import BoxShape, CylinderShape, EnvelopeShape, SphereShape
 from ramo_drake.config.errors import RamoInputError
-from ramo_drake.geometry.distance import signed_distance_to_shape
 from ramo_drake.geometry.primitives import (augmented_point, augmented_point_jacobian,
                                             choose_surface, default_surface_names,
                                             grasp_surfaces)
+from ramo_drake.geometry.signed_distance import signed_distance_to_shape
 
 CUP = 0.035
 SHAPES = [

@@ -54,8 +54,9 @@ from ramo_drake.config.catalog import ObjectShape
 from ramo_drake.config.errors import RamoInputError
 from ramo_drake.config.scenario import LoadedScenario
 from ramo_drake.config.suction import SuctionConfig, check_suction_config
-from ramo_drake.geometry.distance import signed_distance_gradient, signed_distance_to_shape
 from ramo_drake.geometry.shapes import bounding_radius
+from ramo_drake.geometry.signed_distance import (signed_distance_gradient,
+                                                 signed_distance_to_shape)
 
 # The seal test samples each rim point's reach along the cup axis at this spacing (m);
 # a surface counts as reached to within half of it.

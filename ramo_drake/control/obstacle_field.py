@@ -35,9 +35,9 @@ from pydrake.systems.framework import Context, LeafSystem, State, ValueProducer
 
 from ramo_drake.config.catalog import ObjectCatalog
 from ramo_drake.config.controller import ControllerConfig
-from ramo_drake.geometry.distance import (CloudDistance, SeparatedCloudDistance,
-                                          points_near_shape)
+from ramo_drake.geometry.distance import CloudDistance, SeparatedCloudDistance
 from ramo_drake.geometry.jit import kernel
+from ramo_drake.geometry.signed_distance import points_near_shape
 
 # The field is kept while no cloud point has moved farther than this (m).
 CLOUD_TOLERANCE = 5e-4

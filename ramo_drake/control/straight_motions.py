@@ -11,8 +11,8 @@ from pydrake.systems.framework import Context
 from ramo_drake.cell.kinematics import RobotKinematics
 from ramo_drake.config.controller import ControllerConfig
 from ramo_drake.control.memory import ControllerMemory, ControllerStatus, replaced
-from ramo_drake.geometry.distance import signed_distance_to_shape
 from ramo_drake.geometry.rotations import log_rotation, tool_rotation
+from ramo_drake.geometry.signed_distance import signed_distance_to_shape
 
 # What follows the retreat: (context, memory, (held type, X_TO)) -> the next memory.
 AfterRetreat = typing.Callable[[Context, ControllerMemory, typing.Tuple[str, RigidTransform]],

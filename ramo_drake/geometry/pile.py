@@ -15,9 +15,10 @@ import numpy as np
 from pydrake.math import RigidTransform
 
 from ramo_drake.config.catalog import ObjectShape
-from ramo_drake.geometry.distance import signed_distance_gradient, signed_distance_to_shape
 from ramo_drake.geometry.sampling import surface_samples
 from ramo_drake.geometry.shapes import bounding_radius, drake_shape
+from ramo_drake.geometry.signed_distance import (signed_distance_gradient,
+                                                 signed_distance_to_shape)
 
 # Two surfaces this close count as touching (m): the hydroelastic contact of resting
 # items interpenetrates by about a millimetre, a pose estimate errs by a few.

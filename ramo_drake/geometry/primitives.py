@@ -46,8 +46,8 @@ import numpy as np
 from ramo_drake.config.catalog import (BoxShape, CylinderShape, EnvelopeShape, ObjectShape,
                                        SphereShape)
 from ramo_drake.config.errors import RamoInputError
-from ramo_drake.geometry.distance import pose_arrays
 from ramo_drake.geometry.shapes import primitive_name
+from ramo_drake.geometry.signed_distance import pose_arrays
 
 DEFAULT_SPHERE_HALF_ANGLE = math.radians(45.0)
 # An envelope is taken within the middle half of its length (|u| <= this fraction of

@@ -12,8 +12,8 @@ from pydrake.math import RigidTransform
 from ramo_drake.cell.scene import container_interior
 from ramo_drake.config.errors import RamoInputError
 from ramo_drake.config.perception import PerceptionConfig
-from ramo_drake.geometry.distance import least_signed_distance
 from ramo_drake.geometry.shapes import bounding_radius
+from ramo_drake.geometry.signed_distance import least_signed_distance
 
 # ---------------------------------------------------------------------------------------
 # Analytic solids: what the self-filter and the wall removal test points against.

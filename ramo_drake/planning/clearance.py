@@ -17,7 +17,8 @@ from pydrake.math import RigidTransform
 
 from ramo_drake.cell.kinematics import RobotKinematics
 from ramo_drake.config.catalog import ObjectShape
-from ramo_drake.geometry.distance import CloudDistance, shape_clearance, shape_seeds
+from ramo_drake.geometry.distance import CloudDistance
+from ramo_drake.geometry.signed_distance import shape_clearance, shape_seeds
 
 
 @dc.dataclass(frozen=True)
