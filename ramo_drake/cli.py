@@ -385,7 +385,7 @@ def _require_positive_duration(duration: float) -> None:
 
 def _synthesize(args) -> None:
     from ramo_drake.application.recording import cell_demo_geometry
-    from ramo_drake.learning.demonstrations import write_synthetic_demo_set
+    from ramo_drake.learning.synthetic_demos import write_synthetic_demo_set
 
     if args.per_corner < 1:
         raise RamoInputError(f"--per-corner: expected 1 or more, got {args.per_corner}")

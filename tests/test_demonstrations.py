@@ -6,10 +6,11 @@ import numpy as np
 import pytest
 
 from ramo_drake.config.errors import RamoInputError
-from ramo_drake.learning.demonstrations import (DemoGeometry, Demonstration, as_demonstration,
+from ramo_drake.learning.demonstrations import (Demonstration, as_demonstration,
                                                 load_demonstration, load_demonstrations,
-                                                resample, save_demonstration, synthetic_demos,
-                                                write_synthetic_demo_set)
+                                                resample, save_demonstration)
+from ramo_drake.learning.synthetic_demos import (DemoGeometry, synthetic_demos,
+                                                 write_synthetic_demo_set)
 
 REPO = Path(__file__).resolve().parents[1]
 SHIPPED = REPO / "models" / "demos"

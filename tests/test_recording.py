@@ -12,8 +12,9 @@ from ramo_drake.cell.simulation import build_simulation
 from ramo_drake.cell.station import make_robot_plant
 from ramo_drake.cli import main
 from ramo_drake.config.scenario import MODELS_DIR
-from ramo_drake.learning.demonstrations import DemoGeometry, load_demonstration
+from ramo_drake.learning.demonstrations import load_demonstration
 from ramo_drake.learning.motion_model import MotionModel
+from ramo_drake.learning.synthetic_demos import DemoGeometry
 
 APPROACH_DEMOS = sorted(str(p) for p in (MODELS_DIR / "demos" / "approach").glob("*.csv"))
 

@@ -23,7 +23,7 @@ from ramo_drake.cell.scene import container_interior
 from ramo_drake.cell.simulation import SimulationRun, build_simulation
 from ramo_drake.cell.station import Station, make_robot_plant
 from ramo_drake.config.scenario import LoadedScenario
-from ramo_drake.learning.demonstrations import DemoGeometry
+from ramo_drake.learning.synthetic_demos import DemoGeometry
 
 # Tool-pose commands are integrated into joint positions at this period (s).
 TELEOP_PERIOD = 0.01

@@ -19,8 +19,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from ramo_drake.config.files import write_file_atomically
-from ramo_drake.learning.demonstrations import DemoGeometry
 from ramo_drake.learning.motion_model import MotionModel
+from ramo_drake.learning.synthetic_demos import DemoGeometry
 
 SIGMA_LEVELS = (-1.0, -0.5, 0.5, 1.0)
 _LEVEL_COLORS = {-1.0: "tab:blue", -0.5: "lightsteelblue", 0.5: "lightsalmon", 1.0: "tab:red"}
