@@ -13,7 +13,8 @@ import json
 import tempfile
 from pathlib import Path
 
-from ramo_drake.application.evaluation import parse_seeds, read_reports, run_campaign
+from ramo_drake.application.campaign_results import read_reports
+from ramo_drake.application.evaluation import parse_seeds, run_campaign
 from ramo_drake.config.files import write_text_atomically
 from ramo_drake.config.scenario import DEFAULT_SCENARIO
 

@@ -313,7 +313,7 @@ class _RunProgress:
 
 
 def _evaluate(args) -> None:
-    from ramo_drake.application import evaluation
+    from ramo_drake.application import campaign_results, evaluation
 
     if args.compare:
         if len(args.compare) != 3 or args.compare[0] != "compare":
@@ -325,8 +325,8 @@ def _evaluate(args) -> None:
         for directory in (a, b):
             if not Path(directory).is_dir():
                 raise RamoInputError(f"{directory}: no such campaign directory")
-        result = evaluation.compare(Path(a), Path(b))
-        table = evaluation.compare_markdown(result)
+        result = campaign_results.compare(Path(a), Path(b))
+        table = campaign_results.compare_markdown(result)
         if args.output:
             import json
 
@@ -352,7 +352,7 @@ def _evaluate(args) -> None:
         resume=args.resume, force=args.force, timeout=args.timeout, ray_address=args.ray,
         quiet=args.quiet)
     print(f"{args.output / 'summary.md'}:")
-    print(evaluation.summary_markdown(summary))
+    print(campaign_results.summary_markdown(summary))
 
 
 def _teleop(args) -> None:

@@ -7,7 +7,8 @@ import sys
 import pytest
 
 from ramo_drake.application import evaluation
-from ramo_drake.application.evaluation import compare, parse_seeds, run_campaign, summarize
+from ramo_drake.application.campaign_results import compare, compare_markdown, summarize
+from ramo_drake.application.evaluation import parse_seeds, run_campaign
 from ramo_drake.application.report import run_pick_and_place
 from ramo_drake.application.statistics import (mcnemar_exact, paired_bootstrap_interval,
                                                wilson_interval)
@@ -134,7 +135,7 @@ def test_the_intruder_is_summed_up_and_compared_when_runs_had_one(tmp_path, caps
     # Runs without an intruder have no such rows.
     plain = tmp_path / "plain"
     _write(plain, [_record(0, [("can_0", True, 0)])])
-    assert "clearance to the intruder" not in evaluation.compare_markdown(compare(plain, plain))
+    assert "clearance to the intruder" not in compare_markdown(compare(plain, plain))
 
 
 def test_summary_counts_by_type_and_failures(tmp_path):
