@@ -511,8 +511,12 @@ approach = dut.status_output.Eval(dut.GetMyContextFromRoot(context))
 diagram.GetInputPort("task_command").FixValue(context, "depart")
 simulator.AdvanceTo(1.8)  # the retreat (0.6 s), then the learned depart
 depart = dut.status_output.Eval(dut.GetMyContextFromRoot(context))
+diagram.GetInputPort("task_command").FixValue(context, "home")
+simulator.AdvanceTo(2.0)
+home = dut.status_output.Eval(dut.GetMyContextFromRoot(context))
 print(json.dumps({"built": built, "after": jit.loaded_kernels(),
-                  "phases": [approach.phase, depart.phase], "s": [approach.s, depart.s]}))
+                  "phases": [approach.phase, depart.phase, home.phase],
+                  "s": [approach.s, depart.s]}))
 """
 
 
@@ -526,7 +530,7 @@ def test_the_ticks_load_no_compiled_code_the_controller_has_not_loaded_when_buil
                             text=True)
     assert result.returncode == 0, result.stderr
     answer = json.loads(result.stdout.strip().splitlines()[-1])
-    assert answer["phases"] == ["approach", "depart"] and min(answer["s"]) > 0.05
+    assert answer["phases"] == ["approach", "depart", "homing"] and min(answer["s"]) > 0.05
     assert any(answer["built"].values())
     assert answer["after"] == answer["built"]
 

@@ -216,7 +216,6 @@ class ReactiveController(LeafSystem):
             pass  # real ticks load the rest, and report what went wrong on `status`
 
 
-
     # ------------------------------------------------------------------ events
 
     def _initialize(self, context: Context, state: State) -> None:
@@ -257,25 +256,6 @@ class ReactiveController(LeafSystem):
         if memory.phase == "contact":
             return self._straight.contact_step(context, memory)
         return self._learned.step(context, memory)
-
-
-
-
-
-
-
-
-
-
-
-
-
-
-
-
-
-
-
 
 
     # ------------------------------------------------------------------ outputs

@@ -120,14 +120,8 @@ class CloudDistance:
                 centre (0 where they coincide, for an empty cloud or a bad centre).
             nearest: (n, 3) the nearest cloud points (NaN where there is none).
         """
-        centers = np.asarray(centers_W, dtype=float).reshape(-1, 3)
+        centers, radii = _query_arrays(centers_W, radii)
         n = len(centers)
-        radii = np.asarray(radii, dtype=float)
-        if radii.ndim == 0:
-            radii = np.full(n, float(radii))
-        if radii.shape != (n,):
-            raise RamoInputError(f"CloudDistance.query radii: expected a scalar or {n} radii "
-                                 f"(one per centre), got shape {radii.shape}")
         if self._tree is None or n == 0:
             return np.full(n, np.inf), np.zeros((n, 3)), np.full((n, 3), np.nan)
         searched, radius = _searched(centers, radii, self._lower, self._upper,
@@ -167,10 +161,7 @@ class SeparatedCloudDistance:
 
     def query(self, centers_W, radii, max_distance: float = np.inf
               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        centers = np.asarray(centers_W, dtype=float).reshape(-1, 3)
-        # A contiguous copy: a broadcast view would make the compiled kernels compile
-        # again for its layout, in the tick (0.5 s).
-        radii = np.array(np.broadcast_to(np.asarray(radii, dtype=float), (len(centers),)))
+        centers, radii = _query_arrays(centers_W, radii)
         d, grad, nearest = self.near.query(centers, radii, max_distance)
         d_apart, grad_apart, nearest_apart = self.apart.query(
             centers, radii + self.separation, max_distance)
@@ -178,6 +169,24 @@ class SeparatedCloudDistance:
         d[apart], grad[apart], nearest[apart] = (d_apart[apart], grad_apart[apart],
                                                  nearest_apart[apart])
         return d, grad, nearest
+
+
+def _query_arrays(centers_W, radii) -> tuple[np.ndarray, np.ndarray]:
+    """The centres (n, 3) and radii (n,) of a query as writable C-contiguous float
+    arrays, whatever the caller had (views, read-only arrays, a scalar radius): the
+    compiled kernels then have one specialisation, loaded when the controller is built;
+    any other layout made them load or compile another inside a tick (13 ms from the
+    cache, 1.3 s without: the first move home of a run, whose arm spheres' radii were
+    read-only)."""
+    centers = np.require(np.asarray(centers_W, dtype=float).reshape(-1, 3), float, ("C", "W"))
+    n = len(centers)
+    radii = np.asarray(radii, dtype=float)
+    if radii.ndim == 0:
+        radii = np.full(n, float(radii))
+    if radii.shape != (n,):
+        raise RamoInputError(f"CloudDistance.query radii: expected a scalar or {n} radii "
+                             f"(one per centre), got shape {radii.shape}")
+    return centers, np.require(radii, float, ("C", "W"))
 
 
 @kernel
