@@ -8,8 +8,8 @@ from pydrake.math import RigidTransform, RollPitchYaw
 
 from ramo_drake.config.catalog import BoxShape, CylinderShape, EnvelopeShape, SphereShape
 from ramo_drake.config.errors import RamoInputError
-from ramo_drake.geometry.primitives import (augmented_point, augmented_point_jacobian,
-                                            choose_surface, default_surface_names,
+from ramo_drake.geometry.grasp_surface import augmented_point, augmented_point_jacobian
+from ramo_drake.geometry.primitives import (choose_surface, default_surface_names,
                                             grasp_surfaces)
 from ramo_drake.geometry.signed_distance import signed_distance_to_shape
 

@@ -34,7 +34,7 @@ import typing
 
 import numpy as np
 
-from ramo_drake.geometry.primitives import GraspSurface, facing, warm_start_features
+from ramo_drake.geometry.grasp_surface import GraspSurface, facing, warm_start_features
 from ramo_drake.geometry.rotations import tool_rotation
 
 # Surfaces other than the best-facing one are candidates while their normal is within

@@ -22,7 +22,8 @@ from ramo_drake.control.reach import ReachCheck
 from ramo_drake.control.task import CompiledTask
 from ramo_drake.control.task_spec import TaskSpec
 from ramo_drake.geometry.distance import Sphere, crowding
-from ramo_drake.geometry.primitives import augmented_point, grasp_surfaces
+from ramo_drake.geometry.grasp_surface import augmented_point
+from ramo_drake.geometry.primitives import grasp_surfaces
 from ramo_drake.geometry.rotations import log_rotation, rotations_along, skew, tool_turn
 from ramo_drake.geometry.signed_distance import shape_clearance, shape_seeds
 from ramo_drake.learning.motion_model import MotionModel

@@ -11,7 +11,7 @@ from pydrake.math import RigidTransform
 
 from ramo_drake.control.task import WarmStart
 from ramo_drake.geometry.distance import CloudDistance
-from ramo_drake.geometry.primitives import GraspSurface
+from ramo_drake.geometry.grasp_surface import GraspSurface
 
 # The path damper slows s exponentially towards 1; this close counts as the end.
 END_OF_PATH = 1e-3

@@ -21,7 +21,8 @@ from ramo_drake.config.controller import ControllerConfig
 from ramo_drake.control.grasp_choice import choose_clear_grasp
 from ramo_drake.control.reach import ReachCheck
 from ramo_drake.geometry.distance import CloudDistance, sphere_arrays
-from ramo_drake.geometry.primitives import GraspSurface, grasp_surfaces
+from ramo_drake.geometry.grasp_surface import GraspSurface
+from ramo_drake.geometry.primitives import grasp_surfaces
 from ramo_drake.planning.clearance import ArmClearance
 from ramo_drake.planning.joint_path import JointPlan, plan_joint_path
 from ramo_drake.planning.timing import acceleration_limits, time_path

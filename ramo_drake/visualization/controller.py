@@ -17,7 +17,7 @@ from pydrake.systems.framework import Context, EventStatus, LeafSystem
 
 from ramo_drake.control.controller import ReactiveController
 from ramo_drake.control.memory import ControllerStatus
-from ramo_drake.geometry.primitives import GraspSurface, augmented_point
+from ramo_drake.geometry.grasp_surface import GraspSurface, augmented_point
 
 PREFIX = "/ramo"
 TRAJECTORY_COLOR = Rgba(1.0, 0.45, 0.0, 1.0)
