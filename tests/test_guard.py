@@ -102,3 +102,30 @@ def test_simulate_raises_rather_than_returning_a_diverged_run(one_can):
         one_can.scenario.divergence, min_z=-0.1, max_z=0.05)))  # the can starts above 5 cm
     with pytest.raises(SimulationDiverged, match="left the cell's bounds"):
         simulate(loaded, 0.1)
+
+
+def test_items_already_in_the_box_stay_counted_when_another_diverges(one_can):
+    # Two cans: the first is picked into the box; then the second, still in the bin,
+    # is thrown (an absurd push) and the simulation diverges on it.
+    scenario = one_can.scenario
+    x, y, _ = scenario.workcell.bin.X_WC.translation
+    two = dc.replace(one_can, scenario=dc.replace(scenario, objects=scenario.objects + [
+        placed("other", "can", [x + 0.12, y + 0.08, 0.06], (90, 0, 0))]))
+    state = {}
+
+    def throw_other_once_one_is_picked(run, t):
+        sequencer = run.diagram.GetSubsystemByName("pick_sequencer")
+        context = sequencer.GetMyContextFromRoot(run.simulator.get_context())
+        picked = [r for r in sequencer.report_output.Eval(context) if r.success]
+        if picked and sequencer.phase(context) != "depart" and "thrown" not in state:
+            state["thrown"] = t
+            scene = run.station.scene
+            scene.plant.SetFreeBodySpatialVelocity(run.plant_context, scene.objects["other"],
+                                                   SpatialVelocity(w=[0, 0, 0], v=[0, 0, 40.0]))
+
+    report, _ = run_pick_and_place(two, observer=throw_other_once_one_is_picked)
+    assert report["summary"]["outcome"] == "diverged"
+    assert report["summary"]["diverged"]["body"] == "other"
+    first = report["picks"][0]
+    assert first["success"] and first["outcome"] == "in the box", first
+    assert report["summary"]["picked"] == 1

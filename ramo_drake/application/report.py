@@ -161,7 +161,8 @@ def run_pick_and_place(loaded: LoadedScenario, *, meshcat: typing.Optional[Meshc
         records.append(PickRecord(
             object=unfinished, type=scene.object_types.get(unfinished, ""), success=False,
             outcome="unfinished: " + end, start_s=sequencer.pick_start(contexts[sequencer])))
-    settled = _settled_in_box(loaded, run) if not diverged else {}
+    settled = (_settled_in_box(loaded, run) if not diverged
+               else _in_box_at_divergence(loaded, run, diverged))
     final = {name: X.translation() for name, X in run.object_poses().items()}
     picks = []
     for record in records:
@@ -305,6 +306,20 @@ def _settled_in_box(loaded: LoadedScenario, run: SimulationRun) -> typing.Dict[s
     return {name: name not in outside and np.linalg.norm(
         body.EvalSpatialVelocityInWorld(context).translational()) < AT_REST_SPEED
         for name, body in run.station.scene.objects.items()}
+
+
+def _in_box_at_divergence(loaded: LoadedScenario, run: SimulationRun,
+                          diverged) -> typing.Dict[str, bool]:
+    """Whether each item lies inside the box when the simulation diverged: the body it
+    diverged on is lost (its state is not physical), the others are where they were
+    (an item that came to rest in the box stays in; the settle test's speed is not
+    asked, as the step that diverged may have shaken them); with no body named (the
+    whole state not finite), none is."""
+    if not diverged.body:  # the state as a whole is not finite: nothing can be judged
+        return {}
+    outside = set(items_outside(loaded, loaded.scenario.workcell.box, run.object_poses()))
+    return {name: name not in outside and name != diverged.body
+            for name in run.station.scene.objects}
 
 
 def _events_happened(run: SimulationRun) -> typing.List[dict]:
