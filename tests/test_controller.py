@@ -623,7 +623,7 @@ def test_a_tick_depends_on_its_context_alone_not_on_the_solver_history():
 
     from ramo_drake.application.bench_controller import _Fixed, bin_cloud
     from ramo_drake.control.reactive import AddReactiveController
-    from ramo_drake.perception.sources import make_point_cloud
+    from ramo_drake.perception.cloud_source import make_point_cloud
 
     loaded = load_scenario(APPROACH)
     builder = DiagramBuilder()
@@ -668,7 +668,7 @@ def test_homing_from_the_box_keeps_clear_of_a_tall_obstacle_on_the_way_to_the_bi
     from ramo_drake.cell.kinematics import RobotKinematics
     from ramo_drake.control.memory import ControllerMemory
     from ramo_drake.control.reactive import AddReactiveController
-    from ramo_drake.perception.sources import make_point_cloud
+    from ramo_drake.perception.cloud_source import make_point_cloud
 
     loaded = load_scenario(DEFAULT_SCENARIO)
     config = loaded.scenario.controller

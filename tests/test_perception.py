@@ -20,13 +20,13 @@ from ramo_drake.config.errors import RamoInputError
 from ramo_drake.config.perception import PerceptionConfig, TimedCloudFile
 from ramo_drake.config.scenario import check_scenario
 from ramo_drake.geometry.signed_distance import signed_distance_to_shape
+from ramo_drake.perception.cameras import CameraPointCloudSource, CameraRays, snapshot_cameras
 from ramo_drake.perception.cell_model import known_wall_points
 from ramo_drake.perception.cloud_files import load_cloud_file, save_cloud_file
+from ramo_drake.perception.cloud_source import voxel_downsample
 from ramo_drake.perception.self_filter import bin_wall_solids, distance_to_solids, work_volume
-from ramo_drake.perception.sources import (AddPointCloudSource, CameraPointCloudSource,
-                                           CameraRays, FilePointCloudSource,
-                                           GeometryPointCloudSource, snapshot_cameras,
-                                           voxel_downsample)
+from ramo_drake.perception.sources import (AddPointCloudSource, FilePointCloudSource,
+                                           GeometryPointCloudSource)
 from ramo_drake.visualization.clouds import PointCloudVisualizer
 
 # The arm reaching over the bin with the tool 0.4 m above the floor, in both cameras'

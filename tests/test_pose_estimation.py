@@ -13,10 +13,10 @@ from ramo_drake.config.catalog import BoxShape, CylinderShape, SphereShape
 from ramo_drake.config.errors import RamoInputError
 from ramo_drake.config.perception import PoseEstimationConfig
 from ramo_drake.config.scenario import check_scenario
+from ramo_drake.perception.cameras import snapshot_cameras
 from ramo_drake.perception.pose_estimation import (ObjectObservation, ObjectPoseEstimator,
                                                    select_target)
 from ramo_drake.perception.primitive_fit import rotation_error_deg
-from ramo_drake.perception.sources import snapshot_cameras
 
 # Apart on the bin floor (top at z = 0.02), each in full view.
 APART = [placed("can", "can", [-0.1, -0.6, 0.08], [0, 0, 0]),

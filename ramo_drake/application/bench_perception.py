@@ -23,11 +23,12 @@ from ramo_drake.config.perception import PerceptionConfig
 from ramo_drake.config.scenario import LoadedScenario, load_scenario
 from ramo_drake.geometry.sampling import surface_samples
 from ramo_drake.geometry.shapes import drake_shape
+from ramo_drake.perception.cameras import snapshot_cameras
 from ramo_drake.perception.pose_estimation import ObjectPoseEstimator
 from ramo_drake.perception.pose_tracking import orthonormal, refine_pose
 from ramo_drake.perception.primitive_fit import (fit_primitive, rotation_error_deg,
                                                  thinned_by_camera, visible_fraction)
-from ramo_drake.perception.sources import AddPointCloudSource, snapshot_cameras
+from ramo_drake.perception.sources import AddPointCloudSource
 
 # ---------------------------------------------------------------------------------------
 # Benchmark.

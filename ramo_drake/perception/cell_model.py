@@ -15,10 +15,10 @@ import numpy as np
 
 from ramo_drake.config.perception import PerceptionConfig
 from ramo_drake.geometry.sampling import surface_samples
+from ramo_drake.perception.cloud_source import voxel_downsample
 from ramo_drake.perception.self_filter import (bin_wall_solids, collision_solids,
                                                distance_to_solids, fixed_body_poses,
                                                work_volume)
-from ramo_drake.perception.sources import voxel_downsample
 
 
 def known_wall_points(scene, loaded, config: PerceptionConfig) -> np.ndarray:

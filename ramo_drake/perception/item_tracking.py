@@ -10,10 +10,10 @@ import typing
 import numpy as np
 
 from ramo_drake.config.perception import PoseEstimationConfig
+from ramo_drake.perception.cameras import CameraRays
 from ramo_drake.perception.pose_tracking import TrackedPose, TrackingLimits, refine_pose, track
 from ramo_drake.perception.primitive_fit import (fit_primitive, thinned_by_camera,
                                                  visible_fraction)
-from ramo_drake.perception.sources import CameraRays
 
 
 def follow_items(tracks: typing.Dict[str, TrackedPose], seen: typing.Mapping[str, typing.Any],

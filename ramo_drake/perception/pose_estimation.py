@@ -31,11 +31,12 @@ from ramo_drake.config.errors import RamoInputError
 from ramo_drake.config.perception import (STRATEGIES, PerceptionConfig, PoseEstimationConfig,
                                           check_pose_estimation_config)
 from ramo_drake.geometry.shapes import drake_shape, half_extent_along
+from ramo_drake.perception.cameras import CameraRays
+from ramo_drake.perception.cloud_source import voxel_downsample
 from ramo_drake.perception.item_tracking import follow_items
 from ramo_drake.perception.pose_tracking import TrackedPose, TrackingLimits
 from ramo_drake.perception.primitive_fit import _unit, surface_area
 from ramo_drake.perception.self_filter import work_volume
-from ramo_drake.perception.sources import CameraRays, voxel_downsample
 
 # ---------------------------------------------------------------------------------------
 # Observations and target selection.

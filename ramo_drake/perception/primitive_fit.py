@@ -11,8 +11,9 @@ from pydrake.math import RigidTransform, RotationMatrix
 from ramo_drake.config.catalog import BoxShape, CylinderShape, ObjectShape, SphereShape
 from ramo_drake.geometry.sampling import surface_samples
 from ramo_drake.geometry.shapes import drake_shape, half_extent_along
+from ramo_drake.perception.cameras import CameraRays
+from ramo_drake.perception.cloud_source import voxel_downsample
 from ramo_drake.perception.pose_tracking import distance_and_normal, orthonormal
-from ramo_drake.perception.sources import CameraRays, voxel_downsample
 
 
 def surface_area(shape: ObjectShape) -> float:
