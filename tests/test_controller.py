@@ -285,6 +285,8 @@ def test_an_approach_to_a_grasp_the_arm_cannot_take_stops_at_the_joint_limit_at_
     ("empty_cloud", "the point cloud is empty", "fault"),
     ("nan_points", "non-finite points", "fault"),
     ("no_clear_grasp", "no clear grasp", "no_clear_grasp"),
+    # The tool farther from its trajectory than a bound no motion keeps (1 um).
+    ("lost_track", "the arm cannot follow the trajectory", "lost_track"),
 ])
 def test_bad_situations_stop_the_arm_with_a_clear_status(tmp_path, case, expected, fault):
     from pydrake.common.value import AbstractValue
@@ -296,7 +298,8 @@ def test_bad_situations_stop_the_arm_with_a_clear_status(tmp_path, case, expecte
     from ramo_drake.cell.station import build_station
     from ramo_drake.control.reactive import AddReactiveController
 
-    loaded = _scenario()
+    loaded = _scenario(**({"controller": {"max_tracking_error": 1e-6}}
+                          if case == "lost_track" else {}))
     builder = DiagramBuilder()
     station = build_station(loaded)
     builder.AddSystem(station.diagram)

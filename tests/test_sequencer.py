@@ -243,6 +243,32 @@ def test_an_approach_that_stalls_is_tried_once_more_when_nothing_else_is_left(de
     assert dut.skipped_output.Eval(context) == (("low_can", "no clear grasp"),)
 
 
+def test_an_approach_that_loses_its_moving_target_is_put_aside_and_taken_again(
+        default_scenario):
+    # The arm fell behind its trajectory (a pushed item moved faster than the motion
+    # followed): the item is approached again from home, after the others; a second
+    # loss fails the pick.
+    dut, context, config, run, _ = _driven_sequencer(default_scenario)
+    lost = ControllerStatus(phase="stopped", fault="lost_track", message=(
+        "the arm cannot follow the trajectory (tool 0.101 m from f(s, chi))"))
+    run(ControllerStatus(phase="hold"), "", config.start_after + 0.05)
+    assert dut.target_object_output.Eval(context) == "high_can"
+    run(ControllerStatus(phase="approach", s=0.3), "high_can", 0.5)
+    run(lost, "high_can")
+    assert dut.phase(context) == "homing" and dut.report_output.Eval(context) == ()
+    run(ControllerStatus(phase="home"), "")
+    assert dut.target_object_output.Eval(context) == "low_can"  # the other one first
+    run(ControllerStatus(phase="stopped", message="no clear grasp", fault="no_clear_grasp"),
+        "low_can")
+    run(ControllerStatus(phase="home"), "")
+    assert dut.target_object_output.Eval(context) == "high_can"  # then again
+    run(ControllerStatus(phase="approach", s=0.3), "high_can", 0.5)
+    run(lost, "high_can")
+    record, = dut.report_output.Eval(context)
+    assert (record.object, record.success, record.retries) == ("high_can", False, 1)
+    assert record.outcome.startswith("the arm cannot follow the trajectory")
+
+
 @pytest.mark.parametrize("over_bin", [True, False])
 def test_an_item_lost_over_the_bin_is_put_aside_and_taken_again_one_lost_beyond_it_fails(
         default_scenario, over_bin):

@@ -29,6 +29,10 @@ STALL_PROGRESS = 0.01
 # The controller's faults at the start of an approach that put its target aside (it is
 # tried again once another pick has changed the bin) instead of failing the pick.
 DEFERRING_FAULTS = ("no_clear_grasp", "out_of_reach")
+# An approach stopped because the arm fell too far behind its trajectory (the target
+# moved faster than the motion could follow: a pushed envelope) is put aside like one
+# that stalled, and tried again from home towards where the item is then.
+LOST_TRACK = "lost_track"
 
 
 @dc.dataclass(frozen=True)
@@ -204,6 +208,9 @@ class PickSequencer(LeafSystem):
             plan = self._watch_motion(context, plan, status, t)
             if status.phase == "stopped" and status.fault in DEFERRING_FAULTS:
                 return self._defer(plan, t, status.message)
+            if (status.phase == "stopped" and status.fault == LOST_TRACK
+                    and self._stalls(plan, plan.target) < c.max_put_asides):
+                return self._defer(plan, t, status.message, stalled=True)
             if status.phase == "stopped":
                 return self._record(plan, t, False, status.message or "controller stopped")
             plan = self._watch_progress(plan, status, t)

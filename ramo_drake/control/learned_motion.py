@@ -287,7 +287,8 @@ class LearnedMotions:
         tracking_error = p_WT - f_s
         if math.sqrt(tracking_error @ tracking_error) > c.max_tracking_error:
             raise ControllerFault(f"the arm cannot follow the trajectory (tool "
-                         f"{np.linalg.norm(tracking_error):.3f} m from f(s, chi))")
+                                  f"{np.linalg.norm(tracking_error):.3f} m from f(s, chi))",
+                                  code="lost_track")
 
         # 1. Position tracking, e = p_WT - f(s, chi).
         J, e = rows["position"]
