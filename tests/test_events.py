@@ -94,6 +94,8 @@ def test_a_dropped_item_waits_outside_the_cloud_then_lands_in_the_bin(timed_even
     # Across the bin from the robot (at the origin; the bin's far wall at y = -0.685).
     assert before["dropped"][1] < -0.685 - 0.3 and abs(before["dropped"][0]) < 0.05
     assert "dropped_can" not in items_not_in_bin(loaded, after["poses"])
+    # Let go away from the arm, which waits at home over the bin's near (+y) wall.
+    assert after["dropped"][1] < -0.52, after["dropped"]
 
     def near(cloud, p, radius):
         return np.sum(np.linalg.norm(cloud - p[:, None], axis=0) < radius)
@@ -156,7 +158,7 @@ def test_a_motion_trigger_waits_for_its_motion_and_pick(approach_scenario):
     (Push(distance=[0.08, 0.03]), EventTrigger(motion="approach"), "lo <= hi"),
     (Shift(distance=[0.0]), EventTrigger(time=[1.0]), "positive distances"),
     (Drop(type="anvil"), EventTrigger(time=[1.0]), "unknown object type 'anvil'"),
-    (Drop(release_height=[0.4]), EventTrigger(time=[1.0]), "release_height"),
+    (Drop(release_height=[0.7]), EventTrigger(time=[1.0]), "release_height"),
     (Intrusion(aim="somewhere"), EventTrigger(motion="approach"), "aim"),
     (Intrusion(), EventTrigger(motion="homing"), "at.motion"),
     (Intrusion(aim="random"), EventTrigger(motion="approach", s=[1.5]), "at.s"),

@@ -141,6 +141,9 @@ class SceneEvents(LeafSystem):
         self._events: typing.List[SceneEventConfig] = list(loaded.scenario.events)
         plant: MultibodyPlant = scene.plant
         self._objects = {name: int(body.index()) for name, body in scene.objects.items()}
+        # The arm's links and the tool, whose place a `Drop` releases its item away from.
+        self._robot_bodies = [int(index) for instance in (scene.robot, scene.tool)
+                              for index in plant.GetBodyIndices(instance)]
         self._masses = {int(body.index()): body.default_mass()
                         for body in scene.objects.values()}
         self._inertias = {int(body.index()): body.default_rotational_inertia().CopyToFullMatrix3()
@@ -221,8 +224,7 @@ class SceneEvents(LeafSystem):
             body = self._objects[drop_name(event)]
             p0 = X_WB[body].translation()
             rim = (X_WI @ np.array([0, 0, 2 * half[2]]))[2]
-            release = X_WI @ np.array([draws["release_x"] * half[0], draws["release_y"] * half[1],
-                                       2 * half[2] + draws["release_height"]])
+            release = self._release_point(draws, X_WB)
             lift = np.array([p0[0], p0[1], rim + event.carry_height])
             over = np.array([release[0], release[1], rim + event.carry_height])
             return _Started(time=t, bodies=(body,), origins=(p0,),
@@ -233,6 +235,24 @@ class SceneEvents(LeafSystem):
             return _Started(time=t, path=path, yaw=yaw)
         return _Started(time=t, bodies=bodies,
                         origins=tuple(X_WB[b].translation() for b in bodies))
+
+    def _release_point(self, draws, X_WB) -> np.ndarray:
+        """Where a `Drop` lets its item go (world): the drawn point over the bin or one
+        of its mirror images across the bin's axes, whichever is farthest from the
+        arm's links and the tool (horizontally), as a person drops an item onto the
+        pile, not onto the arm that reaches over it (a release point drawn anywhere put
+        the can onto the forearm: seed 301)."""
+        X_WI, half = self._X_WI, self._half
+        arm_xy = np.array([X_WB[body].translation()[:2] for body in self._robot_bodies])
+        best, farthest = None, -np.inf
+        for sx, sy in ((1, 1), (-1, 1), (1, -1), (-1, -1)):
+            p = X_WI @ np.array([sx * draws["release_x"] * half[0],
+                                 sy * draws["release_y"] * half[1],
+                                 2 * half[2] + draws["release_height"]])
+            clearance = np.min(np.linalg.norm(arm_xy - p[:2], axis=1), initial=np.inf)
+            if clearance > farthest:
+                best, farthest = p, clearance
+        return best
 
     def _intrusion_path(self, event: Intrusion, draws, X_WB, target: str
                         ) -> typing.Tuple[_Path, float]:

@@ -67,12 +67,15 @@ class Drop:
     the pile. Until the event it rests on the cell floor `park_distance` beyond the
     bin's far side (across from the robot); then it is lifted, carried at
     `carry_height` above the rim to a point over the bin interior drawn from the seed,
-    lowered to `release_height` above the rim and released. It is named `name` (default "dropped_<type>")."""
+    lowered to `release_height` above the rim and released. It is named `name`
+    (default "dropped_<type>"). The carry height is above the arm's links over the
+    bin (at 0.25 m the can was carried into the tool as it entered the bin: seed 301),
+    so that what the arm meets is the item coming down onto the pile."""
 
     type: str = "can"
     name: str = ""
     release_height: Range = dc.field(default_factory=lambda: [0.05, 0.15])
-    carry_height: float = 0.25
+    carry_height: float = 0.6
     park_distance: float = 0.35
     speed: float = 1.0
 
