@@ -4,8 +4,9 @@ The controller places virtual copies of the suction tool at poses ahead along th
 evolving trajectory and keeps each at a safe distance from the sensed point cloud
 through velocity-damper rows. A tool is modelled as a few spheres (`Sphere`,
 `ramo_drake.geometry.tool.virtual_tool_spheres`), because the distance from a sphere
-to a point set and its gradient with respect to the sphere's centre are exact, cheap and smooth almost
-everywhere: d = |c - p*| - r and dd/dc = (c - p*)/|c - p*|, p* the nearest point.
+to a point set and its gradient with respect to the sphere's centre are exact, cheap
+and smooth almost everywhere: d = |c - p*| - r and dd/dc = (c - p*)/|c - p*|, p* the
+nearest point.
 
 `CloudDistance` builds a k-d tree over the cloud once (the cloud changes at the
 sensor's rate, the queries at the controller's), and answers all spheres of a tick in
