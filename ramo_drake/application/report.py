@@ -161,8 +161,7 @@ def run_pick_and_place(loaded: LoadedScenario, *, meshcat: typing.Optional[Meshc
         records.append(PickRecord(
             object=unfinished, type=scene.object_types.get(unfinished, ""), success=False,
             outcome="unfinished: " + end, start_s=sequencer.pick_start(contexts[sequencer])))
-    settled = (_settled_in_box(loaded, run) if not diverged
-               else _in_box_at_divergence(loaded, run, diverged))
+    settled = _settled_in_box(loaded, run, diverged)
     final = {name: X.translation() for name, X in run.object_poses().items()}
     picks = []
     for record in records:
@@ -298,28 +297,20 @@ class _ContactLog:
                 pick.setdefault(pair, phase)
 
 
-def _settled_in_box(loaded: LoadedScenario, run: SimulationRun) -> typing.Dict[str, bool]:
-    """Whether each item lies wholly inside the box's interior and is at rest."""
-    poses = run.object_poses()
-    outside = set(items_outside(loaded, loaded.scenario.workcell.box, poses))
-    context = run.plant_context
-    return {name: name not in outside and np.linalg.norm(
-        body.EvalSpatialVelocityInWorld(context).translational()) < AT_REST_SPEED
-        for name, body in run.station.scene.objects.items()}
-
-
-def _in_box_at_divergence(loaded: LoadedScenario, run: SimulationRun,
-                          diverged) -> typing.Dict[str, bool]:
-    """Whether each item lies inside the box when the simulation diverged: the body it
-    diverged on is lost (its state is not physical), the others are where they were
-    (an item that came to rest in the box stays in; the settle test's speed is not
-    asked, as the step that diverged may have shaken them); with no body named (the
-    whole state not finite), none is."""
-    if not diverged.body:  # the state as a whole is not finite: nothing can be judged
+def _settled_in_box(loaded: LoadedScenario, run: SimulationRun,
+                    diverged=None) -> typing.Dict[str, bool]:
+    """Whether each item lies wholly inside the box's interior and is at rest. After a
+    divergence, the body it diverged on is lost (its state is not physical) and the
+    others are judged where they lie, not asked to be at rest (the step that diverged
+    may have shaken them); with no body named (the whole state not finite), none is."""
+    if diverged is not None and not diverged.body:
         return {}
     outside = set(items_outside(loaded, loaded.scenario.workcell.box, run.object_poses()))
-    return {name: name not in outside and name != diverged.body
-            for name in run.station.scene.objects}
+    context = run.plant_context
+    return {name: name not in outside and (
+        name != diverged.body if diverged is not None else
+        np.linalg.norm(body.EvalSpatialVelocityInWorld(context).translational()) < AT_REST_SPEED)
+        for name, body in run.station.scene.objects.items()}
 
 
 def _events_happened(run: SimulationRun) -> typing.List[dict]:

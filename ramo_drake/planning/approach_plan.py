@@ -52,7 +52,8 @@ class ApproachPlan:
 
 def plan_approach(kin: RobotKinematics, reach: ReachCheck, config: ControllerConfig,
                   field: CloudDistance, tool_spheres, target: ObjectType, X_WO,
-                  q_start: np.ndarray, *, max_checks: int = ControllerConfig.planning_max_checks) -> ApproachPlan:
+                  q_start: np.ndarray, *,
+                  max_checks: int = ControllerConfig.planning_max_checks) -> ApproachPlan:
     """The approach from `q_start` to the target (its catalog type, posed at X_WO),
     against `field` (the cloud without the target's points), with the controller's
     clearances and margins (`config`)."""

@@ -40,7 +40,8 @@ class DepartPlan:
 
 def plan_depart(kin: RobotKinematics, reach: ReachCheck, config: ControllerConfig,
                 field: CloudDistance, held: typing.Optional[HeldItem], q_start: np.ndarray,
-                p_drop: np.ndarray, *, max_checks: int = ControllerConfig.planning_max_checks) -> DepartPlan:
+                p_drop: np.ndarray, *,
+                max_checks: int = ControllerConfig.planning_max_checks) -> DepartPlan:
     """The depart from `q_start` to the tool at `p_drop` (world) with the cup down,
     against `field` (the cloud without the held item and what touches it), the arm
     `config.robot_clearance` and the held item `held.margin` clear of it (or no
