@@ -205,3 +205,19 @@ def test_an_envelope_with_another_lying_on_it_is_taken_after_that_one():
     assert (first["object"], second["object"]) == ("envelope_4", "envelope_3")
     assert first["success"] and second["success"], report["picks"]
     assert first["arm_tool_contacts"] == second["arm_tool_contacts"] == 0, report["picks"]
+
+
+def test_the_baselines_depart_lifts_a_parcel_out_from_among_its_neighbours():
+    # Seed 327: parcel_0, lifted from between its neighbours, cannot rise without
+    # coming nearer them. The baseline found no depart path in 50,000 checks: its held
+    # item could not come nearer, and RRTConnect's steps of 2.8 rad (OMPL's own range)
+    # never grew a tree out of the pocket the arm started in. Now the held item may
+    # touch within `planning_held_contact_lift` of the start, in steps of 0.5 rad.
+    loaded = _first_pick(CASES / "seed_327_settled.yaml", "parcel_0")
+    controller = dc.replace(loaded.scenario.controller, kind="sense_plan_act")
+    loaded = dc.replace(loaded, scenario=dc.replace(loaded.scenario, controller=controller))
+    report, run = run_pick_and_place(loaded)
+    (pick,) = report["picks"]
+    assert pick["object"] == "parcel_0" and pick["success"], pick
+    assert _in_box(run, loaded, "parcel_0")
+    assert pick["arm_tool_contacts"] == 0, pick["contacts"]

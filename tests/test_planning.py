@@ -4,11 +4,24 @@ and timed within the arm's limits."""
 
 import numpy as np
 import pytest
+from pydrake.math import RigidTransform
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.primitives import ConstantVectorSource
 
 from ramo_drake.cell.kinematics import RobotKinematics
-from ramo_drake.config.scenario import load_scenario
+from ramo_drake.cell.station import build_station
+from ramo_drake.config.catalog import BoxShape
+from ramo_drake.config.scenario import DEFAULT_SCENARIO, load_scenario
+from ramo_drake.control.obstacle_field import build_obstacle_field
+from ramo_drake.control.reach import ReachCheck
 from ramo_drake.geometry.distance import CloudDistance
-from ramo_drake.planning.clearance import ArmClearance
+from ramo_drake.geometry.primitives import grasp_surfaces
+from ramo_drake.geometry.tool import virtual_tool_spheres
+from ramo_drake.perception.sources import AddPointCloudSource
+from ramo_drake.planning.approach_plan import plan_approach
+from ramo_drake.planning.clearance import ArmClearance, HeldItem
+from ramo_drake.planning.depart_path import plan_depart
 from ramo_drake.planning.joint_path import plan_joint_path, seed_planner
 from ramo_drake.planning.timing import time_path
 
@@ -128,22 +141,12 @@ def test_a_seeded_process_plans_the_same_path_every_run():
     assert runs[0].stdout == runs[1].stdout and len(runs[0].stdout) > 100
 
 
-def test_the_approach_to_the_can_of_approach_yaml_is_planned_clear_to_its_pre_grasp():
-    from pydrake.systems.analysis import Simulator
-    from pydrake.systems.framework import DiagramBuilder
-    from pydrake.systems.primitives import ConstantVectorSource
-
-    from ramo_drake.cell.station import build_station
-    from ramo_drake.config.scenario import DEFAULT_SCENARIO
-    from ramo_drake.control.obstacle_field import build_obstacle_field
-    from ramo_drake.control.reach import ReachCheck
-    from ramo_drake.geometry.primitives import grasp_surfaces
-    from ramo_drake.geometry.tool import virtual_tool_spheres
-    from ramo_drake.perception.sources import AddPointCloudSource
-    from ramo_drake.planning.approach_plan import plan_approach
-
+@pytest.fixture(scope="module")
+def approach_case():
+    """The scene of `diagrams/approach.yaml` at rest with the arm at home: its
+    scenario, the distance field of its cloud without the target, the target's
+    pose and catalog type, and the arm's kinematics."""
     loaded = load_scenario(DEFAULT_SCENARIO.parent / "approach.yaml")
-    config = loaded.scenario.controller
     station = build_station(loaded)
     builder = DiagramBuilder()
     builder.AddSystem(station.diagram)
@@ -159,13 +162,25 @@ def test_the_approach_to_the_can_of_approach_yaml_is_planned_clear_to_its_pre_gr
     plant = station.scene.plant
     X_WO = plant.EvalBodyPoseInWorld(plant.GetMyContextFromRoot(simulator.get_context()),
                                      station.scene.objects[target])
-    type_name = station.scene.object_types[target]
+    return loaded, cloud, X_WO, station.scene.object_types[target], RobotKinematics(loaded)
+
+
+def _planned_approach(case, cloud):
+    loaded, _, X_WO, type_name, kin = case
+    config = loaded.scenario.controller
     field = build_obstacle_field(cloud, loaded.catalog, type_name, X_WO.GetAsMatrix4(),
                                  config.target_margin, False).distance
-    kin = RobotKinematics(loaded)
-    plan = plan_approach(kin, ReachCheck(kin, config.joint_limit_margin_deg), config, field,
-                         virtual_tool_spheres(kin.tool), loaded.catalog.types[type_name],
-                         X_WO, kin.home_q)
+    return field, plan_approach(kin, ReachCheck(kin, config.joint_limit_margin_deg), config,
+                                field, virtual_tool_spheres(kin.tool),
+                                loaded.catalog.types[type_name], X_WO, kin.home_q)
+
+
+@pytest.mark.xdist_group("approach_case")
+def test_the_approach_to_the_can_of_approach_yaml_is_planned_clear_to_its_pre_grasp(
+        approach_case):
+    loaded, cloud, X_WO, type_name, kin = approach_case
+    config = loaded.scenario.controller
+    field, plan = _planned_approach(approach_case, cloud)
     assert plan.ok, plan.problem
     clearance = ArmClearance(kin, field, config.robot_clearance)
     assert all(clearance.valid(q) for q in plan.path.path)
@@ -184,14 +199,38 @@ def test_the_approach_to_the_can_of_approach_yaml_is_planned_clear_to_its_pre_gr
     assert X_WT.rotation().col(2) @ -n_W > np.cos(np.radians(1.5))
 
 
+
+@pytest.mark.xdist_group("approach_case")
+def test_a_grasp_whose_pre_grasp_puts_the_wrist_in_the_clutter_is_passed_over(approach_case):
+    # Inverse kinematics with the arm's clearance: points beside the wrist at the
+    # preferred grasp's pre-grasp, clear of the tool, make the planner take another
+    # grasp, not plan to a goal in collision (14 of the baseline's 68 losses on seeds
+    # 300 to 349 before).
+    loaded, cloud, X_WO, _, kin = approach_case
+    config = loaded.scenario.controller
+    _, preferred = _planned_approach(approach_case, cloud)
+    assert preferred.ok, preferred.problem
+    kin.set_positions(preferred.q_pre)
+    X_WT = kin.tool_pose()
+    axis = X_WT.rotation().col(2)
+    centers, radii = kin.sphere_centers(), kin.sphere_radii
+    wrist = max(range(len(radii)), key=lambda i: radii[i] * (
+        np.linalg.norm(np.cross(centers[i] - X_WT.translation(), axis)) < 1e-3 and
+        (centers[i] - X_WT.translation()) @ axis < -0.16))
+    side = np.cross(axis, [0.0, 0.0, 1.0])
+    side /= np.linalg.norm(side)
+    up = np.cross(side, axis)
+    a, b = np.meshgrid(np.linspace(-0.015, 0.015, 7), np.linspace(-0.015, 0.015, 7))
+    patch = (centers[wrist] + (radii[wrist] + 0.005) * side + np.outer(a.ravel(), axis)
+             + np.outer(b.ravel(), up))
+    field, plan = _planned_approach(approach_case, np.hstack([cloud, patch.T]))
+    assert ArmClearance(kin, field, config.robot_clearance).clearance(preferred.q_pre) < \
+        config.robot_clearance, "test setup: the wrist is clear at the preferred pre-grasp"
+    assert plan.ok, plan.problem
+    assert (plan.surface, plan.features) != (preferred.surface, preferred.features)
+    assert ArmClearance(kin, field, config.robot_clearance).valid(plan.q_pre)
+
 def test_a_held_parcel_is_carried_to_the_drop_point_over_a_wall_between_bin_and_box(kin):
-    from pydrake.math import RigidTransform
-
-    from ramo_drake.config.catalog import BoxShape
-    from ramo_drake.control.reach import ReachCheck
-    from ramo_drake.planning.clearance import HeldItem
-    from ramo_drake.planning.depart_path import plan_depart
-
     config = load_scenario().scenario.controller
     reach = ReachCheck(kin, config.joint_limit_margin_deg)
     down = np.array([0.0, 0.0, -1.0])
@@ -218,3 +257,42 @@ def test_a_held_parcel_is_carried_to_the_drop_point_over_a_wall_between_bin_and_
     clearance = ArmClearance(kin, field, config.robot_clearance, held)
     assert min(clearance.held_clearance(q) for q in plan.path.path) >= 0.01
     assert min(clearance.clearance(q) for q in plan.path.path) >= config.robot_clearance
+
+
+def test_a_held_item_may_touch_what_is_beside_it_only_near_where_its_depart_starts(kin):
+    # As MoveIt's allowed-collision matrix lets an attached object leave what it rested
+    # among: within `contact_lift` of the start the held item may touch the cloud,
+    # beyond it it keeps its margin; the arm keeps its clearance everywhere.
+    reach = ReachCheck(kin, 2.0)
+    down = np.array([0.0, 0.0, -1.0])
+    p_start = np.array([0.0, -0.52, 0.30])
+    q_start = reach.solve(p_start, down, kin.home_q)
+    parcel = BoxShape(size=[0.12, 0.08, 0.05])
+    X_TO = RigidTransform([0.0, 0.0, 0.025])
+    kin.set_positions(q_start)
+    X_WO = kin.tool_pose() @ X_TO
+    corners = np.array([[sx * 0.06, sy * 0.04, sz * 0.025] for sx in (-1, 1)
+                        for sy in (-1, 1) for sz in (-1, 1)])
+    corners_W = corners @ X_WO.rotation().matrix().T + X_WO.translation()
+    # A low wall of points 4 mm beside the parcel's +x side, up to its middle.
+    bottom = corners_W[:, 2].min()
+    y, z = np.meshgrid(np.linspace(-0.8, -0.2, 121),
+                       np.linspace(bottom - 0.01, bottom + 0.025, 8))
+    wall_x = corners_W[:, 0].max() + 0.004
+    field = CloudDistance(np.column_stack([np.full(y.size, wall_x), y.ravel(), z.ravel()]))
+
+    def moved(dp):
+        return reach.solve(p_start + np.asarray(dp), down, q_start)
+
+    into_wall, far_into_wall = moved([0.02, 0.0, 0.0]), moved([0.02, -0.08, 0.0])
+    for lift, near, far in ((0.05, True, False), (0.0, False, False)):
+        clearance = ArmClearance(kin, field, MARGIN,
+                                 HeldItem(shape=parcel, X_TO=X_TO, margin=0.01,
+                                          contact_lift=lift))
+        clearance.start_at(q_start)
+        assert clearance.valid(q_start)
+        assert clearance.held_clearance(into_wall) < 0, "test setup: the parcel is clear"
+        assert clearance.clearance(into_wall) >= MARGIN, "test setup: the arm in the wall"
+        assert clearance.valid(into_wall) == near, lift
+        assert clearance.held_clearance(far_into_wall) < 0
+        assert clearance.valid(far_into_wall) == far, lift

@@ -116,6 +116,18 @@ class ControllerConfig:
     # default planning time; at 20,000, 12 of the baseline's 19 losses on seeds 300 to
     # 311 were departs (tilted items lifted beside a wall) that 44,000 checks solved.
     planning_max_checks: int = 50000
+    # The baseline's held item may touch the cloud while the tool is within this
+    # distance (m) of where its depart starts, as MoveIt's allowed-collision matrix
+    # lets an attached object leave what it rested among: an item lifted from the
+    # pile cannot rise without brushing its neighbours, and a planner that forbids
+    # it finds no path. Beyond it the item keeps its clearance. 0: never.
+    planning_held_contact_lift: float = 0.05
+    # The longest edge (rad, joint space) RRTConnect adds to a tree in one step. OMPL's
+    # own (a fifth of the joint space's extent, 2.8 rad for this arm) lets a tree
+    # that starts among the clutter grow by no step at all: every edge that long
+    # leaves the free pocket it starts in (seed 327's first depart found no path in
+    # 50,000 checks with it, one in 0.5 s with 0.5 rad).
+    planning_range: float = 0.5
     # The time (s) the baseline's arm waits for each validity check its plan made: its
     # planning time as the cycle time counts it, independent of how busy the machine
     # is (`ramo-drake bench planner` measured 0.25 ms a check on a machine shared with
@@ -128,7 +140,7 @@ class ControllerConfig:
 
 
 # The settings that may be 0 (every other number must be positive).
-NON_NEGATIVE = ("separation_above_rim",)
+NON_NEGATIVE = ("separation_above_rim", "planning_held_contact_lift")
 
 
 def check_controller_config(config: ControllerConfig,

@@ -1,11 +1,12 @@
 """An approach planned once, as a sense-plan-act pipeline plans it (`plan_approach`):
 from the cloud and the target's pose taken at the start, the same grasp choice as the
 reactive controller's (the surface's preferred point, else the nearest clear
-alternative the arm reaches: `grasp_choice`), the pre-grasp and grasp configurations
-by Drake's `InverseKinematics` (`ReachCheck`), a joint path from the arm's
-configuration to the pre-grasp planned against the cloud (`plan_joint_path`), and
-its timing within the joint limits (`time_path`). The straight contact motion from
-the pre-grasp onto the surface is the same as the reactive controller's.
+alternative the arm reaches, here with its own clearance to the cloud:
+`grasp_choice`), the pre-grasp and grasp configurations by Drake's
+`InverseKinematics` (`ReachCheck`), a joint path from the arm's configuration to the
+pre-grasp planned against the cloud (`plan_joint_path`), and its timing within the
+joint limits (`time_path`). The straight contact motion from the pre-grasp onto the
+surface is the same as the reactive controller's.
 """
 
 import dataclasses as dc
@@ -67,13 +68,21 @@ def plan_approach(kin: RobotKinematics, reach: ReachCheck, config: ControllerCon
     up_O = X_WO.rotation().inverse().multiply(np.array([0.0, 0.0, 1.0]))
     surfaces = grasp_surfaces(target.shape, kin.tool.cup_diameter, sphere_direction_O=up_O)
     centers_T, radii = sphere_arrays(tool_spheres)
+    clearance = ArmClearance(kin, field, config.robot_clearance)
+
+    def reachable_clear(p_pre, p_grasp, axis) -> bool:
+        # Inverse kinematics with the arm's clearance: a pre-grasp the arm takes only
+        # with its wrist in the clutter is passed over for the next candidate.
+        q_pre = reach.solve(p_pre, axis, q_start)
+        return (q_pre is not None and clearance.valid(q_pre)
+                and reach.solve(p_grasp, axis, q_pre) is not None)
+
     choice = choose_clear_grasp(
         surfaces, X_WO, X_WO.translation() + np.array([0.0, 0.0, 1.0]), field, centers_T,
         radii, margin=config.approach_margin, pre_grasp_clearance=config.tool_clearance,
         grasp_clearance=config.grasp_clearance, R_start=R_start,
         max_distance=config.damper_influence_distance,
-        reachable=lambda p_pre, p_grasp, axis: reach.reachable(
-            [(p_pre, axis), (p_grasp, axis)], q_start))
+        reachable=reachable_clear)
     if choice.clearance < config.min_grasp_clearance:
         return failed(f"no clear grasp: the tool would come within "
                       f"{1000 * max(choice.clearance, -1.0):.0f} mm of the bin or the "
@@ -87,9 +96,8 @@ def plan_approach(kin: RobotKinematics, reach: ReachCheck, config: ControllerCon
     if q_pre is None or q_grasp is None:
         return failed(f"out of reach: inverse kinematics found no configuration for the "
                       f"{'pre-grasp' if q_pre is None else 'grasp'} on {surface.name}")
-    clearance = ArmClearance(kin, field, config.robot_clearance)
     path = plan_joint_path(q_start, q_pre, clearance.valid, kin.q_lower, kin.q_upper,
-                           max_checks=max_checks)
+                           max_checks=max_checks, step=config.planning_range)
     if not path.ok:
         return dc.replace(failed(path.problem), surface=surface.name, grasp_surface=surface,
                           features=features,

@@ -26,11 +26,13 @@ class HeldItem:
     """An item on the cup: its primitive and its pose X_TO in the tool frame, and the
     clearance (m) it keeps to the field (or, where it starts nearer, the clearance it
     has at the start: an item just lifted from the pile is still among its
-    neighbours, and may not come nearer them)."""
+    neighbours, and may not come nearer them), except while the tool is within
+    `contact_lift` (m) of where it starts, where it may touch them."""
 
     shape: ObjectShape
     X_TO: RigidTransform
     margin: float
+    contact_lift: float = 0.0
 
 
 class ArmClearance:
@@ -47,6 +49,7 @@ class ArmClearance:
         self._held = held
         self._held_seeds = shape_seeds(held.shape) if held is not None else None
         self._held_margin = held.margin if held is not None else 0.0
+        self._p_start: typing.Optional[np.ndarray] = None
         self.checks = 0
 
     def held_clearance(self, q: np.ndarray) -> float:
@@ -62,9 +65,20 @@ class ArmClearance:
 
     def start_at(self, q_start: np.ndarray) -> None:
         """The held item keeps the smaller of its margin and what it has at `q_start`
-        (less a millimetre): it may leave the pile it was lifted from, not go deeper."""
+        (less a millimetre): it may leave the pile it was lifted from, not go deeper;
+        near `q_start` (the item's `contact_lift`) it may touch it."""
         if self._held is not None:
             self._held_margin = min(self._held.margin, self.held_clearance(q_start) - 1e-3)
+            self._p_start = self._kin.tool_pose().translation().copy()
+
+    def held_may_touch(self, q: np.ndarray) -> bool:
+        """Whether the held item may touch the field at `q`: the tool within the
+        item's `contact_lift` of where `start_at` put it."""
+        if self._held is None or self._p_start is None or self._held.contact_lift <= 0:
+            return False
+        self._kin.set_positions(np.asarray(q, dtype=float))
+        return bool(np.linalg.norm(self._kin.tool_pose().translation() - self._p_start)
+                    < self._held.contact_lift)
 
     @property
     def margin(self) -> float:
@@ -85,6 +99,7 @@ class ArmClearance:
 
     def valid(self, q: np.ndarray) -> bool:
         """Within the joint limits, the arm at least `margin` clear of the field, the
-        held item (if any) at least its margin (`start_at`)."""
+        held item (if any) at least its margin (`start_at`) or where it may touch."""
         return (self.within_limits(q) and self.clearance(q) >= self._margin
-                and (self._held is None or self.held_clearance(q) >= self._held_margin))
+                and (self._held is None or self.held_may_touch(q)
+                     or self.held_clearance(q) >= self._held_margin))

@@ -55,7 +55,7 @@ def plan_depart(kin: RobotKinematics, reach: ReachCheck, config: ControllerConfi
     clearance = ArmClearance(kin, field, config.robot_clearance, held)
     clearance.start_at(q_start)
     path = plan_joint_path(q_start, q_drop, clearance.valid, kin.q_lower, kin.q_upper,
-                           max_checks=max_checks)
+                           max_checks=max_checks, step=config.planning_range)
     if not path.ok:
         return DepartPlan(path.problem, time.perf_counter() - begin, q_drop, path)
     trajectory = time_path(path.path, kin.plant, kin.v_upper, acceleration_limits(kin.plant))

@@ -60,6 +60,7 @@ def plan_joint_path(start: np.ndarray, goal: np.ndarray,
                     valid: typing.Callable[[np.ndarray], bool], lower: np.ndarray,
                     upper: np.ndarray, *,
                     max_checks: int = ControllerConfig.planning_max_checks,
+                    step: float = ControllerConfig.planning_range,
                     time_limit: float = 600.0, resolution: float = 0.02,
                     samples: int = 100) -> JointPlan:
     """A path from `start` to `goal` (nq,) inside [lower, upper] whose states are all
@@ -68,8 +69,9 @@ def plan_joint_path(start: np.ndarray, goal: np.ndarray,
     `max_checks` validity checks (or, at the latest, `time_limit` seconds) gives none
     (an approximate one is not executed). The time limit is only a backstop: were it
     reached before the budget on a busy machine, plans would depend on its load.
-    `resolution` is the longest joint-space step between two checks of an edge
-    (rad); the path comes sampled at `samples` states."""
+    `step` is the longest edge RRTConnect adds at once and `resolution` the longest
+    step between two checks of an edge (rad, joint space); the path comes sampled at
+    `samples` states."""
     start, goal = np.asarray(start, dtype=float), np.asarray(goal, dtype=float)
     nq = len(start)
     begin = time.perf_counter()
@@ -103,7 +105,9 @@ def plan_joint_path(start: np.ndarray, goal: np.ndarray,
     for j in range(nq):
         ompl_start[j], ompl_goal[j] = float(start[j]), float(goal[j])
     setup.setStartAndGoalStates(ompl_start, ompl_goal)
-    setup.setPlanner(og.RRTConnect(information))
+    planner = og.RRTConnect(information)
+    planner.setRange(float(step))
+    setup.setPlanner(planner)
     budget = ob.PlannerTerminationCondition(lambda: counted[0] >= max_checks)
     status = setup.solve(ob.plannerOrTerminationCondition(
         budget, ob.timedPlannerTerminationCondition(float(time_limit))))

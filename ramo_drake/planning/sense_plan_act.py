@@ -212,7 +212,8 @@ class SensePlanActController(LeafSystem):
         item = None
         if held_type:
             item = HeldItem(shape=self._inputs.check_target(held_type, RigidTransform()).shape,
-                            X_TO=X_TO, margin=self._config.tool_clearance)
+                            X_TO=X_TO, margin=self._config.tool_clearance,
+                            contact_lift=self._config.planning_held_contact_lift)
         plan, planning = self._planned(lambda: plan_depart(
             self._kin, self._reach, self._config, field, item, memory.q, p_drop,
             max_checks=self._config.planning_max_checks))
@@ -230,7 +231,8 @@ class SensePlanActController(LeafSystem):
         clearance = ArmClearance(self._kin, field, self._config.robot_clearance)
         start = time.perf_counter()
         path = plan_joint_path(memory.q, self._kin.home_q, clearance.valid, self._kin.q_lower,
-                               self._kin.q_upper, max_checks=self._config.planning_max_checks)
+                               self._kin.q_upper, max_checks=self._config.planning_max_checks,
+                               step=self._config.planning_range)
         if not path.ok:
             raise ControllerFault(f"the arm cannot get home clear of the point cloud: "
                                   f"{path.problem}", code="blocked")
