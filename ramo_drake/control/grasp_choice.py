@@ -24,7 +24,7 @@ side is taken where the arm reaches it, not with the cup tilted towards the robo
 which folds the elbow onto its limit. Where none of those asked is reachable the
 first clear one is still the grasp (`reachable` False): the grasp point slides during
 the approach and may end where the arm reaches it; where it does not, the controller
-stops the approach at the joint's limit (`controller.LIMIT_STALL_TIME`).
+stops the approach at the joint's limit (`limit_stall.LIMIT_STALL_TIME`).
 """
 
 import dataclasses as dc

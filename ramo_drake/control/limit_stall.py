@@ -1,0 +1,38 @@
+"""An approach that stands at a joint's limit (`limit_stall_since`): aiming at a
+grasp the arm cannot take. It stops as out of reach, instead of standing there until
+the sequencer's watchdog (5 s) gives it up."""
+
+import math
+
+import numpy as np
+
+from ramo_drake.config.controller import ControllerConfig
+from ramo_drake.control.memory import END_OF_PATH, ControllerFault, ControllerMemory
+
+# An approach whose path speed has fallen below LIMIT_STALL_SDOT of what it would be
+# (the nominal, or the path-end damper's bound near s = 1) while a joint is within
+# LIMIT_STALL_MARGIN of its limit, for LIMIT_STALL_TIME, stands at the limit.
+LIMIT_STALL_MARGIN = math.radians(1.0)
+LIMIT_STALL_SDOT = 0.1
+LIMIT_STALL_TIME = 0.5
+
+
+def limit_stall_since(memory: ControllerMemory, config: ControllerConfig, watched: bool,
+                      sdot: float, t: float, q_lower: np.ndarray, q_upper: np.ndarray) -> float:
+    """Since when the motion has stood at a joint limit of [q_lower, q_upper] (NaN:
+    not now, or not `watched`), or the out-of-reach fault once it has for
+    `LIMIT_STALL_TIME`."""
+    q = memory.q
+    near = np.minimum(q - q_lower, q_upper - q) < LIMIT_STALL_MARGIN
+    # The speed s would have: the nominal, or less near the end (the path-end damper).
+    expected = min(config.nominal_sdot, config.limit_gain * (1.0 - memory.s))
+    if not (watched and near.any() and sdot < LIMIT_STALL_SDOT * expected
+            and memory.s < 1.0 - END_OF_PATH):
+        return math.nan
+    since = t if math.isnan(memory.at_limit_since) else memory.at_limit_since
+    if t - since >= LIMIT_STALL_TIME:
+        joint = int(np.argmax(near))
+        raise ControllerFault(f"target out of reach: joint {joint + 1} stands at its limit "
+                              f"at s = {memory.s:.2f} (the grasp needs the arm beyond it)",
+                              code="out_of_reach")
+    return since
