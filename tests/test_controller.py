@@ -367,9 +367,10 @@ class _DepartWhenGrasped(LeafSystem):
         value.set_value("depart" if context.get_discrete_state(self._grasped)[0] else "approach")
 
 
-@pytest.mark.parametrize("retreat", [False, True], ids=["learned_from_the_pick", "retreat_first"])
+@pytest.mark.parametrize("retreat, lift", [(False, 0.0), (True, 0.0), (True, 0.05)],
+                         ids=["learned_from_the_pick", "retreat_first", "retreat_and_lift"])
 def test_depart_starts_at_the_pick_up_point_moves_away_from_the_wall_first_and_ends_at_the_drop(
-        retreat):
+        retreat, lift):
     from pydrake.systems.analysis import Simulator
     from pydrake.systems.framework import DiagramBuilder
     from pydrake.systems.primitives import ConstantVectorSource
@@ -379,7 +380,8 @@ def test_depart_starts_at_the_pick_up_point_moves_away_from_the_wall_first_and_e
 
     near_wall = RigidTransform(RollPitchYaw(0, np.pi / 2, 0), [0.0, -0.62, 0.053])
     loaded = _scenario([_item("target_can", "can", near_wall)],
-                       controller={"retreat_before_depart": retreat})
+                       controller={"retreat_before_depart": retreat,
+                                   "depart_lift_max": lift})
     builder = DiagramBuilder()
     station = build_station(loaded)
     builder.AddSystem(station.diagram)
@@ -419,14 +421,22 @@ def test_depart_starts_at_the_pick_up_point_moves_away_from_the_wall_first_and_e
         X_pick = retreat_path[0]
         out = -X_pick.rotation().col(2)
         offsets = np.array([X.translation() - X_pick.translation() for X in retreat_path])
-        lateral = offsets - np.outer(offsets @ out, out)
+        margin = loaded.scenario.controller.approach_margin
+        # The lift, straight up from where the first part ends: the wall beside the
+        # can is higher than the lift allows, so it rises by all of it.
+        up = np.clip(offsets[:, 2] - margin * out[2], 0.0, None) if lift else 0.0 * offsets[:, 2]
+        offsets[:, 2] -= up
+        along = np.clip(offsets @ out, None, margin)
+        lateral = offsets - np.outer(along, out)
         # Within the arm's own sag under the held can (its PD joints, the seal's pull).
         assert np.linalg.norm(lateral, axis=1).max() < 5e-3
-        margin = loaded.scenario.controller.approach_margin
         assert margin - 2e-3 < offsets[-1] @ out < margin + 2e-3
+        assert lift - 2e-3 < up[-1] < lift + 3e-3
         assert np.linalg.norm(path[0] - retreat_path[-1].translation()) < 2e-3
     path = np.array(path)
-    assert np.linalg.norm(path[-1] - drop) < 0.01, path[-1]
+    # Lifted first, it starts 5 cm above where its demonstrations start: it ends
+    # 10.5 mm from the drop point (the box is 34 by 30 cm).
+    assert np.linalg.norm(path[-1] - drop) < (0.015 if lift else 0.01), path[-1]
     # It first moves away from the near (-y) wall, towards the bin's centre.
     assert path[min(60, len(path) - 1), 1] > path[0, 1] + 0.01
     # The swing to the box would turn the last joint by half a turn (to about 180 deg
@@ -436,6 +446,31 @@ def test_depart_starts_at_the_pick_up_point_moves_away_from_the_wall_first_and_e
     assert abs(wrist[0]) < 10.0
     assert abs(wrist[-1]) < 90.0 and np.abs(wrist).max() < 150.0, (wrist[0], wrist[-1])
 
+
+
+@pytest.mark.parametrize("neighbour_top, lift_max, expected", [
+    (0.09, 0.08, 0.09 + 0.01 - 0.05),  # rises until the item clears its neighbour
+    (0.09, 0.03, 0.03),  # by at most depart_lift_max
+    (0.04, 0.08, 0.0),  # already above what is around it
+], ids=["above_the_neighbour", "at_most_the_limit", "already_clear"])
+def test_the_lift_raises_the_held_item_above_what_is_around_it(neighbour_top, lift_max,
+                                                              expected):
+    from ramo_drake.control.straight_motions import lift_height
+    from ramo_drake.geometry.distance import CloudDistance
+
+    loaded = load_scenario()
+    config = dc.replace(loaded.scenario.controller, depart_lift_max=lift_max,
+                        tool_clearance=0.01)
+    size = loaded.catalog.types["parcel"].shape.size
+    # A flat parcel whose bottom is at z = 0.05, turned about the vertical.
+    X_WO = RigidTransform(RollPitchYaw(0.0, 0.0, 0.4), [0.0, -0.5, 0.05 + size[2] / 2])
+    u, v = np.meshgrid(np.linspace(-0.02, 0.02, 5), np.linspace(-0.02, 0.02, 5))
+    beside = np.column_stack([u.ravel() + size[0] / 2 + 0.015, v.ravel() - 0.5,
+                              np.full(u.size, neighbour_top)])
+    far_and_high = beside + [0.25, 0.0, 0.2]  # the bin's wall, beyond the footprint
+    field = CloudDistance(np.vstack([beside, far_and_high]))
+    assert lift_height(field, loaded.catalog.types["parcel"].shape, X_WO, config) == \
+        pytest.approx(expected, abs=1e-9)
 
 def test_the_arm_holds_still_while_the_grasp_features_initialise():
     # For controller.init_ticks ticks, the features settle on the surface and the arm

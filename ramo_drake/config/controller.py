@@ -25,6 +25,14 @@ class ControllerConfig:
     # its learned motion starts; off: the learned depart starts at the pick-up point,
     # where its virtual tools and the held item are amid the clutter.
     retreat_before_depart: bool = True
+    # ...and then rises straight up until the held item is tool_clearance above the
+    # highest cloud point around it (within its bounding radius and
+    # lift_footprint_margin, horizontally), by at most this much (m; 0: no lift), at
+    # lift_speed (m/s): the learned depart leaves the bin's corners sideways as it
+    # rises, which sweeps an item still among its neighbours into them.
+    depart_lift_max: float = 0.0
+    lift_footprint_margin: float = 0.02
+    lift_speed: float = 0.1
     # Speed of the last motion along -n onto the surface (m/s).
     contact_speed: float = 0.05
     # Nominal path speed (1/s): s goes 0 -> 1 in about 1 / nominal_sdot seconds.
@@ -140,7 +148,7 @@ class ControllerConfig:
 
 
 # The settings that may be 0 (every other number must be positive).
-NON_NEGATIVE = ("separation_above_rim", "planning_held_contact_lift")
+NON_NEGATIVE = ("separation_above_rim", "planning_held_contact_lift", "depart_lift_max")
 
 
 def check_controller_config(config: ControllerConfig,

@@ -133,8 +133,9 @@ class ReactiveController(LeafSystem):
         self._learned = LearnedMotions(self._kin, inputs, config, loaded.catalog, self._models,
                                        self._tool_spheres)
         self._straight = StraightMotions(
-            self._kin, inputs, config, lambda context, memory, held: self._learned.start(
-                context, memory, "depart", held=held))
+            self._kin, inputs, config, loaded.catalog,
+            lambda context, memory, held: self._learned.start(context, memory, "depart",
+                                                              held=held))
         self._homing = HomingMotion(self._kin, inputs, config)
         self._memory = self.DeclareAbstractState(
             Value(ControllerMemory(phase="idle", q=self._kin.home_q.copy(), qdot=np.zeros(nq))))

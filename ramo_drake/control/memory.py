@@ -77,6 +77,10 @@ class ControllerMemory:
     # While departing: the held item's catalog type ("": none) and its pose on the cup.
     held_type: str = ""
     X_TO: RigidTransform = dc.field(default_factory=RigidTransform)
+    # The retreat's lift: where it starts, and the tool's height (world z) where it
+    # ends (NaN: not started).
+    p_lift: np.ndarray = dc.field(default_factory=lambda: np.full(3, np.nan))
+    lift_to: float = math.nan
     # The target pose the approach and the contact follow (`ControllerInputs.followed`);
     # None before.
     X_WO_followed: typing.Optional[RigidTransform] = None

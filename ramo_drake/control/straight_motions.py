@@ -2,6 +2,7 @@
 and the retreat from it, by resolved rates (a few centimetres in a straight line need
 none of the learned motion's rows)."""
 
+import math
 import typing
 
 import numpy as np
@@ -9,9 +10,12 @@ from pydrake.math import RigidTransform
 from pydrake.systems.framework import Context
 
 from ramo_drake.cell.kinematics import RobotKinematics
+from ramo_drake.config.catalog import ObjectCatalog, ObjectShape
 from ramo_drake.config.controller import ControllerConfig
 from ramo_drake.control.memory import ControllerMemory, ControllerStatus, replaced
+from ramo_drake.geometry.distance import CloudDistance
 from ramo_drake.geometry.rotations import log_rotation, tool_rotation
+from ramo_drake.geometry.shapes import bounding_radius, half_extent_along
 from ramo_drake.geometry.signed_distance import signed_distance_to_shape
 
 # What follows the retreat: (context, memory, (held type, X_TO)) -> the next memory.
@@ -26,8 +30,9 @@ class StraightMotions:
     the learned one, or a planned one)."""
 
     def __init__(self, kin: RobotKinematics, inputs, config: ControllerConfig,
-                 after_retreat: AfterRetreat):
+                 catalog: ObjectCatalog, after_retreat: AfterRetreat):
         self._kin = kin
+        self._catalog = catalog
         self._inputs = inputs
         self._config = config
         self._after_retreat = after_retreat
@@ -49,22 +54,41 @@ class StraightMotions:
         return replaced(memory, phase="retreat", s=0.0, tick=0, events={},
                          R_start=X_WT.rotation().matrix(), p_pick=X_WT.translation().copy(),
                          held_type=held_type, X_TO=X_TO, surface=None,
+                         p_lift=np.full(3, np.nan), lift_to=math.nan,
                          status=ControllerStatus(phase="retreat"))
 
     def retreat_step(self, context: Context, memory: ControllerMemory) -> ControllerMemory:
         """One tick of the retreat, by resolved rates like the contact motion (along
-        the line through the pick-up point, out of the cup), then the depart."""
+        the line through the pick-up point, out of the cup; then, with
+        `depart_lift_max`, straight up out of the pile: `lift_height`), then the
+        depart."""
         c = self._config
         self._kin.set_positions(self._inputs.kinematics_q(context, memory))
         X_WT = self._kin.tool_pose()
         out = -memory.R_start[:, 2]  # the cup's axis points into the item
         offset = X_WT.translation() - memory.p_pick
         travelled = float(out @ offset)
-        if travelled >= c.approach_margin:
-            return self._after_retreat(context, replaced(memory, qdot=np.zeros(self._nq)),
-                                       (memory.held_type, memory.X_TO))
-        lateral = offset - travelled * out
-        v_des = -c.tracking_gain * lateral + c.contact_speed * out
+        line, speed = out, c.contact_speed
+        if math.isnan(memory.lift_to) and travelled >= c.approach_margin:
+            if c.depart_lift_max <= 0.0 or not memory.held_type:
+                return self._after(context, memory)
+            field = self._inputs.field(context, True)
+            if field is None:  # the held item's field comes next tick
+                return replaced(memory, qdot=np.zeros(self._nq))
+            lift = lift_height(field, self._catalog.types[memory.held_type].shape,
+                               X_WT @ memory.X_TO, c)
+            memory = replaced(memory, p_lift=X_WT.translation().copy(),
+                              lift_to=float(X_WT.translation()[2] + lift))
+        if not math.isnan(memory.lift_to):
+            if X_WT.translation()[2] >= memory.lift_to:
+                return self._after(context, memory)
+            line, speed = np.array([0.0, 0.0, 1.0]), c.lift_speed
+            offset = X_WT.translation() - memory.p_lift
+            travelled = float(line @ offset)
+        lateral = offset - travelled * line
+        v_des = -c.tracking_gain * lateral + speed * line
+        remaining = (c.approach_margin - travelled if math.isnan(memory.lift_to)
+                     else memory.lift_to - X_WT.translation()[2])
         w_des = -c.tracking_gain * log_rotation(X_WT.rotation().matrix() @ memory.R_start.T)
         qdot = np.linalg.lstsq(self._kin.tool_jacobian(), np.concatenate([w_des, v_des]),
                                rcond=1e-6)[0]
@@ -72,7 +96,11 @@ class StraightMotions:
         return replaced(memory, q=memory.q + c.period * qdot, qdot=qdot,
                          tick=memory.tick + 1,
                          status=replaced(memory.status, phase="retreat",
-                                          endpoint_distance=c.approach_margin - travelled))
+                                          endpoint_distance=remaining))
+
+    def _after(self, context: Context, memory: ControllerMemory) -> ControllerMemory:
+        return self._after_retreat(context, replaced(memory, qdot=np.zeros(self._nq)),
+                                   (memory.held_type, memory.X_TO))
 
     def contact_step(self, context: Context, memory: ControllerMemory) -> ControllerMemory:
         """The last motion: straight along -n onto the grasp point, orientation held,
@@ -110,3 +138,18 @@ class StraightMotions:
         return replaced(memory, phase=phase, q=memory.q + c.period * qdot,
                          qdot=np.zeros(self._nq) if done else qdot, tick=memory.tick + 1,
                          events=events, status=status, X_WO_followed=X_WO)
+
+
+def lift_height(field: CloudDistance, shape: ObjectShape, X_WO: RigidTransform,
+                config: ControllerConfig) -> float:
+    """How far (m) an item of `shape` held at X_WO is to rise to be `tool_clearance`
+    above the highest point of `field` around it (horizontally within its bounding
+    radius and `lift_footprint_margin`), at most `depart_lift_max`."""
+    p_WO = X_WO.translation()
+    bottom = p_WO[2] - half_extent_along(shape, X_WO.rotation().inverse().multiply(
+        np.array([0.0, 0.0, 1.0])))
+    points = field.points
+    radius = bounding_radius(shape) + config.lift_footprint_margin
+    around = np.sum((points[:, :2] - p_WO[:2]) ** 2, axis=1) <= radius**2
+    top = float(points[around, 2].max(initial=-np.inf))
+    return float(np.clip(top + config.tool_clearance - bottom, 0.0, config.depart_lift_max))

@@ -100,7 +100,7 @@ class SensePlanActController(LeafSystem):
         for name in ("robot_state", "obstacle_field", "X_WO", "target_type", "task_command",
                      "drop", "motion_model"):
             setattr(self, f"{name}_input", getattr(inputs, f"{name}_input"))
-        self._straight = StraightMotions(kin, inputs, config, self._start_depart)
+        self._straight = StraightMotions(kin, inputs, config, loaded.catalog, self._start_depart)
         self._a_max = acceleration_limits(kin.plant)
         self._memory = self.DeclareAbstractState(
             Value(ControllerMemory(phase="idle", q=kin.home_q.copy(), qdot=np.zeros(nq))))
