@@ -16,7 +16,7 @@ from ramo_drake.control.depart_plan import DEPART_END_AXIS, SwingProgress, spun_
 from ramo_drake.control.learned_program import LIMIT_DAMPERS, VARIABLES
 from ramo_drake.control.memory import ControllerMemory
 from ramo_drake.control.task import CompiledTask
-from ramo_drake.geometry.distance import Sphere, crowding
+from ramo_drake.geometry.distance import Sphere, crowding, sphere_arrays
 from ramo_drake.geometry.rotations import log_rotation, skew
 from ramo_drake.geometry.signed_distance import shape_clearance, shape_seeds
 
@@ -37,8 +37,7 @@ class LearnedRows:
         self._config = config
         self._catalog = catalog
         self._swing = swing
-        self._tool_centers_T = np.array([sphere.center for sphere in tool_spheres])
-        self._tool_radii = np.array([sphere.radius for sphere in tool_spheres])
+        self._tool_centers_T, self._tool_radii = sphere_arrays(list(tool_spheres))
         self._num_tool_spheres = len(tool_spheres)
         # Where to look for the cloud points nearest to a held item, per catalog type.
         self._held_seeds = {name: shape_seeds(object_type.shape)

@@ -17,7 +17,7 @@ from ramo_drake.control.grasp_choice import choose_clear_grasp
 from ramo_drake.control.memory import (ControllerFault, ControllerMemory, ControllerStatus,
                                        replaced)
 from ramo_drake.control.reach import ReachCheck
-from ramo_drake.geometry.distance import Sphere
+from ramo_drake.geometry.distance import Sphere, sphere_arrays
 from ramo_drake.geometry.grasp_surface import augmented_point
 from ramo_drake.geometry.primitives import grasp_surfaces
 
@@ -31,8 +31,7 @@ class LearnedStart:
         self._inputs = inputs
         self._config = config
         self._reach = ReachCheck(kin, config.joint_limit_margin_deg)
-        self._tool_centers_T = np.array([sphere.center for sphere in tool_spheres])
-        self._tool_radii = np.array([sphere.radius for sphere in tool_spheres])
+        self._tool_centers_T, self._tool_radii = sphere_arrays(list(tool_spheres))
         self._depart_spin = depart_spin
 
     def __call__(self, context: Context, memory: ControllerMemory, command: str,
