@@ -13,6 +13,7 @@ from ramo_drake.cell.kinematics import RobotKinematics
 from ramo_drake.config.catalog import ObjectCatalog, ObjectShape
 from ramo_drake.config.controller import ControllerConfig
 from ramo_drake.control.memory import ControllerMemory, ControllerStatus, replaced
+from ramo_drake.control.resolved_rates import JointRates, joint_rates
 from ramo_drake.geometry.distance import CloudDistance
 from ramo_drake.geometry.rotations import log_rotation, tool_rotation
 from ramo_drake.geometry.shapes import bounding_radius, half_extent_along
@@ -37,6 +38,8 @@ class StraightMotions:
         self._config = config
         self._after_retreat = after_retreat
         self._nq = kin.plant.num_positions()
+        margin = np.radians(config.joint_limit_margin_deg)
+        self._q_lower, self._q_upper = kin.q_lower + margin, kin.q_upper - margin
         # Points on the cup's rim (lip) in the tool frame.
         angles = np.linspace(0, 2 * np.pi, 24, endpoint=False)
         radius = kin.tool.cup_radius
@@ -90,13 +93,22 @@ class StraightMotions:
         remaining = (c.approach_margin - travelled if math.isnan(memory.lift_to)
                      else memory.lift_to - X_WT.translation()[2])
         w_des = -c.tracking_gain * log_rotation(X_WT.rotation().matrix() @ memory.R_start.T)
-        qdot = np.linalg.lstsq(self._kin.tool_jacobian(), np.concatenate([w_des, v_des]),
-                               rcond=1e-6)[0]
-        qdot = np.clip(qdot, -self._kin.v_upper, self._kin.v_upper)
+        rates = self._rates(memory, np.concatenate([w_des, v_des]))
+        if rates.clamped and float(line @ rates.twist[3:]) < 0.5 * speed:
+            # The arm's joint limits stop the straight line (a wrist at its end):
+            # the learned depart, whose rows keep the limits, goes on from here.
+            return self._after(context, memory)
+        qdot = rates.qdot
         return replaced(memory, q=memory.q + c.period * qdot, qdot=qdot,
                          tick=memory.tick + 1,
                          status=replaced(memory.status, phase="retreat",
                                           endpoint_distance=remaining))
+
+    def _rates(self, memory: ControllerMemory, twist: np.ndarray) -> JointRates:
+        """The joint rates of `twist` from the commanded joints, within the joints'
+        limits (less `joint_limit_margin_deg`) and speed limits."""
+        return joint_rates(self._kin.tool_jacobian(), twist, memory.q, self._q_lower,
+                           self._q_upper, self._kin.v_upper, self._config.period)
 
     def _after(self, context: Context, memory: ControllerMemory) -> ControllerMemory:
         return self._after_retreat(context, replaced(memory, qdot=np.zeros(self._nq)),
@@ -126,9 +138,7 @@ class StraightMotions:
         along = min(c.contact_speed, max(gap, 0.0) / 0.2)
         v_des = -c.tracking_gain * lateral - along * n_W
         w_des = -c.tracking_gain * log_rotation(X_WT.rotation().matrix() @ R_end.T)
-        qdot = np.linalg.lstsq(self._kin.tool_jacobian(), np.concatenate([w_des, v_des]),
-                               rcond=1e-6)[0]
-        qdot = np.clip(qdot, -self._kin.v_upper, self._kin.v_upper)
+        qdot = self._rates(memory, np.concatenate([w_des, v_des])).qdot
         done = gap <= c.contact_tolerance
         phase = "at_grasp" if done else "contact"
         events = {**memory.events, "contact": context.get_time()} if done else memory.events
