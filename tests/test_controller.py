@@ -509,6 +509,52 @@ def test_the_arm_holds_still_while_the_grasp_features_initialise():
     assert np.linalg.norm(q[3] - home) > 1e-5
 
 
+
+def test_homing_starts_from_where_the_arm_is_not_from_where_it_was_pressed():
+    # An approach the watchdog gave up may have the arm pressed against what stopped
+    # it, the command 1.5 degrees beyond the measured joint (within the blocked-arm
+    # bound). Homing starts from the measured joints: from the command, its first move
+    # pressed further, the monitor stopped the arm and the run ended.
+    from pydrake.systems.analysis import Simulator
+
+    from ramo_drake.application.bench_controller import bin_cloud
+    from ramo_drake.control.controller import ReactiveController
+    from ramo_drake.control.obstacle_field import build_obstacle_field
+    from ramo_drake.control.trajectory_generator import TrajectoryGenerator
+
+    loaded = load_scenario(APPROACH)
+    config = loaded.scenario.controller
+    generator = TrajectoryGenerator(loaded, config)
+    dut = ReactiveController(loaded, generator.models, config)
+    simulator = Simulator(dut)
+    context = simulator.get_mutable_context()
+    dut.obstacle_field_input.FixValue(context, build_obstacle_field(
+        bin_cloud(loaded, 5000), loaded.catalog, "can", CAN_POSE.GetAsMatrix4(),
+        config.target_margin, departing=False))
+    home = dut._kin.home_q
+    dut.robot_state_input.FixValue(context, np.concatenate([home, np.zeros(7)]))
+    dut.X_WO_input.FixValue(context, CAN_POSE)
+    dut.target_type_input.FixValue(context, "can")
+    dut.motion_model_input.FixValue(context, generator.models["approach"])
+    dut.task_command_input.FixValue(context, "hold")
+    simulator.AdvanceTo(2 * config.period)
+    # Held back: the arm 1.5 degrees short of its command at home.
+    pressed = home + np.radians([0.0, 0.0, 0.0, 0.0, 1.5, 0.0, 0.0])
+    dut.robot_state_input.FixValue(context, np.concatenate([pressed, np.zeros(7)]))
+    simulator.AdvanceTo(3 * config.period)
+    np.testing.assert_array_equal(dut.desired_state_output.Eval(context)[:7], home)
+    dut.task_command_input.FixValue(context, "home")
+    simulator.AdvanceTo(4 * config.period)
+    status = dut.status_output.Eval(context)
+    assert status.phase == "homing", status
+    np.testing.assert_allclose(dut.desired_state_output.Eval(context)[:7], pressed)
+    simulator.AdvanceTo(20 * config.period)
+    status = dut.status_output.Eval(context)
+    assert status.phase in ("homing", "home") and status.fault == "", status
+    q = dut.desired_state_output.Eval(context)[:7]
+    assert abs(q[4] - home[4]) < abs(pressed[4] - home[4])
+
+
 _FIRST_TICKS = """
 import json
 import numpy as np

@@ -7,9 +7,10 @@ from pydrake.perception import PointCloud
 from pydrake.systems.analysis import Simulator
 
 from ramo_drake.application.bench_controller import bin_cloud
-from ramo_drake.config.scenario import DEFAULT_SCENARIO, load_scenario
+from ramo_drake.config.scenario import DEFAULT_SCENARIO, container_interior, load_scenario
 from ramo_drake.control.obstacle_field import (CLOUD_TOLERANCE, TARGET_TOLERANCE, AboveRim,
-                                               ObstacleFieldBuilder, build_obstacle_field)
+                                               BinWalls, ObstacleFieldBuilder,
+                                               build_obstacle_field)
 from ramo_drake.geometry.distance import CloudDistance
 
 APPROACH = DEFAULT_SCENARIO.parent / "approach.yaml"
@@ -157,3 +158,32 @@ def test_points_above_the_rim_are_kept_a_separation_farther_away():
                                  np.full((4, 4), np.nan), 0.0, False,
                                  above_rim=AboveRim(rim, separation)).distance
     assert isinstance(plain, CloudDistance)
+
+
+def test_the_walls_next_to_a_target_stay_in_an_approach_field_and_go_with_a_held_item():
+    """An envelope lying against the bin's -x wall: its own points are cut from the
+    approach's field, the wall's beside it are not (the cup would go onto the wall
+    through the gap); a held item takes what it touches with it, the wall too."""
+    loaded = load_scenario(DEFAULT_SCENARIO)
+    X_WI, half = container_interior(loaded.scenario.workcell.bin)
+    walls = BinWalls(X_WI.GetAsMatrix4(), half, loaded.scenario.perception.wall_margin)
+    envelope = loaded.catalog.types["envelope"].shape
+    inner_x = float((X_WI @ np.array([-half[0], 0.0, 0.0]))[0])  # the -x wall's face
+    # Standing on its edge by the wall, its broad face 2 mm from it; a point on its far
+    # face (the one a cup would take).
+    thickness = envelope.thickness
+    X_WO = RigidTransform(RollPitchYaw(0, np.pi / 2, 0),
+                          [inner_x + 0.002 + thickness / 2, -0.52, 0.06]).GetAsMatrix4()
+    on_wall = np.array([[inner_x, -0.52, 0.06], [inner_x - 0.005, -0.50, 0.08]]).T
+    on_envelope = np.array([[inner_x + 0.002 + thickness, -0.52, 0.06]]).T
+    cloud = np.hstack([on_wall, on_envelope])
+    margin = 0.004
+    approach = build_obstacle_field(cloud, loaded.catalog, "envelope", X_WO, margin, False,
+                                    bin_walls=walls).distance
+    np.testing.assert_allclose(approach.points, on_wall.T)
+    # Without the walls told apart, the wall's point beside the envelope was cut.
+    cut = build_obstacle_field(cloud, loaded.catalog, "envelope", X_WO, margin, False)
+    np.testing.assert_allclose(cut.distance.points, on_wall[:, 1:].T)
+    depart = build_obstacle_field(cloud, loaded.catalog, "envelope", X_WO, 0.01, True,
+                                  bin_walls=walls).distance
+    assert depart.num_points == 0

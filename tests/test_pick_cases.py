@@ -86,14 +86,17 @@ def test_depart_first_moves_away_from_the_wall(envelope_run):
     _, _, _, watcher = envelope_run
     path = np.array(watcher.paths["depart"])
     start = path[0]
-    # While the envelope is still low in the bin (the first 5 cm of rise), the tool
-    # has already moved a centimetre or more away from the wall...
-    low = path[path[:, 2] < start[2] + 0.05]
-    assert low[-1, 1] - start[1] > 0.01, (start, low[-1])
-    # ...and never towards it by more than the first retreat allows: straight out
+    # The retreat and the lift take the envelope straight up along the wall; the
+    # learned depart then moves it away from the wall before it is at the rim's height
+    # (the envelope lies 17 cm below it)...
+    away = np.flatnonzero(path[:, 1] - start[1] > 0.01)
+    assert len(away) and path[away[0], 2] - start[2] < 0.17, (start, path[away[:1]])
+    # ...and while it is still low in the bin (the first 5 cm of rise), the tool never
+    # moves towards the wall by more than the first retreat allows: straight out
     # along the cup's axis, which is aligned with the face only to the approach's
     # 1.5 degrees (0.8 mm over the retreat's 3 cm), and followed to a few tenths of a
     # millimetre.
+    low = path[path[:, 2] < start[2] + 0.05]
     assert np.min(low[:, 1]) > start[1] - 2e-3
 
 

@@ -29,8 +29,10 @@ class ControllerConfig:
     # highest cloud point around it (within its bounding radius and
     # lift_footprint_margin, horizontally), by at most this much (m; 0: no lift), at
     # lift_speed (m/s): the learned depart leaves the bin's corners sideways as it
-    # rises, which sweeps an item still among its neighbours into them.
-    depart_lift_max: float = 0.0
+    # rises, which sweeps an item still among its neighbours into them (default seeds
+    # 300 to 319: held-item contacts 24 -> 10 with 8 cm). The lift ends early where
+    # a joint's limit stops the straight line.
+    depart_lift_max: float = 0.08
     lift_footprint_margin: float = 0.02
     lift_speed: float = 0.1
     # Speed of the last motion along -n onto the surface (m/s).
@@ -61,6 +63,11 @@ class ControllerConfig:
     # Cloud points within this distance of the target's primitive are the target (the
     # sensor's noise; clutter lying on the target must stay visible).
     target_margin: float = 0.004
+    # Cut with the target too, the bin's walls next to an item that lies against one
+    # (an envelope pushed there) left the cup a gap in the field, and it went onto the
+    # wall: the points within perception.wall_margin of the walls' inner faces and
+    # beyond stay in an approach's field (`ObstacleField`'s `BinWalls`).
+    keep_walls_near_target: bool = True
     # While departing, points within this distance of the held item are taken to touch
     # it (what it lay on, what lies on it): they go with it, they are not obstacles.
     held_item_margin: float = 0.01

@@ -242,7 +242,11 @@ class ReactiveController(LeafSystem):
             if command == "hold":
                 return holding(memory, "hold", "holding")
             if command == "home":
-                return holding(replaced(memory, warm_start=None, tick=0, events={}),
+                # From where the arm is: after an approach the watchdog gave up, the
+                # command may be pressed into what stopped it (a wall the cloud cut
+                # with the target), and moving on from there would press harder.
+                return holding(replaced(memory, q=self._inputs.measured_q(context),
+                                        warm_start=None, tick=0, events={}),
                                 "homing", "")
             if command == "depart" and self._config.retreat_before_depart:
                 return self._straight.start_retreat(context, memory)

@@ -95,17 +95,35 @@ class AboveRim:
 RIM_TOLERANCE = 0.01
 
 
+@dc.dataclass(frozen=True)
+class BinWalls:
+    """The bin's walls as the field builder tells them apart from the items: points
+    within `margin` (m) of the interior's side faces or beyond them, the interior posed
+    at X_WI (4, 4; at the centre of its floor) with half sizes `half` (3,)."""
+
+    X_WI: np.ndarray
+    half: np.ndarray
+    margin: float
+
+    def holds(self, points_W: np.ndarray) -> np.ndarray:
+        """Mask (N,) of the points (N, 3) on or in the walls."""
+        R, p = self.X_WI[:3, :3], self.X_WI[:3, 3]
+        points_I = (points_W - p) @ R  # rows: R^T (p_W - p)
+        return np.any(np.abs(points_I[:, :2]) >= self.half[:2] - self.margin, axis=1)
+
+
 def build_obstacle_field(xyzs: np.ndarray, catalog: ObjectCatalog, target_type: str,
                          X_WO: np.ndarray, margin: float, departing: bool,
                          builds: int = 0,
                          known_points: typing.Optional[np.ndarray] = None,
-                         above_rim: typing.Optional[AboveRim] = None) -> ObstacleField:
+                         above_rim: typing.Optional[AboveRim] = None,
+                         bin_walls: typing.Optional[BinWalls] = None) -> ObstacleField:
     """The field of the cloud `xyzs` (3, N) and the `known_points` (3, M) of the cell
     the cloud does not show (none by default), without the points within `margin` of
-    the target (its type in `catalog`, posed at X_WO (4, 4)); with `above_rim`, the
-    points above the bin's rim are kept `above_rim.separation` farther from (a
-    `SeparatedCloudDistance`). An empty or non-finite cloud gives a field with its
-    `problem` and no distance."""
+    the target (its type in `catalog`, posed at X_WO (4, 4)) except, approaching, those
+    of the `bin_walls`; with `above_rim`, the points above the bin's rim are kept
+    `above_rim.separation` farther from (a `SeparatedCloudDistance`). An empty or
+    non-finite cloud gives a field with its `problem` and no distance."""
     start = time.perf_counter()
     X_WO = np.asarray(X_WO, dtype=float)
     made = dict(target_type=target_type, margin=margin, departing=departing, X_WO=X_WO,
@@ -120,8 +138,11 @@ def build_obstacle_field(xyzs: np.ndarray, catalog: ObjectCatalog, target_type: 
     if known_points is not None and known_points.shape[1]:
         points = np.vstack([points, known_points.T])
     if target_type in catalog.types and np.all(np.isfinite(X_WO)):
-        points = points[~points_near_shape(points, X_WO, catalog.types[target_type].shape,
-                                           margin)]
+        near = points_near_shape(points, X_WO, catalog.types[target_type].shape, margin)
+        if bin_walls is not None and not departing and near.any():
+            # (A held item goes with what it touches, walls included.)
+            near[near] = ~bin_walls.holds(points[near])
+        points = points[~near]
     distance = CloudDistance(points)
     if above_rim is not None and above_rim.separation > 0:
         above = points[:, 2] > above_rim.rim_z + RIM_TOLERANCE
@@ -153,14 +174,16 @@ class ObstacleFieldBuilder(LeafSystem):
     margin is `ControllerConfig.target_margin`, or `held_item_margin` while the
     command is "depart". `known_points` (3, M), fixed, are the cell's surfaces the
     cloud does not show (the bin's walls, `ramo_drake.perception.cell_model`): every
-    field holds them beside the cloud's points. With the bin's rim height `rim_z`
+    field holds them beside the cloud's points; the `bin_walls` stay in an approach's
+    field where they are next to the target. With the bin's rim height `rim_z`
     (world, m), points above it are kept `controller.separation_above_rim` farther
     from (`AboveRim`).
     """
 
     def __init__(self, catalog: ObjectCatalog, config: typing.Optional[ControllerConfig] = None,
                  known_points: typing.Optional[np.ndarray] = None,
-                 rim_z: typing.Optional[float] = None):
+                 rim_z: typing.Optional[float] = None,
+                 bin_walls: typing.Optional[BinWalls] = None):
         config = config if config is not None else ControllerConfig()
         super().__init__()
         self.set_name("obstacle_field_builder")
@@ -168,6 +191,7 @@ class ObstacleFieldBuilder(LeafSystem):
         self._config = config
         self._above_rim = (AboveRim(rim_z, config.separation_above_rim)
                            if rim_z is not None else None)
+        self._bin_walls = bin_walls if config.keep_walls_near_target else None
         self._known_points = None
         if known_points is not None:
             self._known_points = np.array(known_points, dtype=float).reshape(3, -1)
@@ -213,7 +237,7 @@ class ObstacleFieldBuilder(LeafSystem):
                 return
         state.get_mutable_abstract_state(self._field).set_value(build_obstacle_field(
             xyzs, self._catalog, target_type, X_WO, margin, departing, field.builds,
-            self._known_points, self._above_rim))
+            self._known_points, self._above_rim, self._bin_walls))
 
 
 @kernel

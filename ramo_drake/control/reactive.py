@@ -9,7 +9,7 @@ from pydrake.systems.framework import DiagramBuilder, InputPort
 
 from ramo_drake.config.scenario import LoadedScenario, container_interior
 from ramo_drake.control.controller import ReactiveController
-from ramo_drake.control.obstacle_field import ObstacleFieldBuilder
+from ramo_drake.control.obstacle_field import BinWalls, ObstacleFieldBuilder
 from ramo_drake.control.trajectory_generator import TrajectoryGenerator
 
 
@@ -40,8 +40,9 @@ def AddReactiveController(builder: DiagramBuilder, loaded: LoadedScenario, confi
                           controller_type=ReactiveController) -> ReactiveControl:
     """Adds a `ReactiveController` (of `config`, default the scenario's), the
     `TrajectoryGenerator` whose models it follows and the `ObstacleFieldBuilder` that
-    feeds its obstacle_field, holding the cell's `known_points` (3, M) beside the cloud
-and keeping its separation from what is above the bin's rim.
+    feeds its obstacle_field, holding the cell's `known_points` (3, M) beside the cloud,
+    keeping the bin's walls next to a target and its separation from what is above the
+    bin's rim.
     The caller connects the cloud to the builder, the target to the controller and the
     builder (`ReactiveControl.target_inputs`) and the task command to all three
     (`ReactiveControl.task_command_inputs`). `controller_type` is the controller's
@@ -52,8 +53,9 @@ and keeping its separation from what is above the bin's rim.
     controller = builder.AddSystem(controller_type(loaded, generator.models, config))
     X_WI, half = container_interior(loaded.scenario.workcell.bin)
     rim_z = float((X_WI @ np.array([0.0, 0.0, 2 * half[2]]))[2])
+    walls = BinWalls(X_WI.GetAsMatrix4(), half, loaded.scenario.perception.wall_margin)
     field = builder.AddSystem(ObstacleFieldBuilder(loaded.catalog, config, known_points,
-                                                   rim_z))
+                                                   rim_z, walls))
     builder.Connect(generator.motion_model_output, controller.motion_model_input)
     builder.Connect(controller.motion_output, generator.motion_input)
     builder.Connect(field.obstacle_field_output, controller.obstacle_field_input)
