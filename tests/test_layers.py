@@ -13,7 +13,11 @@ LAYERS = ("config", "geometry", "learning", "cell", "perception", "control", "pl
           "visualization", "application", "cli")
 # Where an import inside a function is the design: the command line loads only what
 # its sub-command needs, and the package's top level names its public API lazily.
-LAZY_ALLOWED = {"ramo_drake.cli", "ramo_drake"}
+LAZY_ALLOWED = ("ramo_drake.cli", "ramo_drake")
+
+
+def _lazy_allowed(module: str) -> bool:
+    return module in LAZY_ALLOWED or module.startswith("ramo_drake.cli.")
 
 
 def _module_name(path: Path) -> str:
@@ -38,11 +42,13 @@ def _project_imports(path: Path):
                                                       ast.Lambda))
             if isinstance(child, ast.ImportFrom) and child.level == 0 and child.module and \
                     child.module.split(".")[0] == "ramo_drake":
-                if child.module == "ramo_drake":  # `from ramo_drake import layer`
-                    found.extend((f"ramo_drake.{a.name}", child.lineno, inner)
-                                 for a in child.names)
-                else:
-                    found.append((child.module, child.lineno, inner))
+                # `from ramo_drake import layer`, `from ramo_drake.cli import common`:
+                # the submodule is what is imported.
+                for a in child.names:
+                    submodule = f"{child.module}.{a.name}"
+                    found.append((submodule if child.module == "ramo_drake"
+                                  or submodule in MODULES else child.module,
+                                  child.lineno, inner))
             elif isinstance(child, ast.Import):
                 found.extend((a.name, child.lineno, inner) for a in child.names
                              if a.name.split(".")[0] == "ramo_drake")
@@ -77,7 +83,7 @@ def test_a_module_imports_only_its_own_layer_and_those_before_it(module):
 
 def test_no_project_import_is_inside_a_function():
     lazy = [f"{MODULES[m]}:{line} imports {imported}" for m, found in IMPORTS.items()
-            if m not in LAZY_ALLOWED for imported, line, inner in found if inner]
+            if not _lazy_allowed(m) for imported, line, inner in found if inner]
     assert not lazy, "\n".join(lazy)
 
 
