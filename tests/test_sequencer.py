@@ -137,7 +137,7 @@ def test_a_held_item_is_let_go_where_it_hangs_clear_of_the_box_walls(default_sce
     from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
 
     from ramo_drake.application.drop_points import DROP_WALL_CLEARANCE
-    from ramo_drake.application.sequencer import _Plan
+    from ramo_drake.application.pick_plan import PickPlan
     from ramo_drake.cell.scene import container_interior
     from ramo_drake.control.depart_plan import DepartSpin, depart_end_turn
     from ramo_drake.geometry.shapes import half_extent_along
@@ -167,7 +167,7 @@ def test_a_held_item_is_let_go_where_it_hangs_clear_of_the_box_walls(default_sce
     dut.body_poses_input.FixValue(context, AbstractValue.Make(poses))
     X_WX, half = container_interior(scenario.workcell.box)
     for picks in range(4):  # each drop offset in turn
-        plan = _Plan(target="envelope", records=(None,) * picks)
+        plan = PickPlan(target="envelope", records=(None,) * picks)
         p_drop = np.array(dut._drop_point(context, plan))
         # The item as the cup holds it at the drop: cup down (R_start is a half turn
         # about x, so the smallest turn to cup-down is none), spun as the depart will.

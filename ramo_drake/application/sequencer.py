@@ -17,15 +17,14 @@ from pydrake.math import RigidTransform
 from pydrake.systems.framework import BasicVector, Context, LeafSystem, State
 
 from ramo_drake.application.drop_points import DropPoints
+from ramo_drake.application.pick_plan import (PickPlan, closed, excluded_now, put_aside,
+                                              skipped_items, stalls, watch_progress)
 from ramo_drake.cell.scene import Scene, container_interior
 from ramo_drake.config.sequencer import SequencerConfig
 from ramo_drake.control.depart_plan import DepartSpin
 from ramo_drake.control.memory import ControllerStatus
 from ramo_drake.geometry.pile import Pile
 
-# How much the path variable s must move to count as progress (see
-# SequencerConfig.stall_time).
-STALL_PROGRESS = 0.01
 # The controller's faults at the start of an approach that put its target aside (it is
 # tried again once another pick has changed the bin) instead of failing the pick.
 DEFERRING_FAULTS = ("no_clear_grasp", "out_of_reach")
@@ -33,68 +32,6 @@ DEFERRING_FAULTS = ("no_clear_grasp", "out_of_reach")
 # moved faster than the motion could follow: a pushed envelope) is put aside like one
 # that stalled, and tried again from home towards where the item is then.
 LOST_TRACK = "lost_track"
-
-
-@dc.dataclass(frozen=True)
-class PickRecord:
-    """What happened to one pick (times in s, distances in m)."""
-
-    object: str
-    type: str
-    success: bool
-    # "in the box", or why not ("seal failed", "lost during depart", a controller fault).
-    outcome: str
-    grasp_surface: str = ""
-    grasp_features: typing.Tuple[float, ...] = ()
-    approach_s: float = float("nan")
-    depart_s: float = float("nan")
-    # From the approach command to the first motion of the arm.
-    first_motion_s: float = float("nan")
-    min_clearance_m: float = float("inf")
-    # Seals retried, and earlier motions of this item that failed (it was put aside: an
-    # approach stalled, a depart over the bin stalled or lost it).
-    retries: int = 0
-    # When the pick began (its target chosen), in simulated time.
-    start_s: float = float("nan")
-
-
-@dc.dataclass(frozen=True)
-class _Plan:
-    """The sequencer's state; a new instance at every change."""
-
-    # choose, locate, approach, seal, depart, release, homing, finished
-    phase: str = "choose"
-    target: str = ""
-    since: float = 0.0  # when the phase began
-    pick_start: float = 0.0
-    first_motion: float = float("nan")
-    grasp_time: float = float("nan")
-    depart_start: float = float("nan")
-    sealed_since: float = float("nan")
-    # The last time the motion's path variable had moved by STALL_PROGRESS, and to what.
-    progress_time: float = 0.0
-    progress_s: float = 0.0
-    retries: int = 0
-    min_clearance: float = float("inf")
-    grasp: typing.Tuple[str, typing.Tuple[float, ...]] = ("", ())
-    # Where this pick's depart ends (drop_W), chosen as the depart starts.
-    drop: typing.Tuple[float, ...] = ()
-    records: typing.Tuple[PickRecord, ...] = ()
-    finished: typing.FrozenSet[str] = frozenset()
-    # Items put aside: their approach was not started (the controller's fault is one
-    # of DEFERRING_FAULTS), or a motion of theirs failed for the first time (an
-    # approach stalled, a depart over the bin stalled or lost the item). Per item: the
-    # reason, how many picks had been recorded then, and how many of its motions failed.
-    # Each is tried again once another pick has changed the bin.
-    deferred: typing.Tuple[typing.Tuple[str, str, int, int], ...] = ()
-    # The item of the pick in progress, or of the last one while the arm goes home:
-    # what the robot's contacts are attributed to.
-    last_target: str = ""
-    # Why the sequence finished with items left in the bin ("": it did not).
-    ended: str = ""
-
-    def __deepcopy__(self, memo):
-        return self  # immutable: Drake's copies of the state may share it
 
 
 class PickSequencer(LeafSystem):
@@ -154,7 +91,7 @@ class PickSequencer(LeafSystem):
                                                                     Value(""))
         self.body_poses_input = self.DeclareAbstractInputPort(
             "body_poses", Value([RigidTransform()] * scene.plant.num_bodies()))
-        self._plan = self.DeclareAbstractState(Value(_Plan()))
+        self._plan = self.DeclareAbstractState(Value(PickPlan()))
         self.DeclarePeriodicUnrestrictedUpdateEvent(config.period, 0.0, self._update)
         plan = {self.abstract_state_ticket(self._plan)}
         self.task_command_output = self.DeclareAbstractOutputPort(
@@ -174,12 +111,12 @@ class PickSequencer(LeafSystem):
     # ------------------------------------------------------------------ the plan
 
     def _update(self, context: Context, state: State) -> None:
-        plan: _Plan = context.get_abstract_state(self._plan).get_value()
+        plan: PickPlan = context.get_abstract_state(self._plan).get_value()
         new = self._next(context, plan)
         if new is not plan:
             state.get_mutable_abstract_state(self._plan).set_value(new)
 
-    def _next(self, context: Context, plan: _Plan) -> _Plan:
+    def _next(self, context: Context, plan: PickPlan) -> PickPlan:
         c = self._config
         t = context.get_time()
         status: ControllerStatus = self.controller_status_input.Eval(context)
@@ -202,25 +139,25 @@ class PickSequencer(LeafSystem):
                 return dc.replace(plan, phase="approach", since=t, progress_time=t,
                                   progress_s=0.0)
             if t - plan.since > c.stall_time:  # the cameras do not see it
-                return self._record(plan, t, False, "not located by the pose estimator")
+                return self._close(plan, t, False, "not located by the pose estimator")
             return plan
         if plan.phase == "approach":
             plan = self._watch_motion(context, plan, status, t)
             if status.phase == "stopped" and status.fault in DEFERRING_FAULTS:
-                return self._defer(plan, t, status.message)
+                return put_aside(plan, t, status.message)
             if (status.phase == "stopped" and status.fault == LOST_TRACK
-                    and self._stalls(plan, plan.target) < c.max_put_asides):
-                return self._defer(plan, t, status.message, stalled=True)
+                    and stalls(plan, plan.target) < c.max_put_asides):
+                return put_aside(plan, t, status.message, stalled=True)
             if status.phase == "stopped":
-                return self._record(plan, t, False, status.message or "controller stopped")
-            plan = self._watch_progress(plan, status, t)
+                return self._close(plan, t, False, status.message or "controller stopped")
+            plan = watch_progress(plan, status, t)
             if t - plan.progress_time > c.stall_time:
                 outcome = f"stalled in approach at s = {status.s:.2f}"
                 # Where it was aiming (the record's grasp is otherwise set at the grasp).
                 plan = dc.replace(plan, grasp=(status.grasp_surface, status.grasp_features))
-                if self._stalls(plan, plan.target) < c.max_put_asides:
-                    return self._defer(plan, t, outcome, stalled=True)
-                return self._record(plan, t, False, outcome)
+                if stalls(plan, plan.target) < c.max_put_asides:
+                    return put_aside(plan, t, outcome, stalled=True)
+                return self._close(plan, t, False, outcome)
             if status.phase == "at_grasp":
                 return dc.replace(plan, phase="seal", since=t, sealed_since=float("nan"),
                                   grasp_time=t,
@@ -239,14 +176,14 @@ class PickSequencer(LeafSystem):
                 if plan.retries < c.max_retries:  # back home, then approach it again
                     return dc.replace(plan, phase="homing", since=t, retries=plan.retries + 1,
                                       grasp_time=float("nan"))
-                return self._record(plan, t, False, "seal failed")
+                return self._close(plan, t, False, "seal failed")
             return plan
         if plan.phase == "depart":
             if held != plan.target:
                 return self._failed_depart(context, plan, t, "lost during depart")
             if status.phase == "stopped":
-                return self._record(plan, t, False, status.message or "controller stopped")
-            plan = self._watch_progress(plan, status, t)
+                return self._close(plan, t, False, status.message or "controller stopped")
+            plan = watch_progress(plan, status, t)
             if t - plan.progress_time > c.stall_time:
                 return self._failed_depart(context, plan, t,
                                            f"stalled in depart at s = {status.s:.2f}")
@@ -256,7 +193,7 @@ class PickSequencer(LeafSystem):
         if plan.phase == "release":
             if t - plan.since >= c.release_time:
                 inside = self._in_box(context, plan.target)
-                return self._record(plan, t, inside,
+                return self._close(plan, t, inside,
                                     "in the box" if inside else "released outside the box")
             return plan
         if plan.phase == "homing":  # back to where the approaches start
@@ -270,7 +207,7 @@ class PickSequencer(LeafSystem):
             return plan
         raise AssertionError(plan.phase)
 
-    def _watch_motion(self, context, plan: _Plan, status: ControllerStatus, t: float) -> _Plan:
+    def _watch_motion(self, context, plan: PickPlan, status: ControllerStatus, t: float) -> PickPlan:
         """Notes the first motion of the arm and the smallest clearance."""
         first = plan.first_motion
         if not np.isfinite(first):
@@ -282,65 +219,27 @@ class PickSequencer(LeafSystem):
             return plan
         return dc.replace(plan, first_motion=first, min_clearance=clearance)
 
-    @staticmethod
-    def _watch_progress(plan: _Plan, status: ControllerStatus, t: float) -> _Plan:
-        """Notes when the motion's path variable last moved by STALL_PROGRESS (either way:
-        the status may still show the previous motion's s when a new one starts); a
-        controller that is planning counts as making progress."""
-        if status.planning or abs(status.s - plan.progress_s) >= STALL_PROGRESS:
-            return dc.replace(plan, progress_time=t, progress_s=status.s)
-        return plan
+    def _close(self, plan: PickPlan, t: float, success: bool, outcome: str) -> PickPlan:
+        """Closes the pick with its record (`pick_plan.closed`)."""
+        return closed(plan, t, success, outcome, self._types.get(plan.target, ""))
 
-    def _record(self, plan: _Plan, t: float, success: bool, outcome: str) -> _Plan:
-        """Closes the pick with its record; the arm goes home for the next one."""
-        end_of_approach = plan.grasp_time if np.isfinite(plan.grasp_time) else t
-        depart_s = t - plan.depart_start if np.isfinite(plan.depart_start) else float("nan")
-        record = PickRecord(
-            object=plan.target, type=self._types.get(plan.target, ""), success=success,
-            outcome=outcome, grasp_surface=plan.grasp[0], grasp_features=plan.grasp[1],
-            approach_s=end_of_approach - plan.pick_start, depart_s=depart_s,
-            first_motion_s=plan.first_motion - plan.pick_start,
-            min_clearance_m=plan.min_clearance,
-            retries=plan.retries + self._stalls(plan, plan.target), start_s=plan.pick_start)
-        return dc.replace(plan, phase="homing", since=t, target="", retries=0, drop=(),
-                          depart_start=float("nan"), grasp_time=float("nan"),
-                          records=plan.records + (record,),
-                          finished=plan.finished | {plan.target}, grasp=("", ()))
-
-    def _failed_depart(self, context: Context, plan: _Plan, t: float, outcome: str) -> _Plan:
+    def _failed_depart(self, context: Context, plan: PickPlan, t: float, outcome: str) -> PickPlan:
         """A held item lost or stuck while it is still over the bin falls back into it
         (the cup lets go): it is put aside like an item whose approach stalled, and
         tried again once (`SequencerConfig.max_put_asides`). Elsewhere the pick fails."""
-        if (self._stalls(plan, plan.target) < self._config.max_put_asides
+        if (stalls(plan, plan.target) < self._config.max_put_asides
                 and self._over_bin(context, plan.target)):
-            return self._defer(plan, t, outcome, stalled=True)
-        return self._record(plan, t, False, outcome)
+            return put_aside(plan, t, outcome, stalled=True)
+        return self._close(plan, t, False, outcome)
 
-    def _defer(self, plan: _Plan, t: float, reason: str, stalled: bool = False) -> _Plan:
-        """Puts the target aside without a record; the arm goes home (the cup off) and
-        the next target is chosen."""
-        stalls = self._stalls(plan, plan.target) + int(stalled)
-        deferred = tuple(entry for entry in plan.deferred if entry[0] != plan.target)
-        return dc.replace(plan, phase="homing", since=t, target="", retries=0,
-                          grasp_time=float("nan"), grasp=("", ()), drop=(),
-                          depart_start=float("nan"),
-                          deferred=deferred + ((plan.target, reason, len(plan.records),
-                                                stalls),))
-
-    @staticmethod
-    def _stalls(plan: _Plan, name: str) -> int:
-        return next((stalls for other, _, _, stalls in plan.deferred if other == name), 0)
-
-    def _choose(self, context: Context, plan: _Plan) -> str:
+    def _choose(self, context: Context, plan: PickPlan) -> str:
         """The scenario's task.target first, if named; then the highest item still in
         the bin, not yet attempted, and not put aside since the last pick. When only
         items put aside since are left, those whose approach stalled are tried once
         more (a second stall fails the pick); an approach that was not started would
         not start in the same bin."""
-        waiting = {name for name, _, picks, _ in plan.deferred if picks == len(plan.records)}
-        stalled = {name for name, _, _, stalls in plan.deferred if stalls > 0}
-        return (self._highest(context, plan.finished | waiting)
-                or self._highest(context, plan.finished | (waiting - stalled)))
+        first, second = excluded_now(plan)
+        return self._highest(context, first) or self._highest(context, second)
 
     def _highest(self, context: Context, excluded: typing.AbstractSet[str]) -> str:
         """The scenario's task.target if it is in the bin and not excluded; else the
@@ -359,7 +258,7 @@ class PickSequencer(LeafSystem):
         heights = [in_bin[name][2] for name in candidates]
         return candidates[int(np.argmax(heights))] if candidates else ""
 
-    def _drop_point(self, context: Context, plan: _Plan) -> typing.Tuple[float, ...]:
+    def _drop_point(self, context: Context, plan: PickPlan) -> typing.Tuple[float, ...]:
         """Where this pick lets go of its held item (`DropPoints.for_item`)."""
         return self._drops.for_item(len(plan.records), self.body_poses_input.Eval(context),
                                     self._bodies[plan.target], self._shapes[plan.target],
@@ -380,7 +279,7 @@ class PickSequencer(LeafSystem):
 
     # ------------------------------------------------------------------ outputs
 
-    def _plan_of(self, context: Context) -> _Plan:
+    def _plan_of(self, context: Context) -> PickPlan:
         return context.get_abstract_state(self._plan).get_value()
 
     def attributed_item(self, context: Context) -> str:
@@ -423,9 +322,7 @@ class PickSequencer(LeafSystem):
         value.set_value(self._plan_of(context).records)
 
     def _calc_skipped(self, context: Context, value: AbstractValue) -> None:
-        plan = self._plan_of(context)
-        value.set_value(tuple((name, reason) for name, reason, _, _ in plan.deferred
-                              if name not in plan.finished and name != plan.target))
+        value.set_value(skipped_items(self._plan_of(context)))
 
     def _calc_done(self, context: Context, output: BasicVector) -> None:
         output.SetFromVector([1.0 if self._plan_of(context).phase == "finished" else 0.0])

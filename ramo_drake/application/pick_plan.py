@@ -1,0 +1,135 @@
+"""The sequencer's plan (`PickPlan`: phase, target, picks so far, items put aside) and
+its changes that need nothing but the plan: a pick closed with its record, an item
+put aside, a motion's progress noted."""
+
+import dataclasses as dc
+import math
+import typing
+
+from ramo_drake.control.memory import ControllerStatus
+
+# How much the path variable s must move to count as progress (see
+# SequencerConfig.stall_time).
+STALL_PROGRESS = 0.01
+
+
+@dc.dataclass(frozen=True)
+class PickRecord:
+    """What happened to one pick (times in s, distances in m)."""
+
+    object: str
+    type: str
+    success: bool
+    # "in the box", or why not ("seal failed", "lost during depart", a controller fault).
+    outcome: str
+    grasp_surface: str = ""
+    grasp_features: typing.Tuple[float, ...] = ()
+    approach_s: float = float("nan")
+    depart_s: float = float("nan")
+    # From the approach command to the first motion of the arm.
+    first_motion_s: float = float("nan")
+    min_clearance_m: float = float("inf")
+    # Seals retried, and earlier motions of this item that failed (it was put aside: an
+    # approach stalled, a depart over the bin stalled or lost it).
+    retries: int = 0
+    # When the pick began (its target chosen), in simulated time.
+    start_s: float = float("nan")
+
+
+@dc.dataclass(frozen=True)
+class PickPlan:
+    """The sequencer's state; a new instance at every change."""
+
+    # choose, locate, approach, seal, depart, release, homing, finished
+    phase: str = "choose"
+    target: str = ""
+    since: float = 0.0  # when the phase began
+    pick_start: float = 0.0
+    first_motion: float = float("nan")
+    grasp_time: float = float("nan")
+    depart_start: float = float("nan")
+    sealed_since: float = float("nan")
+    # The last time the motion's path variable had moved by STALL_PROGRESS, and to what.
+    progress_time: float = 0.0
+    progress_s: float = 0.0
+    retries: int = 0
+    min_clearance: float = float("inf")
+    grasp: typing.Tuple[str, typing.Tuple[float, ...]] = ("", ())
+    # Where this pick's depart ends (drop_W), chosen as the depart starts.
+    drop: typing.Tuple[float, ...] = ()
+    records: typing.Tuple[PickRecord, ...] = ()
+    finished: typing.FrozenSet[str] = frozenset()
+    # Items put aside: their approach was not started (the controller's fault is one
+    # of DEFERRING_FAULTS), or a motion of theirs failed for the first time (an
+    # approach stalled, a depart over the bin stalled or lost the item). Per item: the
+    # reason, how many picks had been recorded then, and how many of its motions failed.
+    # Each is tried again once another pick has changed the bin.
+    deferred: typing.Tuple[typing.Tuple[str, str, int, int], ...] = ()
+    # The item of the pick in progress, or of the last one while the arm goes home:
+    # what the robot's contacts are attributed to.
+    last_target: str = ""
+    # Why the sequence finished with items left in the bin ("": it did not).
+    ended: str = ""
+
+    def __deepcopy__(self, memo):
+        return self  # immutable: Drake's copies of the state may share it
+
+
+
+
+def watch_progress(plan: PickPlan, status: ControllerStatus, t: float) -> PickPlan:
+    """Notes when the motion's path variable last moved by STALL_PROGRESS (either way:
+    the status may still show the previous motion's s when a new one starts); a
+    controller that is planning counts as making progress."""
+    if status.planning or abs(status.s - plan.progress_s) >= STALL_PROGRESS:
+        return dc.replace(plan, progress_time=t, progress_s=status.s)
+    return plan
+
+
+def stalls(plan: PickPlan, name: str) -> int:
+    """How many of the item's motions failed so far (it was put aside for them)."""
+    return next((count for other, _, _, count in plan.deferred if other == name), 0)
+
+
+def closed(plan: PickPlan, t: float, success: bool, outcome: str, type_name: str) -> PickPlan:
+    """The pick closed with its record (the target of catalog type `type_name`); the
+    arm goes home for the next one."""
+    end_of_approach = plan.grasp_time if math.isfinite(plan.grasp_time) else t
+    depart_s = t - plan.depart_start if math.isfinite(plan.depart_start) else float("nan")
+    record = PickRecord(
+        object=plan.target, type=type_name, success=success,
+        outcome=outcome, grasp_surface=plan.grasp[0], grasp_features=plan.grasp[1],
+        approach_s=end_of_approach - plan.pick_start, depart_s=depart_s,
+        first_motion_s=plan.first_motion - plan.pick_start,
+        min_clearance_m=plan.min_clearance,
+        retries=plan.retries + stalls(plan, plan.target), start_s=plan.pick_start)
+    return dc.replace(plan, phase="homing", since=t, target="", retries=0, drop=(),
+                      depart_start=float("nan"), grasp_time=float("nan"),
+                      records=plan.records + (record,),
+                      finished=plan.finished | {plan.target}, grasp=("", ()))
+
+
+def put_aside(plan: PickPlan, t: float, reason: str, stalled: bool = False) -> PickPlan:
+    """The target put aside without a record; the arm goes home (the cup off) and the
+    next target is chosen."""
+    count = stalls(plan, plan.target) + int(stalled)
+    deferred = tuple(entry for entry in plan.deferred if entry[0] != plan.target)
+    return dc.replace(plan, phase="homing", since=t, target="", retries=0,
+                      grasp_time=float("nan"), grasp=("", ()), drop=(),
+                      depart_start=float("nan"),
+                      deferred=deferred + ((plan.target, reason, len(plan.records), count),))
+
+
+def excluded_now(plan: PickPlan) -> typing.Tuple[typing.FrozenSet[str], typing.FrozenSet[str]]:
+    """The items not to choose next: (first choice) those finished and those put aside
+    since the last pick; (else) those finished and those put aside since whose
+    approach was never started (it would not start in the same bin)."""
+    waiting = {name for name, _, picks, _ in plan.deferred if picks == len(plan.records)}
+    stalled = {name for name, _, _, count in plan.deferred if count > 0}
+    return frozenset(plan.finished | waiting), frozenset(plan.finished | (waiting - stalled))
+
+
+def skipped_items(plan: PickPlan) -> typing.Tuple[typing.Tuple[str, str], ...]:
+    """(item, reason) of the items put aside and not attempted since."""
+    return tuple((name, reason) for name, reason, _, _ in plan.deferred
+                 if name not in plan.finished and name != plan.target)
