@@ -225,6 +225,8 @@ class SensePlanActController(LeafSystem):
         if field is None:
             return holding(replaced(memory, command=""), "homing",
                            "waiting for the distance field")
+        # From where the arm is, as the reactive controller's homing starts.
+        memory = replaced(memory, q=np.array(self._inputs.measured_q(context)))
         if np.max(np.abs(memory.q - self._kin.home_q)) < AT_HOME:  # nothing to plan
             return replaced(memory, phase="home", qdot=np.zeros(self._nq), s=1.0, plan=None,
                             status=ControllerStatus(phase="home", s=1.0))
