@@ -472,9 +472,9 @@ def test_the_lift_raises_the_held_item_above_what_is_around_it(neighbour_top, li
     assert lift_height(field, loaded.catalog.types["parcel"].shape, X_WO, config) == \
         pytest.approx(expected, abs=1e-9)
 
-def test_the_arm_holds_still_while_the_grasp_features_initialise():
-    # For controller.init_ticks ticks, the features settle on the surface and the arm
-    # does not move; then it follows the trajectory.
+def _lone_controller(config, command: str):
+    """A ReactiveController of `config` in a Simulator of its own, with the approach
+    scenario's cloud (the can's field), the arm measured at home and `command`."""
     from pydrake.systems.analysis import Simulator
 
     from ramo_drake.application.bench_controller import bin_cloud
@@ -483,7 +483,6 @@ def test_the_arm_holds_still_while_the_grasp_features_initialise():
     from ramo_drake.control.trajectory_generator import TrajectoryGenerator
 
     loaded = load_scenario(APPROACH)
-    config = dc.replace(loaded.scenario.controller, init_ticks=3)
     generator = TrajectoryGenerator(loaded, config)
     dut = ReactiveController(loaded, generator.models, config)
     simulator = Simulator(dut)
@@ -491,12 +490,20 @@ def test_the_arm_holds_still_while_the_grasp_features_initialise():
     dut.obstacle_field_input.FixValue(context, build_obstacle_field(
         bin_cloud(loaded, 5000), loaded.catalog, "can", CAN_POSE.GetAsMatrix4(),
         config.target_margin, departing=False))
-    home = dut._kin.home_q
-    dut.robot_state_input.FixValue(context, np.concatenate([home, np.zeros(7)]))
+    dut.robot_state_input.FixValue(context, np.concatenate([dut._kin.home_q, np.zeros(7)]))
     dut.X_WO_input.FixValue(context, CAN_POSE)
     dut.target_type_input.FixValue(context, "can")
-    dut.task_command_input.FixValue(context, "approach")
+    dut.task_command_input.FixValue(context, command)
     dut.motion_model_input.FixValue(context, generator.models["approach"])
+    return dut, simulator, context
+
+
+def test_the_arm_holds_still_while_the_grasp_features_initialise():
+    # For controller.init_ticks ticks, the features settle on the surface and the arm
+    # does not move; then it follows the trajectory.
+    config = dc.replace(load_scenario(APPROACH).scenario.controller, init_ticks=3)
+    dut, simulator, context = _lone_controller(config, "approach")
+    home = dut._kin.home_q
     q, features = [], []
     for tick in range(5):
         simulator.AdvanceTo((tick + 1) * dut.config.period)
@@ -515,28 +522,9 @@ def test_homing_starts_from_where_the_arm_is_not_from_where_it_was_pressed():
     # it, the command 1.5 degrees beyond the measured joint (within the blocked-arm
     # bound). Homing starts from the measured joints: from the command, its first move
     # pressed further, the monitor stopped the arm and the run ended.
-    from pydrake.systems.analysis import Simulator
-
-    from ramo_drake.application.bench_controller import bin_cloud
-    from ramo_drake.control.controller import ReactiveController
-    from ramo_drake.control.obstacle_field import build_obstacle_field
-    from ramo_drake.control.trajectory_generator import TrajectoryGenerator
-
-    loaded = load_scenario(APPROACH)
-    config = loaded.scenario.controller
-    generator = TrajectoryGenerator(loaded, config)
-    dut = ReactiveController(loaded, generator.models, config)
-    simulator = Simulator(dut)
-    context = simulator.get_mutable_context()
-    dut.obstacle_field_input.FixValue(context, build_obstacle_field(
-        bin_cloud(loaded, 5000), loaded.catalog, "can", CAN_POSE.GetAsMatrix4(),
-        config.target_margin, departing=False))
+    config = load_scenario(APPROACH).scenario.controller
+    dut, simulator, context = _lone_controller(config, "hold")
     home = dut._kin.home_q
-    dut.robot_state_input.FixValue(context, np.concatenate([home, np.zeros(7)]))
-    dut.X_WO_input.FixValue(context, CAN_POSE)
-    dut.target_type_input.FixValue(context, "can")
-    dut.motion_model_input.FixValue(context, generator.models["approach"])
-    dut.task_command_input.FixValue(context, "hold")
     simulator.AdvanceTo(2 * config.period)
     # Held back: the arm 1.5 degrees short of its command at home.
     pressed = home + np.radians([0.0, 0.0, 0.0, 0.0, 1.5, 0.0, 0.0])

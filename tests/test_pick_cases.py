@@ -224,3 +224,23 @@ def test_the_baselines_depart_lifts_a_parcel_out_from_among_its_neighbours():
     assert pick["object"] == "parcel_0" and pick["success"], pick
     assert _in_box(run, loaded, "parcel_0")
     assert pick["arm_tool_contacts"] == 0, pick["contacts"]
+
+
+def test_an_envelope_pushed_against_a_wall_keeps_the_cup_off_the_wall_and_the_run_goes_on():
+    # Push scene, seed 329: envelope_1, the first target, is pushed against the bin's
+    # -x wall during its approach. The wall's points beside it were cut from the field
+    # with it, the cup went onto the wall, and homing from the pressed command blocked
+    # the arm: the run ended with 4 items never attempted. Now the wall stays in the
+    # field and homing starts from where the arm is; the next item is picked.
+    from ramo_drake.config.scenario import with_seed
+
+    loaded = with_seed(_with_picks(DEFAULT_SCENARIO.parent / "dynamic" / "push.yaml", 2), 329)
+    report, _ = run_pick_and_place(loaded)
+    summary = report["summary"]
+    pushed = [event for event in summary["events"] if event["event"] == "Push"]
+    assert pushed and pushed[0]["items"] == ["envelope_1"], summary["events"]
+    assert summary["arm_tool_contacts"] == 0, (report["picks"], summary["not_attempted"])
+    assert not any("could not get home" in entry["reason"]
+                   for entry in summary["not_attempted"]), summary["not_attempted"]
+    assert any(p["object"] != "envelope_1" and p["success"] for p in report["picks"]), \
+        report["picks"]
