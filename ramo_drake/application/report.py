@@ -13,8 +13,8 @@ import numpy as np
 from pydrake.geometry import Meshcat
 
 from ramo_drake.application.pick_and_place import pick_and_place_commander
-from ramo_drake.application.pipeline import controller_in
 from ramo_drake.application.pick_plan import PickRecord
+from ramo_drake.application.pipeline import controller_in
 from ramo_drake.application.statistics import median_p90
 from ramo_drake.cell.guard import SimulationDiverged
 from ramo_drake.cell.intruder import IntruderClearance
