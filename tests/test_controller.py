@@ -543,6 +543,60 @@ def test_homing_starts_from_where_the_arm_is_not_from_where_it_was_pressed():
     assert abs(q[4] - home[4]) < abs(pressed[4] - home[4])
 
 
+def test_a_place_lowers_the_tool_straight_down_to_the_drop_point_and_the_move_home_rises_first():
+    # The place: from where the depart ended straight down to drop_W, orientation
+    # held; "home" after it first rises straight back up to where the place began.
+    config = load_scenario(APPROACH).scenario.controller
+    dut, simulator, context = _lone_controller(config, "hold")
+    simulator.AdvanceTo(2 * config.period)
+
+    def tool():
+        dut._kin.set_positions(dut.desired_state_output.Eval(context)[:7])
+        return dut._kin.tool_pose()
+
+    def follow():  # the arm where it was commanded
+        dut.robot_state_input.FixValue(context, np.concatenate(
+            [dut.desired_state_output.Eval(context)[:7], np.zeros(7)]))
+
+    X_start = tool()
+    p_place = X_start.translation() - [0.0, 0.0, 0.10]
+    dut.drop_input.FixValue(context, p_place)
+    dut.task_command_input.FixValue(context, "place")
+    path, t0 = [], simulator.get_context().get_time()
+    t = t0
+    while dut.status_output.Eval(context).phase != "placed" and t < 3.0:
+        follow()
+        t += config.period
+        simulator.AdvanceTo(t)
+        path.append(tool().translation())
+    assert dut.status_output.Eval(context).phase == "placed", dut.status_output.Eval(context)
+    X_placed = tool()
+    np.testing.assert_allclose(X_placed.translation(), p_place, atol=0.003)
+    # Straight: within a millimetre of the vertical line; the cup not turned.
+    lateral = np.linalg.norm(np.array(path)[:, :2] - X_start.translation()[:2], axis=1)
+    assert lateral.max() < 1e-3, lateral.max()
+    np.testing.assert_allclose(X_placed.rotation().matrix(), X_start.rotation().matrix(),
+                               atol=1e-3)
+    # 10 cm at place_speed, speeding up and slowing down at place_acceleration.
+    assert t - t0 < 0.10 / config.place_speed + config.place_speed / config.place_acceleration \
+        + 0.1, t - t0
+    # The move home: up to the start first, then homing (no joint moves sideways
+    # while the tool is still in the box).
+    follow()
+    dut.task_command_input.FixValue(context, "home")
+    simulator.AdvanceTo(t + config.period)
+    assert dut.status_output.Eval(context).phase == "rise"
+    risen = None
+    while dut.status_output.Eval(context).phase == "rise" and t < 6.0:
+        risen = tool().translation()
+        assert np.linalg.norm(risen[:2] - X_start.translation()[:2]) < 1e-3
+        follow()
+        t += config.period
+        simulator.AdvanceTo(t)
+    assert dut.status_output.Eval(context).phase in ("homing", "home")
+    assert risen[2] > X_start.translation()[2] - 0.003, risen[2] - X_start.translation()[2]
+
+
 _FIRST_TICKS = """
 import json
 import numpy as np

@@ -104,9 +104,35 @@ def test_depart_first_moves_away_from_the_wall(envelope_run):
 def test_a_released_item_lands_in_the_box(envelope_run):
     loaded, report, run, watcher = envelope_run
     phases = [phase for phase, _ in watcher.phases]
-    assert "release" in phases
+    assert phases.index("depart") < phases.index("place") < phases.index("release")
     assert report["picks"][0]["outcome"] == "in the box"
     assert _in_box(run, loaded, "envelope")
+
+
+@pytest.mark.xdist_group("envelope_run")
+def test_a_held_item_is_placed_low_in_the_box_straight_down_and_the_arm_rises_before_homing(
+        envelope_run):
+    # Dropped from 27 cm above the rim, items fell 45 cm at 3 m/s and a few bounced out
+    # of the box; placed, the envelope (lying flat on the cup) is let go 4 cm above the
+    # box's floor, or as low as the tool may go (place_max_depth below the rim).
+    from ramo_drake.cell.scene import container_interior
+
+    loaded, _, _, watcher = envelope_run
+    config = loaded.scenario.sequencer
+    X_WX, half = container_interior(loaded.scenario.workcell.box)
+    floor, rim = X_WX.translation()[2], X_WX.translation()[2] + 2 * half[2]
+    # Straight down, to the few millimetres the joints' servos lag the command by
+    # (the held item's inertia at 2 m/s^2).
+    place = np.array(watcher.paths["place"])
+    assert np.max(np.linalg.norm(place[:, :2] - place[0, :2], axis=1)) < 0.005
+    released = np.array(watcher.paths["release"])[0]
+    lowest = max(floor + 0.01 + config.place_clearance, rim - config.place_max_depth)
+    assert released[2] == pytest.approx(lowest, abs=0.005), (released, lowest)
+    # After the release the arm rises back out of the box before it turns home.
+    homing = np.array(watcher.paths["homing"])
+    out = np.flatnonzero(homing[:, 2] > place[0, 2] - 0.005)
+    assert len(out), "the tool never rose back to where the place began"
+    assert np.max(np.linalg.norm(homing[:out[0], :2] - released[:2], axis=1)) < 0.005
 
 
 def test_a_seal_that_fails_once_is_retried():

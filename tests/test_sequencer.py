@@ -317,6 +317,51 @@ def test_a_target_the_pose_estimator_never_reports_is_recorded_not_waited_for(
         "high_can", False, "not located by the pose estimator")
 
 
+@pytest.mark.parametrize("held_at, lands_on", [
+    ((-0.07, 0.56), "parcel"),  # over the parcel already in the box
+    ((0.09, 0.55), "floor"),  # beside it
+])
+def test_a_held_item_is_placed_a_few_centimetres_above_what_is_in_the_box(
+        default_scenario, held_at, lands_on):
+    # Dropped from 27 cm above the rim, items fell some 45 cm at 3 m/s and a few
+    # bounced out of the box. The place lowers the cup straight down until the held
+    # item's lowest point is place_clearance above what lies under it.
+    from pydrake.math import RigidTransform, RollPitchYaw
+
+    from ramo_drake.application.pick_plan import PickPlan
+    from ramo_drake.cell.scene import container_interior
+
+    scenario = dc.replace(default_scenario.scenario, clutter=None, objects=[
+        placed("boxed", "parcel", [-0.08, 0.55, 0.035]), placed("held", "parcel", [0, -0.5, 0.03])])
+    loaded = dc.replace(default_scenario, scenario=scenario)
+    config = loaded.scenario.sequencer
+    station = build_station(loaded)
+    scene, plant = station.scene, station.scene.plant
+    X_WX, half = container_interior(scenario.workcell.box)
+    floor, rim = X_WX.translation()[2], X_WX.translation()[2] + 2 * half[2]
+    dut = PickSequencer(scene, loaded, config)
+    context = dut.CreateDefaultContext()
+    plant_context = plant.CreateDefaultContext()
+    # The held parcel flat (5 cm thick) on the cup, 27 cm above the rim.
+    X_WO = RigidTransform([held_at[0], held_at[1], rim + config.drop_height - 0.03])
+    plant.SetFreeBodyPose(plant_context, scene.objects["held"], X_WO)
+    poses = list(plant.get_body_poses_output_port().Eval(plant_context))
+    X_WT = X_WO @ RigidTransform(RollPitchYaw(np.pi, 0, 0), [0.0, 0.0, 0.025])
+    frame = scene.tool_frame
+    poses[int(frame.body().index())] = X_WT @ frame.GetFixedPoseInBodyFrame().inverse()
+    dut.body_poses_input.FixValue(context, AbstractValue.Make(poses))
+    p_place = np.array(dut._place_point(context, PickPlan(target="held")))
+    np.testing.assert_allclose(p_place[:2], X_WT.translation()[:2])  # straight down
+    below = floor + (0.05 if lands_on == "parcel" else 0.0)
+    wanted = X_WT.translation()[2] - (X_WO.translation()[2] - 0.025 - below
+                                      - config.place_clearance)
+    assert p_place[2] == pytest.approx(max(wanted, rim - config.place_max_depth))
+    if lands_on == "parcel":  # the parcel's top 5 cm above the floor: not the depth cap
+        assert p_place[2] == pytest.approx(wanted)
+    # A cup already low is never raised.
+    assert p_place[2] <= X_WT.translation()[2]
+
+
 def _driven_sequencer(default_scenario, config=None):
     """A sequencer over ITEMS at rest (with `config`, or the scenario's), its context,
     config, run(status, estimated, duration) that advances it with the controller

@@ -1,6 +1,7 @@
 """Where a held item is let go over the box (`DropPoints`): each pick's drop offset in
 turn, moved towards the box's centre as far as it takes for the item, as the cup will
-hold it there, to hang clear of the box's walls."""
+hold it there, to hang clear of the box's walls; and how far below it the item is
+placed, a few centimetres above what is already in the box."""
 
 import typing
 
@@ -11,7 +12,7 @@ from ramo_drake.cell.scene import Scene, container_interior
 from ramo_drake.config.catalog import ObjectShape
 from ramo_drake.config.sequencer import SequencerConfig
 from ramo_drake.control.depart_plan import DepartSpin, depart_end_turn
-from ramo_drake.geometry.shapes import half_extent_along
+from ramo_drake.geometry.shapes import bounding_radius, half_extent_along
 
 # A released item falls this far clear of the box's inner walls at least (m): one that
 # meets the rim on its way down tumbles, and lands on a corner faster than its
@@ -27,6 +28,7 @@ class DropPoints:
                  depart_spin: DepartSpin):
         self._scene = scene
         self._depart_spin = depart_spin
+        self._config = config
         self._box = container_interior(loaded.scenario.workcell.box)
         X_WX, half = self._box
         self.nominal = [X_WX.multiply([o.x, o.y, 2 * half[2] + config.drop_height])
@@ -60,3 +62,37 @@ class DropPoints:
         wanted[:2] = np.clip(wanted[:2], -room, room)
         placed = X_WX.multiply(wanted) - p_TO_W
         return (float(placed[0]), float(placed[1]), float(p_nominal[2]))
+
+    def place_point(self, X_WB: typing.Sequence[RigidTransform], item_body: int,
+                    shape: ObjectShape,
+                    contents: typing.Sequence[typing.Tuple[int, ObjectShape]]
+                    ) -> typing.Tuple[float, ...]:
+        """Where the place lowers the tool to, from where it is (X_WB): straight down
+        until the held item (body `item_body`, primitive `shape`) is `place_clearance`
+        above the highest of the box's `contents` (body, shape) under it (their
+        bounding circles overlapping) or above the box's floor, the cup at most
+        `place_max_depth` below the box's rim; never up."""
+        c = self._config
+        frame = self._scene.tool_frame
+        p_WT = (X_WB[int(frame.body().index())] @ frame.GetFixedPoseInBodyFrame()).translation()
+        X_WX, half = self._box
+        floor = float(X_WX.translation()[2])
+        rim = floor + 2 * float(half[2])
+        p_item, bottom, _ = _vertical_extent(X_WB[item_body], shape)
+        below = floor
+        radius = bounding_radius(shape)
+        for body, other in contents:
+            p_other, _, top = _vertical_extent(X_WB[body], other)
+            if np.linalg.norm(p_other[:2] - p_item[:2]) < radius + bounding_radius(other):
+                below = max(below, top)
+        drop = bottom - (below + c.place_clearance)
+        z = max(p_WT[2] - max(drop, 0.0), rim - c.place_max_depth)
+        return (float(p_WT[0]), float(p_WT[1]), float(min(z, p_WT[2])))
+
+
+def _vertical_extent(X_WO: RigidTransform, shape: ObjectShape
+                     ) -> typing.Tuple[np.ndarray, float, float]:
+    """An item's centre and the heights (world z) of its lowest and highest points."""
+    p = X_WO.translation()
+    half = half_extent_along(shape, X_WO.rotation().matrix()[2])  # along world z, in O
+    return p, float(p[2] - half), float(p[2] + half)

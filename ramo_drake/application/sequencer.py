@@ -1,5 +1,5 @@
 """The application's sequencing (the paper's section V): choose a target, approach it
-reactively, touch it, seal the cup, depart to the box, release, and again, until
+reactively, touch it, seal the cup, depart to the box, place, release, and again, until
 the bin is empty, a pick limit or a time limit; with recovery from a failed seal,
 a lost item and an unreachable target.
 
@@ -59,7 +59,7 @@ class PickSequencer(LeafSystem):
     ``task_command`` and ``target_object`` (str) go to the reactive controller and
     the pose estimator, ``suction_on`` (1-vector) to the suction gripper, ``drop_W``
     (3-vector) to the controller: where this pick's depart ends, the scenario's
-    `drop_offsets` in turn;
+    `drop_offsets` in turn, and then where its place lowers the item to;
     ``report`` is the tuple of `PickRecord`s so far, ``skipped`` the (item, reason)
     pairs of the items put aside and not attempted since (no clear grasp, out of
     reach), and ``done`` (1-vector) is 1 once the bin is empty or a limit is reached.
@@ -188,6 +188,14 @@ class PickSequencer(LeafSystem):
                 return self._failed_depart(context, plan, t,
                                            f"stalled in depart at s = {status.s:.2f}")
             if status.phase == "departed":
+                if c.place:
+                    return dc.replace(plan, phase="place", since=t,
+                                      drop=self._place_point(context, plan))
+                return dc.replace(plan, phase="release", since=t)
+            return plan
+        if plan.phase == "place":  # lowered into the box; let go where it stops
+            if (held != plan.target or status.phase in ("placed", "stopped")
+                    or t - plan.since > c.stall_time):
                 return dc.replace(plan, phase="release", since=t)
             return plan
         if plan.phase == "release":
@@ -264,6 +272,15 @@ class PickSequencer(LeafSystem):
                                     self._bodies[plan.target], self._shapes[plan.target],
                                     self.robot_state_input.Eval(context)[self._nq - 1])
 
+    def _place_point(self, context: Context, plan: PickPlan) -> typing.Tuple[float, ...]:
+        """Where this pick's place lowers the held item to (`DropPoints.place_point`),
+        over what the box holds."""
+        X_WB = self.body_poses_input.Eval(context)
+        contents = [(self._bodies[name], self._shapes[name]) for name in self._bodies
+                    if name != plan.target and self._in_box(context, name)]
+        return self._drops.place_point(X_WB, self._bodies[plan.target],
+                                       self._shapes[plan.target], contents)
+
     def _position_in(self, container, X_WB, name: str) -> np.ndarray:
         """The item's position in the frame of a container's interior (`_bin`, `_box`)."""
         return container[0].inverse().multiply(X_WB[self._bodies[name]].translation())
@@ -298,17 +315,18 @@ class PickSequencer(LeafSystem):
 
     def phase(self, context: Context) -> str:
         """The plan's phase in `context`: choose, locate, approach, seal, depart,
-        release, homing or finished."""
+        place, release, homing or finished."""
         return self._plan_of(context).phase
 
     def _calc_command(self, context: Context, value: AbstractValue) -> None:
         phase = self._plan_of(context).phase
         value.set_value({"approach": "approach", "seal": "approach", "depart": "depart",
+                         "place": "place", "release": "place" if self._config.place else "hold",
                          "homing": "home"}.get(phase, "hold"))
 
     def _calc_suction(self, context: Context, output: BasicVector) -> None:
-        output.SetFromVector([1.0 if self._plan_of(context).phase in ("seal", "depart")
-                              else 0.0])
+        held_on = ("seal", "depart", "place")
+        output.SetFromVector([1.0 if self._plan_of(context).phase in held_on else 0.0])
 
     def _calc_drop(self, context: Context, output: BasicVector) -> None:
         plan = self._plan_of(context)

@@ -33,8 +33,9 @@ class SequencerConfig:
     seal_time: float = 0.2
     # ...and is given up after this long (s).
     seal_timeout: float = 1.0
-    # How long the cup stays off over the box before the next pick (s).
-    release_time: float = 0.8
+    # How long the cup stays off over the box before the next pick (s): a placed item
+    # falls its 4 cm in 0.1 s (0.8 s while items fell from the drop point).
+    release_time: float = 0.4
     # A failed seal is retried this many times before the item is skipped.
     max_retries: int = 1
     # An approach that stalls, or a depart that stalls or loses its item while over
@@ -52,6 +53,16 @@ class SequencerConfig:
     drop_offsets: typing.List[DropOffset] = dc.field(default_factory=lambda: [
         DropOffset(-0.06, -0.05), DropOffset(0.06, 0.05), DropOffset(-0.06, 0.05),
         DropOffset(0.06, -0.05)])
+    # From the drop point the held item is placed: lowered straight down until its
+    # lowest point is place_clearance above what is already in the box under it (or
+    # the box's floor), the cup at most place_max_depth below the box's rim (the
+    # default tool's plate is 15 cm above the cup's lip: it stays above the rim), and
+    # let go there; the arm rises back to the drop point before it goes home. Off
+    # (place: false), items fall from the drop point, some 45 cm at 3 m/s, and a few
+    # bounced off what was in the box and out of it (default seeds 311 and 326).
+    place: bool = True
+    place_clearance: float = 0.04
+    place_max_depth: float = 0.12
     # Seconds between plan updates.
     period: float = 0.01
 
@@ -61,6 +72,9 @@ def check_sequencer_config(config: SequencerConfig, box_inner_size, source: str)
     if not config.stall_time > 0:
         raise RamoInputError(f"{source}: sequencer.stall_time: expected a positive number of "
                              f"seconds, got {config.stall_time}")
+    if not config.place_clearance >= 0:
+        raise RamoInputError(f"{source}: sequencer.place_clearance: expected a distance "
+                             f">= 0 m above the box's contents, got {config.place_clearance}")
     offsets = config.drop_offsets
     if not offsets:
         raise RamoInputError(f"{source}: sequencer.drop_offsets: expected one or more "

@@ -18,7 +18,9 @@ theta, h) and of the cup's spin alpha about its axis. The rows (DESIGN.md sectio
 The program is compiled once per motion model (`ramo_drake.control.task`); per tick only its
 coefficients change. Phases: ``approach`` -> ``contact`` (straight along -n onto the
 surface) -> ``at_grasp``; ``depart`` runs the same rows with the depart model and
-f(0, chi) pinned to the pick-up position instead of row 2, ending at ``departed``.
+f(0, chi) pinned to the pick-up position instead of row 2, ending at ``departed``;
+``place`` lowers the held item straight down into the box (``placed``), and the move
+home after it starts with a ``rise`` back up.
 ``stopped`` holds the arm after a fault, with the reason on the status port: no
 exception leaves a tick and no NaN leaves the controller.
 """
@@ -51,7 +53,7 @@ from ramo_drake.geometry.rotations import tool_rotation
 from ramo_drake.geometry.tool import virtual_tool_spheres
 from ramo_drake.learning.motion_model import MotionModel
 
-COMMANDS = ("hold", "approach", "depart", "home")
+COMMANDS = ("hold", "approach", "depart", "place", "home")
 
 
 class ReactiveController(LeafSystem):
@@ -81,8 +83,10 @@ class ReactiveController(LeafSystem):
     distance field without the target's own points: the tick only queries it, and
     waits a tick for a new target's. ``X_WO`` (RigidTransform) and ``target_type``
     (str, a catalog type name) name the item to pick; ``task_command`` (str) is
-    "hold", "approach", "depart" or "home" (back to the home configuration, the arm
-    kept clear of the cloud), and a new command starts that motion. ``robot_state`` is
+    "hold", "approach", "depart", "place" (from the depart's end straight down to
+    ``drop_W``, where the held item is let go) or "home" (back to the home
+    configuration, the arm kept clear of the cloud; after a place, straight back up
+    first), and a new command starts that motion. ``robot_state`` is
     read every tick: a joint farther from its command than
     `ControllerConfig.max_joint_deviation_deg` stops the arm. ``drop_W`` (3-vector,
     optional) is where a depart is to end, within the spread of the depart
@@ -241,27 +245,37 @@ class ReactiveController(LeafSystem):
             memory = replaced(memory, command=command)
             if command == "hold":
                 return holding(memory, "hold", "holding")
+            if command == "home" and memory.phase in ("place", "placed"):
+                return self._straight.start_rise(context, memory)  # out of the box first
             if command == "home":
-                # From where the arm is: after an approach the watchdog gave up, the
-                # command may be pressed into what stopped it (a wall the cloud cut
-                # with the target), and moving on from there would press harder.
-                return holding(replaced(memory, q=self._inputs.measured_q(context),
-                                        warm_start=None, tick=0, events={}),
-                                "homing", "")
+                return self._start_home(context, memory)
+            if command == "place":
+                return self._straight.start_place(context, memory)
             if command == "depart" and self._config.retreat_before_depart:
                 return self._straight.start_retreat(context, memory)
             memory = self._learned.start(context, memory, command)
         if memory.phase == "retreat":
             return self._straight.retreat_step(context, memory)
+        if memory.phase == "place":
+            return self._straight.place_step(context, memory)
+        if memory.phase == "rise":
+            memory = self._straight.rise_step(context, memory)
+            return self._start_home(context, memory) if memory.phase == "risen" else memory
         if memory.phase == "homing":
             return self._homing.step(context, memory)
         if memory.phase in ("stopped", "hold", "idle", "waiting", "at_grasp", "departed",
-                            "home"):
+                            "placed", "home"):
             return holding(memory, memory.phase, memory.status.message)
         if memory.phase == "contact":
             return self._straight.contact_step(context, memory)
         return self._learned.step(context, memory)
 
+    def _start_home(self, context: Context, memory: ControllerMemory) -> ControllerMemory:
+        """The move home, from where the arm is: after an approach the watchdog gave
+        up, the command may be pressed into what stopped it (a wall the cloud cut with
+        the target), and moving on from there would press harder."""
+        return holding(replaced(memory, q=self._inputs.measured_q(context), warm_start=None,
+                                tick=0, events={}), "homing", "")
 
     # ------------------------------------------------------------------ outputs
 

@@ -1,6 +1,7 @@
 """The straight motions of a pick (`StraightMotions`): the contact onto the grasp point
-and the retreat from it, by resolved rates (a few centimetres in a straight line need
-none of the learned motion's rows)."""
+and the retreat from it, the place down into the box and the rise back out, by
+resolved rates (a few centimetres in a straight line need none of the learned
+motion's rows)."""
 
 import math
 import typing
@@ -12,7 +13,8 @@ from pydrake.systems.framework import Context
 from ramo_drake.cell.kinematics import RobotKinematics
 from ramo_drake.config.catalog import ObjectCatalog, ObjectShape
 from ramo_drake.config.controller import ControllerConfig
-from ramo_drake.control.memory import ControllerMemory, ControllerStatus, replaced
+from ramo_drake.control.memory import (ControllerFault, ControllerMemory, ControllerStatus,
+                                       holding, replaced)
 from ramo_drake.control.resolved_rates import JointRates, joint_rates
 from ramo_drake.geometry.distance import CloudDistance
 from ramo_drake.geometry.rotations import log_rotation, tool_rotation
@@ -20,15 +22,20 @@ from ramo_drake.geometry.shapes import bounding_radius, half_extent_along
 from ramo_drake.geometry.signed_distance import signed_distance_to_shape
 
 # What follows the retreat: (context, memory, (held type, X_TO)) -> the next memory.
+# The place and the rise end this near their end point (m).
+PLACE_TOLERANCE = 0.002
+
 AfterRetreat = typing.Callable[[Context, ControllerMemory, typing.Tuple[str, RigidTransform]],
                                ControllerMemory]
 
 
 class StraightMotions:
     """The straight motions by resolved rates: the contact (along -n onto the grasp
-    point, until the cup's rim touches the item) and the retreat (back out along the
+    point, until the cup's rim touches the item), the retreat (back out along the
     cup's axis by the approach margin), whose end starts the depart (`after_retreat`:
-    the learned one, or a planned one)."""
+    the learned one, or a planned one), the place (from the depart's end down to
+    drop_W, where the held item is let go) and the rise (back up to where the place
+    started, before the move home)."""
 
     def __init__(self, kin: RobotKinematics, inputs, config: ControllerConfig,
                  catalog: ObjectCatalog, after_retreat: AfterRetreat):
@@ -113,6 +120,67 @@ class StraightMotions:
     def _after(self, context: Context, memory: ControllerMemory) -> ControllerMemory:
         return self._after_retreat(context, replaced(memory, qdot=np.zeros(self._nq)),
                                    (memory.held_type, memory.X_TO))
+
+    def start_place(self, context: Context, memory: ControllerMemory) -> ControllerMemory:
+        """The place: from where the depart ended, straight to the point on drop_W
+        (below it, over the box), orientation held."""
+        if not self._inputs.drop_input.HasValue(context):
+            raise ControllerFault("a place needs the point to lower the held item to "
+                                  "(drop_W)")
+        self._kin.set_positions(self._inputs.kinematics_q(context, memory))
+        X_WT = self._kin.tool_pose()
+        return replaced(memory, phase="place", s=0.0, tick=0, events={},
+                         R_start=X_WT.rotation().matrix(), p_place=X_WT.translation().copy(),
+                         qdot=np.zeros(self._nq), status=ControllerStatus(phase="place"))
+
+    def place_step(self, context: Context, memory: ControllerMemory) -> ControllerMemory:
+        """One tick of the place, slowing over its last centimetres; "placed" where it
+        ends, or where a joint's limit stops the line (the item is let go there)."""
+        p_to = np.array(self._inputs.drop_input.Eval(context), dtype=float)
+        return self._line_step(context, memory, p_to, "place", "placed")
+
+    def start_rise(self, context: Context, memory: ControllerMemory) -> ControllerMemory:
+        """The rise after a place: straight back up to where the place started (the
+        box's walls stay below the tool), orientation held."""
+        self._kin.set_positions(self._inputs.kinematics_q(context, memory))
+        X_WT = self._kin.tool_pose()
+        return replaced(memory, phase="rise", tick=0, events={},
+                         R_start=X_WT.rotation().matrix(), qdot=np.zeros(self._nq),
+                         status=ControllerStatus(phase="rise"))
+
+    def rise_step(self, context: Context, memory: ControllerMemory) -> ControllerMemory:
+        """One tick of the rise; "risen" where it ends (the caller starts the move
+        home)."""
+        return self._line_step(context, memory, memory.p_place, "rise", "risen")
+
+    def _line_step(self, context: Context, memory: ControllerMemory, p_to: np.ndarray,
+                   phase: str, done: str) -> ControllerMemory:
+        """One tick of the tool straight to `p_to` at up to `place_speed`, orientation
+        held at R_start, speeding up and slowing down at `place_acceleration`; phase
+        `done` at `p_to` (within `PLACE_TOLERANCE`) or where a joint's limit stops the
+        line."""
+        c = self._config
+        self._kin.set_positions(self._inputs.kinematics_q(context, memory))
+        X_WT = self._kin.tool_pose()
+        offset = p_to - X_WT.translation()
+        remaining = float(np.linalg.norm(offset))
+        if remaining <= PLACE_TOLERANCE:
+            return holding(replaced(memory, status=replaced(
+                memory.status, endpoint_distance=remaining)), done, "")
+        # A trapezoid: up to speed at place_acceleration, and down to rest at it.
+        a = c.place_acceleration
+        speed = min(c.place_speed, a * (memory.tick + 1) * c.period, math.sqrt(2 * a * remaining))
+        v_des = speed * offset / remaining
+        w_des = -c.tracking_gain * log_rotation(X_WT.rotation().matrix() @ memory.R_start.T)
+        rates = self._rates(memory, np.concatenate([w_des, v_des]))
+        if rates.clamped and float(offset @ rates.twist[3:]) < 0.5 * speed * remaining:
+            return holding(replaced(memory, status=replaced(
+                memory.status, endpoint_distance=remaining)), done,
+                "a joint's limit ended the line")
+        return replaced(memory, q=memory.q + c.period * rates.qdot, qdot=rates.qdot,
+                         tick=memory.tick + 1,
+                         status=replaced(memory.status, phase=phase,
+                                          endpoint_distance=remaining))
 
     def contact_step(self, context: Context, memory: ControllerMemory) -> ControllerMemory:
         """The last motion: straight along -n onto the grasp point, orientation held,

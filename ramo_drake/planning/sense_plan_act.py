@@ -27,6 +27,7 @@ from pydrake.systems.framework import BasicVector, Context, DiagramBuilder, Leaf
 from ramo_drake.cell.kinematics import RobotKinematics
 from ramo_drake.config.controller import ControllerConfig
 from ramo_drake.config.scenario import LoadedScenario
+from ramo_drake.control.controller import COMMANDS
 from ramo_drake.control.depart_plan import DepartSpin
 from ramo_drake.control.inputs import ControllerInputs, tick_safely
 from ramo_drake.control.memory import (ControllerFault, ControllerMemory, ControllerStatus,
@@ -44,7 +45,6 @@ from ramo_drake.planning.depart_path import plan_depart
 from ramo_drake.planning.joint_path import plan_joint_path, seed_planner
 from ramo_drake.planning.timing import acceleration_limits, time_path
 
-COMMANDS = ("hold", "approach", "depart", "home")
 # The fault code of each kind of planning failure (the first words of its problem).
 FAULT_OF_PROBLEM = {"no clear grasp": "no_clear_grasp", "out of reach": "out_of_reach"}
 
@@ -159,9 +159,18 @@ class SensePlanActController(LeafSystem):
                 return self._start_approach(context, memory)
             if command == "depart":
                 return self._straight.start_retreat(context, memory)
+            if command == "place":
+                return self._straight.start_place(context, memory)
+            if memory.phase in ("place", "placed"):  # out of the box first
+                return self._straight.start_rise(context, memory)
             return self._start_home(context, memory)
         if memory.phase == "retreat":
             return self._straight.retreat_step(context, memory)
+        if memory.phase == "place":
+            return self._straight.place_step(context, memory)
+        if memory.phase == "rise":
+            memory = self._straight.rise_step(context, memory)
+            return self._start_home(context, memory) if memory.phase == "risen" else memory
         if memory.phase == "contact":
             return self._straight.contact_step(context, memory)
         if memory.phase in ("approach", "depart", "homing"):
