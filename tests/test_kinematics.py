@@ -24,3 +24,17 @@ def test_sphere_jacobians_match_drakes_per_link_jacobians(default_scenario):
         np.testing.assert_allclose(centers, np.concatenate(expected_centers), atol=1e-12)
         np.testing.assert_allclose(J, np.concatenate(expected_J), atol=1e-12)
         assert radii.shape == (kin.num_spheres,) and np.all(radii > 0)
+
+
+def test_the_limits_the_controllers_keep_are_the_joints_less_the_margin_and_no_less(
+        default_scenario):
+    import pytest
+
+    kin = RobotKinematics(default_scenario)
+    lower, upper = kin.limits_within(2.0)
+    np.testing.assert_allclose(lower, kin.q_lower + np.radians(2.0))
+    np.testing.assert_allclose(upper, kin.q_upper - np.radians(2.0))
+    # A margin wider than half a joint's range leaves it none.
+    half_range = np.degrees(np.min(kin.q_upper - kin.q_lower)) / 2
+    with pytest.raises(ValueError, match="larger than half a joint's range"):
+        kin.limits_within(half_range + 1.0)

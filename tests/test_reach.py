@@ -45,5 +45,5 @@ def test_poses_beyond_the_reach_or_folding_the_elbow_past_its_limit_are_refused(
 
 
 def test_a_joint_margin_larger_than_a_joint_range_is_refused(kin):
-    with pytest.raises(ValueError, match="joint_margin_deg"):
+    with pytest.raises(ValueError, match="margin 200.0 deg: larger than half"):
         ReachCheck(kin, joint_margin_deg=200.0)

@@ -86,6 +86,17 @@ class RobotKinematics:
         self.reach = float(np.linalg.norm(
             tool_frame.CalcPoseInWorld(stretched).translation() - self.shoulder))
 
+    def limits_within(self, margin_deg: float) -> typing.Tuple[np.ndarray, np.ndarray]:
+        """The joints' position limits shrunk by `margin_deg` at each end (the room the
+        controllers' limit rows keep), as (lower, upper); refused where the margin
+        leaves a joint no range."""
+        margin = np.radians(margin_deg)
+        lower, upper = self.q_lower + margin, self.q_upper - margin
+        if np.any(lower > upper):
+            raise ValueError(f"joint limit margin {margin_deg} deg: larger than half a "
+                             "joint's range")
+        return lower, upper
+
     @property
     def sphere_radii(self) -> np.ndarray:
         """(n,) the radii of the spheres on the links, in `sphere_kinematics` order."""

@@ -31,8 +31,7 @@ class HomingMotion:
         self._inputs = inputs
         self._config = config
         self._nq = kin.plant.num_positions()
-        margin = np.radians(config.joint_limit_margin_deg)
-        self._q_lower, self._q_upper = kin.q_lower + margin, kin.q_upper - margin
+        self._q_lower, self._q_upper = kin.limits_within(config.joint_limit_margin_deg)
         self._home_task = self._compile()
         self._home_rows = {row: self._home_task.row(row)
                            for row in self._home_task.row_names()}

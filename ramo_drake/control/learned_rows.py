@@ -59,8 +59,7 @@ class LearnedRows:
             for n in range(1, tools + 1) for grasp in (False, True)}
         self._distinct_tool = {n: np.minimum(np.arange(tools), n - 1)
                                for n in range(1, tools + 1)}
-        margin = np.radians(config.joint_limit_margin_deg)
-        self.q_lower, self.q_upper = kin.q_lower + margin, kin.q_upper - margin
+        self.q_lower, self.q_upper = kin.limits_within(config.joint_limit_margin_deg)
 
     def grasp_tool_centers(self, p_grasp: np.ndarray, R_end: np.ndarray) -> np.ndarray:
         """(n, 3) the tool's sphere centres at the grasp pose."""

@@ -37,12 +37,7 @@ class ReachCheck:
     def __init__(self, kin: RobotKinematics, joint_margin_deg: float = 2.0):
         self._plant = kin.plant
         self._tool_frame = kin.tool_frame
-        margin = math.radians(joint_margin_deg)
-        self._lower = kin.q_lower + margin
-        self._upper = kin.q_upper - margin
-        if np.any(self._lower > self._upper):
-            raise ValueError(f"joint_margin_deg {joint_margin_deg}: larger than half a "
-                             "joint's range")
+        self._lower, self._upper = kin.limits_within(joint_margin_deg)
         self._context = self._plant.CreateDefaultContext()
 
     def solve(self, p_WT: np.ndarray, axis_W: np.ndarray,

@@ -45,8 +45,7 @@ class StraightMotions:
         self._config = config
         self._after_retreat = after_retreat
         self._nq = kin.plant.num_positions()
-        margin = np.radians(config.joint_limit_margin_deg)
-        self._q_lower, self._q_upper = kin.q_lower + margin, kin.q_upper - margin
+        self._q_lower, self._q_upper = kin.limits_within(config.joint_limit_margin_deg)
         # Points on the cup's rim (lip) in the tool frame.
         angles = np.linspace(0, 2 * np.pi, 24, endpoint=False)
         radius = kin.tool.cup_radius
