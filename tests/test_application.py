@@ -98,3 +98,21 @@ def test_the_cameras_scenario_picks_by_fitted_poses_into_the_box():
     estimator = run.diagram.GetSubsystemByName("object_pose_estimator")
     tracks = estimator.tracked_poses(estimator.GetMyContextFromRoot(run.simulator.get_context()))
     assert len(tracks) >= 4  # every item still in the bin is tracked
+
+
+def test_a_contact_names_the_arm_link_it_is_on(default_scenario):
+    # Links 1, 3 and 5 each have a "collision_1": a report of "iiwa::collision_1" on
+    # the bin's wall did not say which part of the arm touched it.
+    from ramo_drake.application.report import _geometry_info
+    from ramo_drake.cell.station import build_station
+
+    scene = build_station(default_scenario).scene
+    inspector = scene.scene_graph.model_inspector()
+    names = {}
+    for geometry in inspector.GetAllGeometryIds():
+        body, robot, name, _ = _geometry_info(scene, geometry)
+        if scene.plant.GetBodyByName(body).model_instance() == scene.robot:
+            names.setdefault(name, []).append(body)
+            assert name.startswith(f"iiwa::{body}::"), name
+    assert all(len(bodies) == 1 for bodies in names.values()), names
+    assert "iiwa::iiwa_link_5::collision_1" in names

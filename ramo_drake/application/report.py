@@ -67,11 +67,15 @@ def unwanted_contacts(scene: Scene, results, target: str, held: str,
 
 def _geometry_info(scene: Scene, geometry) -> typing.Tuple[str, bool, str, bool]:
     """(body name, whether the body is the robot's or the tool's, geometry name,
-    whether the geometry is a wall)."""
+    whether the geometry is a wall). The arm's geometries are named with their link
+    ("iiwa::iiwa_link_5::collision_1"): several links have a "collision_1"."""
     plant = scene.plant
     inspector = scene.scene_graph.model_inspector()
     body = plant.GetBodyFromFrameId(inspector.GetFrameId(geometry))
     name = inspector.GetName(geometry)
+    if body.model_instance() == scene.robot and "::" in name:
+        scope, local = name.split("::", 1)
+        name = f"{scope}::{body.name()}::{local}"
     return (body.name(), body.model_instance() in (scene.robot, scene.tool), name,
             "wall" in name)
 
