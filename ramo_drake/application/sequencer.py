@@ -16,14 +16,14 @@ from pydrake.common.value import AbstractValue, Value
 from pydrake.math import RigidTransform
 from pydrake.systems.framework import BasicVector, Context, LeafSystem, State
 
+from ramo_drake.application.cell_items import CellItems
 from ramo_drake.application.drop_points import DropPoints
 from ramo_drake.application.pick_plan import (PickPlan, closed, excluded_now, put_aside,
                                               skipped_items, stalls, watch_progress)
-from ramo_drake.cell.scene import Scene, container_interior
+from ramo_drake.cell.scene import Scene
 from ramo_drake.config.sequencer import SequencerConfig
 from ramo_drake.control.depart_plan import DepartSpin
 from ramo_drake.control.memory import ControllerStatus
-from ramo_drake.geometry.pile import Pile
 
 # The controller's faults at the start of an approach that put its target aside (it is
 # tried again once another pick has changed the bin) instead of failing the pick.
@@ -74,12 +74,9 @@ class PickSequencer(LeafSystem):
         self._config = config
         self._scene = scene
         self._types = dict(scene.object_types)
-        self._shapes = {name: loaded.catalog.types[t].shape for name, t in self._types.items()}
-        self._bodies = {name: int(body.index()) for name, body in scene.objects.items()}
-        self._pile = Pile(self._shapes)
+        self._items = CellItems(scene, loaded)
+        self._shapes, self._bodies = self._items.shapes, self._items.bodies
         self._first = loaded.scenario.task.target  # picked first when named
-        self._bin = container_interior(loaded.scenario.workcell.bin)
-        self._box = container_interior(loaded.scenario.workcell.box)
         nq = scene.plant.num_positions(scene.robot)
         self._nq = nq
         self.controller_status_input = self.DeclareAbstractInputPort(
@@ -250,21 +247,9 @@ class PickSequencer(LeafSystem):
         return self._highest(context, first) or self._highest(context, second)
 
     def _highest(self, context: Context, excluded: typing.AbstractSet[str]) -> str:
-        """The scenario's task.target if it is in the bin and not excluded; else the
-        highest item in the bin and not excluded, among those nothing rests on when
-        there are any (`SequencerConfig.uncovered_first`); "" for none."""
-        X_WB = self.body_poses_input.Eval(context)
-        in_bin = {name: self._position_in(self._bin, X_WB, name) for name in self._bodies}
-        in_bin = {name: p_I for name, p_I in in_bin.items()
-                  if _inside(p_I, self._bin[1])}
-        candidates = [name for name in in_bin if name not in excluded]
-        if self._first in candidates:
-            return self._first
-        if self._config.uncovered_first:
-            covered = self._pile.covered({name: X_WB[self._bodies[name]] for name in in_bin})
-            candidates = [name for name in candidates if name not in covered] or candidates
-        heights = [in_bin[name][2] for name in candidates]
-        return candidates[int(np.argmax(heights))] if candidates else ""
+        """`CellItems.highest`: the scenario's task.target first, if named."""
+        return self._items.highest(self.body_poses_input.Eval(context), excluded, self._first,
+                                   self._config.uncovered_first)
 
     def _drop_point(self, context: Context, plan: PickPlan) -> typing.Tuple[float, ...]:
         """Where this pick lets go of its held item (`DropPoints.for_item`)."""
@@ -276,23 +261,15 @@ class PickSequencer(LeafSystem):
         """Where this pick's place lowers the held item to (`DropPoints.place_point`),
         over what the box holds."""
         X_WB = self.body_poses_input.Eval(context)
-        contents = [(self._bodies[name], self._shapes[name]) for name in self._bodies
-                    if name != plan.target and self._in_box(context, name)]
         return self._drops.place_point(X_WB, self._bodies[plan.target],
-                                       self._shapes[plan.target], contents)
-
-    def _position_in(self, container, X_WB, name: str) -> np.ndarray:
-        """The item's position in the frame of a container's interior (`_bin`, `_box`)."""
-        return container[0].inverse().multiply(X_WB[self._bodies[name]].translation())
+                                       self._shapes[plan.target],
+                                       self._items.box_contents(X_WB, plan.target))
 
     def _over_bin(self, context: Context, name: str) -> bool:
-        """Whether the item is inside the bin's walls, at any height."""
-        p = self._position_in(self._bin, self.body_poses_input.Eval(context), name)
-        return bool(np.all(np.abs(p[:2]) <= self._bin[1][:2]))
+        return self._items.over_bin(self.body_poses_input.Eval(context), name)
 
     def _in_box(self, context: Context, name: str) -> bool:
-        return _inside(self._position_in(self._box, self.body_poses_input.Eval(context),
-                                         name), self._box[1])
+        return self._items.in_box(self.body_poses_input.Eval(context), name)
 
     # ------------------------------------------------------------------ outputs
 
@@ -344,9 +321,3 @@ class PickSequencer(LeafSystem):
 
     def _calc_done(self, context: Context, output: BasicVector) -> None:
         output.SetFromVector([1.0 if self._plan_of(context).phase == "finished" else 0.0])
-
-
-def _inside(p_I: np.ndarray, half: np.ndarray) -> bool:
-    """Whether a position in a container's interior frame lies within its walls, from
-    1 cm below its floor up to twice its height."""
-    return bool(np.all(np.abs(p_I[:2]) <= half[:2]) and -0.01 <= p_I[2] <= 2 * half[2])
