@@ -4,14 +4,15 @@ Each demonstration is resampled to M values of the path variable s in [0, 1] and
 flattened to y_i in R^(3M) (sample-major: [x0, y0, z0, x1, ...]). Maximum-likelihood
 probabilistic PCA (Tipping & Bishop 1999) in closed form then gives the mean b, the
 basis W = U_k (Lambda_k - sigma^2 I)^(1/2) and the isotropic noise variance sigma^2,
-the mean of the discarded eigenvalues of the sample covariance.
+the mean of the discarded eigenvalues of the sample covariance
+(`ramo_drake.learning.ppca`).
 
 Between the M samples, b(s) and W(s) are interpolated by a cubic Hermite spline with
 Catmull-Rom (central finite-difference) tangents, one-sided at the ends: C1 in s and
 exact at the samples. The cubic coefficients of b and of every column of W are
 precomputed for each interval and stacked together with those of their s-derivatives,
 so that evaluating f, df/ds and W at a batch of s values is one compiled pass of
-Horner's rule over them (`_spline`) -- cheap enough for the reactive controller to do
+Horner's rule over them (`ramo_drake.learning.spline`) -- cheap enough for the reactive controller to do
 each tick at many look-ahead values of s.
 
 The diagram's `ramo_drake.control.trajectory_generator.TrajectoryGenerator` owns the
@@ -21,20 +22,18 @@ models and hands them to the reactive controller.
 from __future__ import annotations
 
 import os
-import zipfile
 from pathlib import Path
 from typing import Literal, Sequence
 
 import numpy as np
 
 from ramo_drake.config.errors import RamoInputError
-from ramo_drake.config.files import write_file_atomically
-from ramo_drake.geometry.jit import kernel
 from ramo_drake.learning.demonstrations import Demonstration, as_demonstration, resample
+from ramo_drake.learning.model_files import read_model_file, write_model_file
+from ramo_drake.learning.ppca import check_ppca, ppca
+from ramo_drake.learning.spline import hermite_coefficients, spline
 
-FORMAT_VERSION = 1
 S_TOLERANCE = 1e-9  # s this far outside [0, 1] is clipped; further is refused
-NOISE_VARIANCE_FLOOR = 1e-10  # (10 um)^2: keeps the density proper if demos are rank-deficient
 
 
 class MotionModel:
@@ -79,7 +78,7 @@ class MotionModel:
         # Interval polynomial coefficients of the columns (axis d, j), with j = 0 for b
         # and j = 1..k for W[:, j-1], for the values and for their s-derivatives.
         samples = np.concatenate([self._b.reshape(M, 3, 1), self._W.reshape(M, 3, k)], axis=2)
-        value, derivative = _hermite_coefficients(samples.reshape(M, -1))
+        value, derivative = hermite_coefficients(samples.reshape(M, -1))
         # (M-1, 2*3*(k+1), 4): per interval, rows (value|d/ds, axis, j), columns u^p.
         self._coefficients = np.ascontiguousarray(
             np.concatenate([value, derivative], axis=2).transpose(0, 2, 1)
@@ -117,35 +116,12 @@ class MotionModel:
             kind: label stored with the model.
         """
         demos = list(demos)
-        N = len(demos)
-        if N < 2:
-            raise RamoInputError(f"demonstrations: need at least 2 to learn a model, got {N}")
-        if n_components is not None and not (1 <= n_components < N):
-            raise RamoInputError(
-                f"n_components: must be at least 1 and less than the number of "
-                f"demonstrations ({N}), got {n_components}"
-            )
-        if not (0.0 < explained_variance <= 1.0):
-            raise RamoInputError(f"explained_variance: must be in (0, 1], got {explained_variance}")
-        Y = np.stack(
-            [resample(as_demonstration(d, f"demonstration {i}"), n_samples, by).ravel() for i, d in enumerate(demos)]
-        )
-        b = Y.mean(axis=0)
-        _, singular, Vt = np.linalg.svd(Y - b, full_matrices=False)
-        eigenvalues = singular**2 / N  # of the ML sample covariance (1/N)
-        total = float(eigenvalues.sum())
-        if total <= NOISE_VARIANCE_FLOOR * Y.shape[1]:
-            raise RamoInputError(
-                "demonstrations: all are identical after resampling (they differ by less "
-                "than 10 um); nothing to learn"
-            )
-        if n_components is None:
-            reached = np.cumsum(eigenvalues) / total >= explained_variance * (1 - 1e-12)
-            n_components = min(int(np.argmax(reached)) + 1, N - 1)
-        k, D = n_components, Y.shape[1]
-        sigma2 = max((total - eigenvalues[:k].sum()) / (D - k), NOISE_VARIANCE_FLOOR)
-        W = Vt[:k].T * np.sqrt(np.maximum(eigenvalues[:k] - sigma2, 0.0))
-        return cls(b, W, sigma2, eigenvalues, kind=kind, resample_by=by, n_demonstrations=N)
+        check_ppca(len(demos), n_components, explained_variance)
+        Y = np.stack([resample(as_demonstration(d, f"demonstration {i}"), n_samples, by).ravel()
+                      for i, d in enumerate(demos)])
+        b, W, sigma2, eigenvalues = ppca(Y, n_components, explained_variance)
+        return cls(b, W, sigma2, eigenvalues, kind=kind, resample_by=by,
+                   n_demonstrations=len(demos))
 
     # ---------------------------------------------------------------- properties
 
@@ -215,7 +191,7 @@ class MotionModel:
         """(n, 2, 3, k+1): value and d/ds of [b | W] at s; (n, 2, 3): f and df/ds there
         for the latent values chi (b and db/ds when chi is None); whether s was scalar.
 
-        Hot path of the controller (`_spline`); the range check runs on a Python list
+        Hot path of the controller (`spline`); the range check runs on a Python list
         because for the few values of s used per tick that beats numpy reductions.
         """
         s_array = np.asarray(s, dtype=np.float64)
@@ -231,7 +207,7 @@ class MotionModel:
             chi = np.asarray(chi, dtype=np.float64).ravel()
             if chi.size != self.n_components:
                 raise RamoInputError(f"chi: expected {self.n_components} latent values, got {chi.size}")
-        stacked, f_df = _spline(self._coefficients, values, chi)
+        stacked, f_df = spline(self._coefficients, values, chi)
         return stacked.reshape(len(listed), 2, 3, -1), f_df.reshape(-1, 2, 3), scalar
 
     def evaluate_all(
@@ -332,96 +308,16 @@ class MotionModel:
     def save(self, path: str | os.PathLike, overwrite: bool = False) -> Path:
         """Writes the model as NPZ (format_version 1); refuses an existing file unless
         `overwrite`. `load` returns an identical model (bitwise arrays)."""
-        arrays = {
-            "format_version": np.array(FORMAT_VERSION),
-            "kind": np.array(self._kind),
-            "resample_by": np.array(self._resample_by),
-            "n_demonstrations": np.array(self._n_demonstrations),
-            "mean": self._b,
-            "W": self._W,
-            "noise_variance": np.array(self._sigma2),
-            "eigenvalues": self._eigenvalues,
-        }
-        return write_file_atomically(path, lambda f: np.savez(f, **arrays), overwrite)
+        arrays = {"kind": np.array(self._kind), "resample_by": np.array(self._resample_by),
+                  "n_demonstrations": np.array(self._n_demonstrations), "mean": self._b,
+                  "W": self._W, "noise_variance": np.array(self._sigma2),
+                  "eigenvalues": self._eigenvalues}
+        return write_model_file(path, arrays, overwrite)
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> "MotionModel":
         """Reads a model written by `save`; refuses anything else naming the file."""
-        path = Path(path)
-        if not path.is_file():
-            raise RamoInputError(f"{path}: motion model file not found")
-        try:
-            with np.load(path, allow_pickle=False) as npz:
-                a = {key: npz[key] for key in npz.files}
-        except (zipfile.BadZipFile, ValueError, OSError, EOFError) as e:
-            raise RamoInputError(f"{path}: not a readable motion model NPZ file ({e})") from None
-        required = ("format_version", "kind", "resample_by", "n_demonstrations", "mean", "W",
-                    "noise_variance", "eigenvalues")
-        missing = [key for key in required if key not in a]
-        if missing:
-            raise RamoInputError(f"{path}: not a motion model: missing {', '.join(missing)}")
-        if a["format_version"].shape != () or int(a["format_version"]) != FORMAT_VERSION:
-            raise RamoInputError(
-                f"{path}: motion model format_version {a['format_version']} is not supported "
-                f"(this version reads {FORMAT_VERSION})"
-            )
-        b, W, sigma2, eig = a["mean"], a["W"], a["noise_variance"], a["eigenvalues"]
-        shapes_ok = (
-            b.ndim == 1 and b.size % 3 == 0 and b.size >= 6
-            and W.ndim == 2 and W.shape[0] == b.size and W.shape[1] >= 1
-            and sigma2.shape == () and eig.ndim == 1 and eig.size >= W.shape[1]
-            and all(x.dtype.kind == "f" for x in (b, W, sigma2, eig))
-        )
-        if not shapes_ok:
-            raise RamoInputError(
-                f"{path}: motion model arrays have wrong shapes or types "
-                f"(mean {b.shape}, W {W.shape}, noise_variance {sigma2.shape}, eigenvalues {eig.shape})"
-            )
-        if not (np.isfinite(b).all() and np.isfinite(W).all() and np.isfinite(eig).all() and float(sigma2) > 0):
-            raise RamoInputError(f"{path}: motion model has non-finite values or noise_variance <= 0")
-        return cls(b, W, float(sigma2), eig, kind=str(a["kind"]), resample_by=str(a["resample_by"]),
+        a = read_model_file(path)
+        return cls(a["mean"], a["W"], float(a["noise_variance"]), a["eigenvalues"],
+                   kind=str(a["kind"]), resample_by=str(a["resample_by"]),
                    n_demonstrations=int(a["n_demonstrations"]))
-
-
-@kernel
-def _spline(coefficients: np.ndarray, s: np.ndarray, chi: np.ndarray
-            ) -> tuple[np.ndarray, np.ndarray]:
-    """The stacked spline at the values s (n,): its columns (value|d/ds, axis, j) as
-    (n, 2*3*(k+1)), and their sums with the weights [1, chi] over j, f and df/ds (n, 6).
-
-    `coefficients` (M-1, 2*3*(k+1), 4) holds each interval's cubic in the local u in
-    [0, 1]; s in [-1e-9, 0) falls in the first interval (truncation) and s = 1 at the
-    end of the last, whose polynomials extend by at most 1e-9 in s beyond it.
-    """
-    intervals, columns = coefficients.shape[0], chi.shape[0] + 1
-    stacked = np.empty((s.shape[0], coefficients.shape[1]))
-    f_df = np.zeros((s.shape[0], coefficients.shape[1] // columns))
-    for n in range(s.shape[0]):
-        x = s[n] * intervals
-        i = min(int(x), intervals - 1)
-        u = x - i
-        for r in range(coefficients.shape[1]):
-            c = coefficients[i, r]
-            value = c[0] + u * (c[1] + u * (c[2] + u * c[3]))
-            stacked[n, r] = value
-            j = r % columns
-            f_df[n, r // columns] += value if j == 0 else value * chi[j - 1]
-    return stacked, f_df
-
-
-def _hermite_coefficients(samples: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Per-interval cubic coefficients of a Catmull-Rom spline through uniform samples.
-
-    `samples` (M, c) at s_i = i / (M - 1). Returns (value, derivative), each
-    (M-1, 4, c): on interval i with local u in [0, 1],
-    value(u) = sum_p value[i, p] u^p and d value / ds = sum_p derivative[i, p] u^p.
-    Tangents are central differences (one-sided at the ends), so the spline is C1.
-    """
-    M = samples.shape[0]
-    h = 1.0 / (M - 1)
-    tangent = np.gradient(samples, h, axis=0, edge_order=1) * h  # d/du, per interval
-    y0, y1, m0, m1 = samples[:-1], samples[1:], tangent[:-1], tangent[1:]
-    value = np.stack([y0, m0, 3 * (y1 - y0) - 2 * m0 - m1, 2 * (y0 - y1) + m0 + m1], axis=1)
-    derivative = np.stack([value[:, 1], 2 * value[:, 2], 3 * value[:, 3], np.zeros_like(y0)], axis=1) / h
-    return value, derivative
-
