@@ -12,8 +12,9 @@ slacks of the soft equality and of the soft inequality rows), and A stacks:
 
 and the cost's Hessian is the diagonal ``2 [eps; w]`` (regularisation, slack weights).
 Each group's J, e and K are views into these arrays, so a setter is one copy and a
-tick's bounds one compiled pass over all rows (`_push_bounds`). Each row group names
-the variable groups its Jacobian touches, which fixes A's sparsity pattern once.
+tick's bounds one compiled pass over all rows (`task_bounds.push_bounds`). Each row
+group names the variable groups its Jacobian touches, which fixes A's sparsity pattern
+once.
 
 Setters never raise on non-finite numbers (a controller's tick must not): what is not
 finite is recorded, and `TaskRows._faults` names it so that the solve can stop.
@@ -22,14 +23,13 @@ finite is recorded, and `TaskRows._faults` names it so that the solve can stop.
 from __future__ import annotations
 
 import dataclasses as dc
-import math
 from typing import Literal, Mapping
 
 import numpy as np
 import scipy.sparse
 
 from ramo_drake.config.errors import RamoInputError
-from ramo_drake.geometry.jit import kernel
+from ramo_drake.control.task_bounds import gather_and_check, push_bounds
 
 RowKind = Literal["soft_equality", "soft_inequality", "hard_inequality"]
 
@@ -77,62 +77,31 @@ def nonnegative(value, n: int, what: str) -> np.ndarray:
     return array
 
 
-@kernel
-def _gather_and_check(A: np.ndarray, pattern: np.ndarray, Ax: np.ndarray, outside: np.ndarray,
-                      e_eq: np.ndarray, e_one_sided: np.ndarray) -> bool:
-    """A's values (flat) at `pattern` into Ax, OSQP's values in CSC order; and whether
-    this tick's numbers can be solved: J finite and 0 at `outside` (its group's other
-    columns), e of the equality rows finite, e of the inequality rows and limit
-    dampers never NaN or -inf (+inf: inactive)."""
-    fine = True
-    for i in range(pattern.shape[0]):
-        Ax[i] = A[pattern[i]]
-        fine &= math.isfinite(Ax[i])
-    for i in range(outside.shape[0]):
-        fine &= A[outside[i]] == 0.0
-    for i in range(e_eq.shape[0]):
-        fine &= math.isfinite(e_eq[i])
-    for i in range(e_one_sided.shape[0]):
-        fine &= e_one_sided[i] > -np.inf
-    return fine
-
-
-@kernel
-def _push_bounds(e_eq: np.ndarray, gain_eq: np.ndarray, e_in: np.ndarray, gain_in: np.ndarray,
-                 hard_in: np.ndarray, damper_gain: np.ndarray, e_lower: np.ndarray,
-                 e_upper: np.ndarray, lower: np.ndarray, upper: np.ndarray, l: np.ndarray,
-                 u: np.ndarray, l_osqp: np.ndarray, u_osqp: np.ndarray,
-                 infinity: float) -> None:
-    """The bounds l <= A x <= u of this tick's e, in the rows' order (equality rows,
-    inequality rows, then x):
-
-    - equality rows J v - slack = -K e;
-    - inequality rows J v (+ slack) >= -K e, hard ones >= min(-K e, 0) so that v = 0
-      is always feasible;
-    - v within its limits and its limit dampers' min(-K e_lower, 0) <= v <=
-      max(K e_upper, 0) (the slacks' bounds after them stay as they are).
-
-    e = +inf (safe, far away) makes a row inactive, also where K = 0 (0 * inf is not
-    computed). l_osqp and u_osqp are l and u clipped to OSQP's infinity."""
-    n_eq, n_in = e_eq.shape[0], e_in.shape[0]
-    for i in range(n_eq):
-        l[i] = u[i] = -gain_eq[i] * e_eq[i]
-    for i in range(n_in):
-        rhs = -np.inf if e_in[i] == np.inf else -gain_in[i] * e_in[i]
-        l[n_eq + i] = min(rhs, 0.0) if hard_in[i] else rhs
-    first = n_eq + n_in
-    for j in range(lower.shape[0]):
-        rhs_lower = -np.inf if e_lower[j] == np.inf else min(-damper_gain[j] * e_lower[j], 0.0)
-        rhs_upper = np.inf if e_upper[j] == np.inf else max(damper_gain[j] * e_upper[j], 0.0)
-        l[first + j] = max(lower[j], rhs_lower)
-        u[first + j] = min(upper[j], rhs_upper)
-    for i in range(l.shape[0]):
-        l_osqp[i] = min(max(l[i], -infinity), infinity)
-        u_osqp[i] = min(max(u[i], -infinity), infinity)
-
-
 def nonnegative_finite(values: np.ndarray) -> bool:
     return bool(np.isfinite(values).all() and (values >= 0).all())
+
+
+def _row_layout(groups) -> tuple[dict[str, slice], dict[str, slice], int, int]:
+    """Where each of `groups` (RowGroups in declaration order) sits: its rows within
+    its block (the soft equalities', then the inequalities'), its slacks within the
+    slack vector (soft rows only: equalities first), and the two blocks' sizes."""
+    eq = [g for g in groups if g.kind == "soft_equality"]
+    ineq = [g for g in groups if g.kind != "soft_equality"]
+    rows: dict[str, slice] = {}
+    slacks: dict[str, slice] = {}
+    row, slack = 0, 0
+    for g in eq:
+        rows[g.name] = slice(row, row + g.n_rows)
+        slacks[g.name] = slice(slack, slack + g.n_rows)
+        row, slack = row + g.n_rows, slack + g.n_rows
+    n_eq, row = row, 0
+    for g in ineq:
+        rows[g.name] = slice(row, row + g.n_rows)
+        if g.kind == "soft_inequality":
+            slacks[g.name] = slice(slack, slack + g.n_rows)
+            slack += g.n_rows
+        row += g.n_rows
+    return rows, slacks, n_eq, row
 
 
 class TaskRows:
@@ -157,30 +126,13 @@ class TaskRows:
         self._groups = dict(groups)
         self._infinity = float(infinity)
 
-        # Row layout: equality block and inequality block, each in declaration order.
-        eq = [g for g in self._groups.values() if g.kind == "soft_equality"]
-        ineq = [g for g in self._groups.values() if g.kind != "soft_equality"]
-        self._n_eq = sum(g.n_rows for g in eq)
-        self._n_in = sum(g.n_rows for g in ineq)
-        n_soft_in = sum(g.n_rows for g in ineq if g.kind == "soft_inequality")
-        self.num_slacks = self._n_eq + n_soft_in
+        # Row layout: equality block and inequality block, each in declaration order;
+        # each group's rows within its block and its slacks within the slack vector.
+        self._row_slice, self._slack_slice, self._n_eq, self._n_in = _row_layout(
+            self._groups.values())
+        self.num_slacks = sum(sl.stop - sl.start for sl in self._slack_slice.values())
         self.num_rows = self._n_eq + self._n_in
         self._nx = self.nv + self.num_slacks
-
-        self._row_slice: dict[str, slice] = {}  # rows within its block
-        self._slack_slice: dict[str, slice] = {}  # within the slack vector
-        row, slack = 0, 0
-        for g in eq:
-            self._row_slice[g.name] = slice(row, row + g.n_rows)
-            self._slack_slice[g.name] = slice(slack, slack + g.n_rows)
-            row, slack = row + g.n_rows, slack + g.n_rows
-        row = 0
-        for g in ineq:
-            self._row_slice[g.name] = slice(row, row + g.n_rows)
-            if g.kind == "soft_inequality":
-                self._slack_slice[g.name] = slice(slack, slack + g.n_rows)
-                slack += g.n_rows
-            row += g.n_rows
 
         # Per-tick numbers (rows not set yet: J = 0, e = 0, i.e. trivially satisfied),
         # stored where the QP's coefficients are. OSQP's ``l <= A x <= u`` stacks the
@@ -192,7 +144,7 @@ class TaskRows:
         self._l = np.zeros(n_eq + n_in + nx)
         self._u = np.zeros(n_eq + n_in + nx)
         self._A_eq, self._A_in = self._A[:n_eq], self._A[n_eq:n_eq + n_in]
-        self._b_eq = self._u[:n_eq]  # l = u there (`_push_bounds`)
+        self._b_eq = self._u[:n_eq]  # l = u there (`task_bounds.push_bounds`)
         self._lb_in, self._ub_in = self._l[n_eq:n_eq + n_in], self._u[n_eq:n_eq + n_in]
         self._ub_in[:] = np.inf
         self._A_eq[:, nv:nv + n_eq] = -np.eye(n_eq)
@@ -243,14 +195,24 @@ class TaskRows:
         self._l_osqp, self._u_osqp = np.empty_like(self._l), np.empty_like(self._u)
         self._push_numbers()
 
-        # The fixed sparsity pattern of A: each row's J where its group's columns are;
-        # slacks and bounds are identities. Column-major (CSC) order, as OSQP stores it.
+        self._init_sparsity()
+        # The hard rows' indices in A (the dampers whose binding a solution reports).
+        self._hard_rows = n_eq + np.flatnonzero(self._hard_in)
+        self._dirty_rows = True
+        self._in_place = False  # views handed out (`row`, `limit_damper`): numbers change unseen
+        self._dirty_cost = False
+        self._dirty_box = False
+
+    def _init_sparsity(self) -> None:
+        """The fixed sparsity pattern of A: each row's J where its group's columns are;
+        slacks and bounds are identities. Column-major (CSC) order, as OSQP stores it.
+        Flat indices into A: where the rows' J must stay 0 (outside their groups'
+        columns), and OSQP's values in CSC order (`_Ax`, gathered per tick)."""
+        nv, n_eq, n_in = self.nv, self._n_eq, self._n_in
         pattern = self._A != 0
         for name, g in self._groups.items():
             first = self._row_slice[name].start + (0 if g.kind == "soft_equality" else n_eq)
             pattern[first:first + g.n_rows, :nv] = g.columns
-        # Flat indices into A: where the rows' J must stay 0 (outside their groups'
-        # columns), and OSQP's values in CSC order (`_Ax`, gathered per tick).
         outside = np.zeros_like(pattern)
         outside[:n_eq + n_in, :nv] = ~pattern[:n_eq + n_in, :nv]
         self._outside = np.flatnonzero(outside)
@@ -258,14 +220,8 @@ class TaskRows:
         self._pattern = np.ravel_multi_index((rows, cols), self._A.shape)
         self._Ax = self._A.take(self._pattern)
         self._A_flat = self._A.reshape(-1)  # a view
-        indptr = np.concatenate([[0], np.cumsum(np.bincount(cols, minlength=nx))])
+        indptr = np.concatenate([[0], np.cumsum(np.bincount(cols, minlength=self._nx))])
         self._A_indices = rows, indptr  # the CSC structure (`_sparse_A`)
-        # The hard rows' indices in A (the dampers whose binding a solution reports).
-        self._hard_rows = n_eq + np.flatnonzero(self._hard_in)
-        self._dirty_rows = True
-        self._in_place = False  # views handed out (`row`, `limit_damper`): numbers change unseen
-        self._dirty_cost = False
-        self._dirty_box = False
 
     # ----- layout --------------------------------------------------------------------
     def slice(self, name: str) -> slice:
@@ -409,9 +365,9 @@ class TaskRows:
             self._bad[key] = f"{what} is not finite and >= 0"
 
     def _rows_fine(self) -> bool:
-        """The quick check that no row is at fault (`_gather_and_check`), which also
+        """The quick check that no row is at fault (`gather_and_check`), which also
         gathers this tick's values of A into OSQP's order."""
-        return _gather_and_check(self._A_flat, self._pattern, self._Ax, self._outside,
+        return gather_and_check(self._A_flat, self._pattern, self._Ax, self._outside,
                                  self._e_eq, self._e_one_sided)
 
     def _faults(self) -> str:
@@ -436,8 +392,8 @@ class TaskRows:
         return "; ".join(sorted(faults))
 
     def _push_numbers(self) -> None:
-        """The bounds l and u from this tick's e and K and the limits (`_push_bounds`)."""
-        _push_bounds(self._e_eq, self._gain_eq, self._e_in, self._gain_in, self._hard_in,
+        """The bounds l and u from this tick's e and K and the limits (`push_bounds`)."""
+        push_bounds(self._e_eq, self._gain_eq, self._e_in, self._gain_in, self._hard_in,
                      self._damper_gain, self._damper_e_lower, self._damper_e_upper,
                      self._lower, self._upper, self._l, self._u, self._l_osqp, self._u_osqp,
                      self._infinity)
