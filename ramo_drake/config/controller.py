@@ -38,8 +38,8 @@ class ControllerConfig:
     # The place's straight line down into the box and the rise back out (free space
     # over the box): at most this speed (m/s), speeding up and slowing down at
     # place_acceleration (m/s^2).
-    place_speed: float = 0.6
-    place_acceleration: float = 3.0
+    place_speed: float = 0.8
+    place_acceleration: float = 4.0
     # Speed of the last motion along -n onto the surface (m/s).
     contact_speed: float = 0.05
     # Nominal path speed (1/s): s goes 0 -> 1 in about 1 / nominal_sdot seconds.

@@ -33,9 +33,10 @@ class SequencerConfig:
     seal_time: float = 0.2
     # ...and is given up after this long (s).
     seal_timeout: float = 1.0
-    # How long the cup stays off over the box before the next pick (s): a placed item
-    # falls its 4 cm in 0.1 s (0.8 s while items fell from the drop point).
-    release_time: float = 0.4
+    # How long the cup stays off over the box before the arm rises and the next pick
+    # (s): a placed item falls its few centimetres in 0.1 s (0.8 s while items fell
+    # from the drop point).
+    release_time: float = 0.15
     # A failed seal is retried this many times before the item is skipped.
     max_retries: int = 1
     # An approach that stalls, or a depart that stalls or loses its item while over
