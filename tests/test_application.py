@@ -116,3 +116,43 @@ def test_a_contact_names_the_arm_link_it_is_on(default_scenario):
             assert name.startswith(f"iiwa::{body}::"), name
     assert all(len(bodies) == 1 for bodies in names.values()), names
     assert "iiwa::iiwa_link_5::collision_1" in names
+
+
+@pytest.mark.parametrize("gap, touching", [(0.0005, False), (-0.0005, True)])
+def test_a_contact_is_a_touch_that_pushes_not_a_surface_within_the_margin(gap, touching):
+    # The hydroelastic margin (1 mm in the shipped scenarios) reports surfaces that
+    # near apart as in contact, with no force: a cup 0.6 mm off an item counted as an
+    # arm or tool contact.
+    from pydrake.geometry import (AddCompliantHydroelasticProperties, AddContactMaterial,
+                                  AddRigidHydroelasticProperties, Box, ProximityProperties)
+    from pydrake.math import RigidTransform
+    from pydrake.multibody.plant import (AddMultibodyPlant, CoulombFriction,
+                                         MultibodyPlantConfig)
+    from pydrake.multibody.tree import SpatialInertia
+    from pydrake.systems.analysis import Simulator
+    from pydrake.systems.framework import DiagramBuilder
+
+    from ramo_drake.application.report import contact_pairs
+
+    builder = DiagramBuilder()
+    plant, _ = AddMultibodyPlant(MultibodyPlantConfig(
+        time_step=0.001, contact_model="hydroelastic_with_fallback",
+        discrete_contact_approximation="similar"), builder)
+    rigid, soft = ProximityProperties(), ProximityProperties()
+    AddRigidHydroelasticProperties(0.01, rigid)
+    AddCompliantHydroelasticProperties(0.01, 1e6, soft)
+    soft.AddProperty("hydroelastic", "margin", 0.001)
+    for properties in (rigid, soft):
+        AddContactMaterial(friction=CoulombFriction(0.5, 0.5), properties=properties)
+    plant.RegisterCollisionGeometry(plant.world_body(), RigidTransform([0, 0, -0.05]),
+                                    Box(0.2, 0.2, 0.1), "floor", rigid)
+    item = plant.AddRigidBody("item", SpatialInertia.SolidBoxWithMass(0.3, 0.1, 0.1, 0.1))
+    plant.RegisterCollisionGeometry(item, RigidTransform(), Box(0.1, 0.1, 0.1), "item", soft)
+    plant.Finalize()
+    simulator = Simulator(builder.Build())
+    plant_context = plant.GetMyContextFromRoot(simulator.get_mutable_context())
+    plant.SetFreeBodyPose(plant_context, item, RigidTransform([0, 0, 0.05 + gap]))
+    simulator.AdvanceTo(0.001)  # (the results are those of the last step)
+    results = plant.get_contact_results_output_port().Eval(plant_context)
+    assert results.num_hydroelastic_contacts() == 1  # within the margin, or touching
+    assert bool(contact_pairs(results)) == touching

@@ -25,15 +25,25 @@ from ramo_drake.config.scenario import LoadedScenario
 from ramo_drake.geometry.primitives import grasp_surfaces
 
 
-def contact_pairs(scene: Scene, results) -> typing.Set[typing.Tuple[int, int]]:
-    """The pairs of geometries in contact (point and hydroelastic contacts), by id."""
+# A contact pushes with more than this (N): the hydroelastic margin
+# (scene_graph_config's default_proximity_properties.margin) reports surfaces up to
+# 1 mm apart as in contact, with no force, so that the solver can stop them touching.
+MIN_CONTACT_FORCE = 1e-6
+
+
+def contact_pairs(results) -> typing.Set[typing.Tuple[int, int]]:
+    """The pairs of geometries in contact (point and hydroelastic contacts that push
+    with more than `MIN_CONTACT_FORCE`), by id."""
     pairs = set()
     for i in range(results.num_point_pair_contacts()):
-        pair = results.point_pair_contact_info(i).point_pair()
-        pairs.add((pair.id_A, pair.id_B))
+        info = results.point_pair_contact_info(i)
+        if np.linalg.norm(info.contact_force()) > MIN_CONTACT_FORCE:
+            pairs.add((info.point_pair().id_A, info.point_pair().id_B))
     for i in range(results.num_hydroelastic_contacts()):
-        surface = results.hydroelastic_contact_info(i).contact_surface()
-        pairs.add((surface.id_M(), surface.id_N()))
+        info = results.hydroelastic_contact_info(i)
+        if np.linalg.norm(info.F_Ac_W().translational()) > MIN_CONTACT_FORCE:
+            surface = info.contact_surface()
+            pairs.add((surface.id_M(), surface.id_N()))
     return pairs
 
 
@@ -48,7 +58,7 @@ def unwanted_contacts(scene: Scene, results, target: str, held: str,
     stands for once it has been looked up: this runs at every controller tick."""
     geometries = {} if geometries is None else geometries
     found = set()
-    for a, b in contact_pairs(scene, results):
+    for a, b in contact_pairs(results):
         info = {g: geometries.get(g) or geometries.setdefault(g, _geometry_info(scene, g))
                 for g in (a, b)}
         for mine, other in ((a, b), (b, a)):

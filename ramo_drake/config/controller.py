@@ -57,8 +57,11 @@ class ControllerConfig:
     # A clearance damper is active only within this distance of the cloud (m): farther
     # out it would allow approach speeds beyond the arm's, and no search is needed.
     damper_influence_distance: float = 0.2
-    # ...and by the tool at the grasp pose (lip on the surface), with this weight.
-    grasp_clearance: float = 0.005
+    # ...and by the tool at the grasp pose (lip on the surface), with this weight: more
+    # than the cloud's sampling leaves unseen (a neighbour's edge reaches up to 3.5 mm
+    # beyond its outermost points at 5 mm spacing; at 5 mm the cup pressed the parcel
+    # beside a can it took by the side with 3 N, default seed 338).
+    grasp_clearance: float = 0.008
     grasp_clearance_weight: float = 10.0
     # An approach starts only towards a grasp whose tool, at the pre-grasp and the grasp
     # pose, is at least this clear of the cloud (m; `ramo_drake.control.grasp_choice`).
