@@ -60,6 +60,8 @@ def _refused(capsys, path, *extra):
      "sequencer.drop_offsets: expected one or more offsets"),
     ("  time_limit: 120.0", "  time_limit: 120.0\n  stall_time: -1",
      "sequencer.stall_time: expected a positive number of seconds, got -1"),
+    ("  time_limit: 120.0", "  time_limit: 120.0\n  place_clearance: -0.01",
+     "sequencer.place_clearance: expected a distance >= 0 m above the box's contents"),
     ("item_mesh_resolution: 0.02", "item_mesh_resolution: 0",
      "item_mesh_resolution: expected a positive number of metres, got 0"),
 ])
