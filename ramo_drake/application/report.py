@@ -35,13 +35,16 @@ def contact_pairs(results) -> typing.Set[typing.Tuple[int, int]]:
     """The pairs of geometries in contact (point and hydroelastic contacts that push
     with more than `MIN_CONTACT_FORCE`), by id."""
     pairs = set()
+    least = MIN_CONTACT_FORCE**2  # (squared norms: this runs at every plant step)
     for i in range(results.num_point_pair_contacts()):
         info = results.point_pair_contact_info(i)
-        if np.linalg.norm(info.contact_force()) > MIN_CONTACT_FORCE:
+        f = info.contact_force()
+        if f @ f > least:
             pairs.add((info.point_pair().id_A, info.point_pair().id_B))
     for i in range(results.num_hydroelastic_contacts()):
         info = results.hydroelastic_contact_info(i)
-        if np.linalg.norm(info.F_Ac_W().translational()) > MIN_CONTACT_FORCE:
+        f = info.F_Ac_W().translational()
+        if f @ f > least:
             surface = info.contact_surface()
             pairs.add((surface.id_M(), surface.id_N()))
     return pairs
