@@ -74,7 +74,8 @@ class DropPoints:
         `place_max_depth` below the box's rim; never up."""
         c = self._config
         frame = self._scene.tool_frame
-        p_WT = (X_WB[int(frame.body().index())] @ frame.GetFixedPoseInBodyFrame()).translation()
+        X_WT = X_WB[int(frame.body().index())] @ frame.GetFixedPoseInBodyFrame()
+        p_WT = X_WT.translation()
         X_WX, half = self._box
         floor = float(X_WX.translation()[2])
         rim = floor + 2 * float(half[2])

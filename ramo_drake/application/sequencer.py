@@ -297,8 +297,9 @@ class PickSequencer(LeafSystem):
 
     def _calc_command(self, context: Context, value: AbstractValue) -> None:
         phase = self._plan_of(context).phase
+        released = "place" if self._config.place else "hold"  # (the arm stays placed)
         value.set_value({"approach": "approach", "seal": "approach", "depart": "depart",
-                         "place": "place", "release": "place" if self._config.place else "hold",
+                         "place": "place", "release": released,
                          "homing": "home"}.get(phase, "hold"))
 
     def _calc_suction(self, context: Context, output: BasicVector) -> None:

@@ -168,7 +168,8 @@ class StraightMotions:
                 memory.status, endpoint_distance=remaining)), done, "")
         # A trapezoid: up to speed at place_acceleration, and down to rest at it.
         a = c.place_acceleration
-        speed = min(c.place_speed, a * (memory.tick + 1) * c.period, math.sqrt(2 * a * remaining))
+        speed = min(c.place_speed, a * (memory.tick + 1) * c.period,
+                    math.sqrt(2 * a * remaining))
         v_des = speed * offset / remaining
         w_des = -c.tracking_gain * log_rotation(X_WT.rotation().matrix() @ memory.R_start.T)
         rates = self._rates(memory, np.concatenate([w_des, v_des]))

@@ -12,8 +12,8 @@ Catmull-Rom (central finite-difference) tangents, one-sided at the ends: C1 in s
 exact at the samples. The cubic coefficients of b and of every column of W are
 precomputed for each interval and stacked together with those of their s-derivatives,
 so that evaluating f, df/ds and W at a batch of s values is one compiled pass of
-Horner's rule over them (`ramo_drake.learning.spline`) -- cheap enough for the reactive controller to do
-each tick at many look-ahead values of s.
+Horner's rule over them (`ramo_drake.learning.spline`) -- cheap enough for the
+reactive controller to do each tick at many look-ahead values of s.
 
 The diagram's `ramo_drake.control.trajectory_generator.TrajectoryGenerator` owns the
 models and hands them to the reactive controller.

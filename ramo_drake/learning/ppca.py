@@ -31,7 +31,8 @@ def check_ppca(n_demonstrations: int, n_components: typing.Optional[int],
             f"n_components: must be at least 1 and less than the number of "
             f"demonstrations ({N}), got {n_components}")
     if not (0.0 < explained_variance <= 1.0):
-        raise RamoInputError(f"explained_variance: must be in (0, 1], got {explained_variance}")
+        raise RamoInputError(f"explained_variance: must be in (0, 1], got "
+                             f"{explained_variance}")
 
 
 def ppca(Y: np.ndarray, n_components: typing.Optional[int], explained_variance: float

@@ -48,6 +48,7 @@ def hermite_coefficients(samples: np.ndarray) -> typing.Tuple[np.ndarray, np.nda
     tangent = np.gradient(samples, h, axis=0, edge_order=1) * h  # d/du, per interval
     y0, y1, m0, m1 = samples[:-1], samples[1:], tangent[:-1], tangent[1:]
     value = np.stack([y0, m0, 3 * (y1 - y0) - 2 * m0 - m1, 2 * (y0 - y1) + m0 + m1], axis=1)
-    derivative = np.stack([value[:, 1], 2 * value[:, 2], 3 * value[:, 3], np.zeros_like(y0)], axis=1) / h
+    derivative = np.stack([value[:, 1], 2 * value[:, 2], 3 * value[:, 3], np.zeros_like(y0)],
+                          axis=1) / h
     return value, derivative
 
