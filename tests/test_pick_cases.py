@@ -180,6 +180,19 @@ def _first_pick(path, target):
     return dc.replace(loaded, scenario=dc.replace(loaded.scenario, task=task))
 
 
+def test_a_can_taken_by_its_side_beside_a_parcel_keeps_the_cup_off_the_parcel():
+    # Seed 338 of the default scenario: can_2 lies beside parcel_4 and is taken by its
+    # side. With the grasp pose 5 mm clear of the cloud the cup's rim came down on the
+    # parcel's edge, which reaches up to 3.5 mm beyond its outermost points at 5 mm
+    # spacing, and pressed it with 3 N; 8 mm clear, the rim stays off it.
+    loaded = _first_pick(CASES / "seed_338_settled.yaml", "can_2")
+    report, run = run_pick_and_place(loaded)
+    (pick,) = report["picks"]
+    assert pick["object"] == "can_2" and pick["success"], pick
+    assert pick["grasp_surface"] == "side"
+    assert pick["arm_tool_contacts"] == 0, pick["contacts"]
+
+
 def test_a_can_leaning_into_a_corner_of_the_bin_is_taken_by_its_side():
     # Seed 230 of the default scenario: can_3 leans 38 degrees into the bin's +x, -y
     # corner, its bottom cap facing the corner. Aimed at that cap (the surface facing
