@@ -156,3 +156,5 @@ def test_a_contact_is_a_touch_that_pushes_not_a_surface_within_the_margin(gap, t
     results = plant.get_contact_results_output_port().Eval(plant_context)
     assert results.num_hydroelastic_contacts() == 1  # within the margin, or touching
     assert bool(contact_pairs(results)) == touching
+    # What an item nearly touches counts where it rests as the cup takes it.
+    assert len(contact_pairs(results, pushing=False)) == 1

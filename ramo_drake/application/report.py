@@ -31,11 +31,12 @@ from ramo_drake.geometry.primitives import grasp_surfaces
 MIN_CONTACT_FORCE = 1e-6
 
 
-def contact_pairs(results) -> typing.Set[typing.Tuple[int, int]]:
+def contact_pairs(results, pushing: bool = True) -> typing.Set[typing.Tuple[int, int]]:
     """The pairs of geometries in contact (point and hydroelastic contacts that push
-    with more than `MIN_CONTACT_FORCE`), by id."""
+    with more than `MIN_CONTACT_FORCE`; not `pushing`: also those within the margin),
+    by id."""
     pairs = set()
-    least = MIN_CONTACT_FORCE**2  # (squared norms: this runs at every plant step)
+    least = MIN_CONTACT_FORCE**2 if pushing else -1.0  # (squared: this runs every step)
     for i in range(results.num_point_pair_contacts()):
         info = results.point_pair_contact_info(i)
         f = info.contact_force()
@@ -51,17 +52,18 @@ def contact_pairs(results) -> typing.Set[typing.Tuple[int, int]]:
 
 
 def unwanted_contacts(scene: Scene, results, target: str, held: str,
-                      geometries: typing.Optional[typing.Dict] = None) -> typing.Set[
-        typing.Tuple[str, str]]:
+                      geometries: typing.Optional[typing.Dict] = None,
+                      pushing: bool = True) -> typing.Set[typing.Tuple[str, str]]:
     """Contacts of the robot (arm and tool) with anything but the target, and of the
     held item with the walls of the bin or the box or with other items, as pairs of
-    geometry names. (The held item leaving the floor it rested on is not one.)
+    geometry names (`contact_pairs`, `pushing` or not). (The held item leaving the
+    floor it rested on is not one.)
 
     `geometries`, a dict kept by the caller across calls, holds what each geometry id
     stands for once it has been looked up: this runs at every controller tick."""
     geometries = {} if geometries is None else geometries
     found = set()
-    for a, b in contact_pairs(results):
+    for a, b in contact_pairs(results, pushing):
         info = {g: geometries.get(g) or geometries.setdefault(g, _geometry_info(scene, g))
                 for g in (a, b)}
         for mine, other in ((a, b), (b, a)):
@@ -305,7 +307,11 @@ class _ContactLog:
         results = self._scene.plant.get_contact_results_output_port().Eval(self._plant_context)
         found = unwanted_contacts(self._scene, results, target, held, self._geometries)
         if held and held not in self._resting:
-            self._resting[held] = {pair for pair in found if pair[0].startswith(held)}
+            # What it rests against or nearly touches (within the margin) as the cup
+            # takes it: the seal's pull may lift it off a contact for a step.
+            resting = unwanted_contacts(self._scene, results, target, held,
+                                        self._geometries, pushing=False)
+            self._resting[held] = {pair for pair in resting if pair[0].startswith(held)}
         found -= self._resting.get(held, set())
         if found:
             pick = self.contacts.setdefault(target, {})
