@@ -243,6 +243,31 @@ def test_an_approach_that_stalls_is_tried_once_more_when_nothing_else_is_left(de
     assert dut.skipped_output.Eval(context) == (("low_can", "no clear grasp"),)
 
 
+def test_an_item_that_stalled_and_then_found_no_clear_grasp_is_not_taken_again_at_once(
+        default_scenario):
+    # Seed 330: envelope_3 stalled once, was taken again once nothing else was left and
+    # found no clear grasp; counted still as stalled, it was taken again at once, and
+    # again, until the time limit 58 s later.
+    dut, context, config, run, _ = _driven_sequencer(default_scenario)
+    no_clear_grasp = ControllerStatus(phase="stopped", message="no clear grasp",
+                                      fault="no_clear_grasp")
+    run(ControllerStatus(phase="hold"), "", config.start_after + 0.05)
+    assert dut.target_object_output.Eval(context) == "high_can"
+    run(ControllerStatus(phase="approach", s=0.4), "high_can", 0.5)
+    run(ControllerStatus(phase="approach", s=0.4), "high_can", config.stall_time + 0.1)
+    run(ControllerStatus(phase="home"), "")
+    assert dut.target_object_output.Eval(context) == "low_can"
+    run(no_clear_grasp, "low_can")
+    run(ControllerStatus(phase="home"), "")
+    assert dut.target_object_output.Eval(context) == "high_can"  # the stalled one again
+    run(no_clear_grasp, "high_can")
+    run(ControllerStatus(phase="home"), "")
+    # Neither would start in the same bin: the sequence ends, saying why.
+    assert dut.done_output.Eval(context)[0] == 1.0
+    assert set(dut.skipped_output.Eval(context)) == {("high_can", "no clear grasp"),
+                                                     ("low_can", "no clear grasp")}
+
+
 def test_an_approach_that_loses_its_moving_target_is_put_aside_and_taken_again(
         default_scenario):
     # The arm fell behind its trajectory (a pushed item moved faster than the motion

@@ -62,9 +62,10 @@ class PickPlan:
     # Items put aside: their approach was not started (the controller's fault is one
     # of DEFERRING_FAULTS), or a motion of theirs failed for the first time (an
     # approach stalled, a depart over the bin stalled or lost the item). Per item: the
-    # reason, how many picks had been recorded then, and how many of its motions failed.
+    # reason, how many picks had been recorded then, how many of its motions failed,
+    # and whether the last put-aside was such a failure (not an approach never started).
     # Each is tried again once another pick has changed the bin.
-    deferred: typing.Tuple[typing.Tuple[str, str, int, int], ...] = ()
+    deferred: typing.Tuple[typing.Tuple[str, str, int, int, bool], ...] = ()
     # The item of the pick in progress, or of the last one while the arm goes home:
     # what the robot's contacts are attributed to.
     last_target: str = ""
@@ -88,7 +89,7 @@ def watch_progress(plan: PickPlan, status: ControllerStatus, t: float) -> PickPl
 
 def stalls(plan: PickPlan, name: str) -> int:
     """How many of the item's motions failed so far (it was put aside for them)."""
-    return next((count for other, _, _, count in plan.deferred if other == name), 0)
+    return next((count for other, _, _, count, _ in plan.deferred if other == name), 0)
 
 
 def closed(plan: PickPlan, t: float, success: bool, outcome: str, type_name: str) -> PickPlan:
@@ -117,19 +118,22 @@ def put_aside(plan: PickPlan, t: float, reason: str, stalled: bool = False) -> P
     return dc.replace(plan, phase="homing", since=t, target="", retries=0,
                       grasp_time=float("nan"), grasp=("", ()), drop=(),
                       depart_start=float("nan"),
-                      deferred=deferred + ((plan.target, reason, len(plan.records), count),))
+                      deferred=deferred + ((plan.target, reason, len(plan.records), count,
+                                            stalled),))
 
 
 def excluded_now(plan: PickPlan) -> typing.Tuple[typing.FrozenSet[str], typing.FrozenSet[str]]:
     """The items not to choose next: (first choice) those finished and those put aside
     since the last pick; (else) those finished and those put aside since whose
-    approach was never started (it would not start in the same bin)."""
-    waiting = {name for name, _, picks, _ in plan.deferred if picks == len(plan.records)}
-    stalled = {name for name, _, _, count in plan.deferred if count > 0}
+    approach was last not started (it would not start in the same bin: an item that
+    had stalled once, taken again and not started, was taken again at once, and again,
+    until the time limit)."""
+    waiting = {name for name, _, picks, _, _ in plan.deferred if picks == len(plan.records)}
+    stalled = {name for name, _, _, _, last_stalled in plan.deferred if last_stalled}
     return frozenset(plan.finished | waiting), frozenset(plan.finished | (waiting - stalled))
 
 
 def skipped_items(plan: PickPlan) -> typing.Tuple[typing.Tuple[str, str], ...]:
     """(item, reason) of the items put aside and not attempted since."""
-    return tuple((name, reason) for name, reason, _, _ in plan.deferred
+    return tuple((name, reason) for name, reason, _, _, _ in plan.deferred
                  if name not in plan.finished and name != plan.target)
