@@ -543,9 +543,10 @@ def test_homing_starts_from_where_the_arm_is_not_from_where_it_was_pressed():
     assert abs(q[4] - home[4]) < abs(pressed[4] - home[4])
 
 
-def test_a_place_lowers_the_tool_straight_down_to_the_drop_point_and_the_move_home_rises_first():
-    # The place: from where the depart ended straight down to drop_W, orientation
-    # held; "home" after it first rises straight back up to where the place began.
+def test_a_place_moves_the_tool_level_then_down_to_the_drop_point_and_home_rises_first():
+    # The place: from where the depart ended level to over drop_W, then straight down
+    # to it, orientation held; "home" after it first rises straight up to the height
+    # the place began at.
     config = load_scenario(APPROACH).scenario.controller
     dut, simulator, context = _lone_controller(config, "hold")
     simulator.AdvanceTo(2 * config.period)
@@ -559,7 +560,7 @@ def test_a_place_lowers_the_tool_straight_down_to_the_drop_point_and_the_move_ho
             [dut.desired_state_output.Eval(context)[:7], np.zeros(7)]))
 
     X_start = tool()
-    p_place = X_start.translation() - [0.0, 0.0, 0.10]
+    p_place = X_start.translation() - [0.03, 0.0, 0.10]
     dut.drop_input.FixValue(context, p_place)
     dut.task_command_input.FixValue(context, "place")
     path, t0 = [], simulator.get_context().get_time()
@@ -572,14 +573,19 @@ def test_a_place_lowers_the_tool_straight_down_to_the_drop_point_and_the_move_ho
     assert dut.status_output.Eval(context).phase == "placed", dut.status_output.Eval(context)
     X_placed = tool()
     np.testing.assert_allclose(X_placed.translation(), p_place, atol=0.003)
-    # Straight: within a millimetre of the vertical line; the cup not turned.
-    lateral = np.linalg.norm(np.array(path)[:, :2] - X_start.translation()[:2], axis=1)
-    assert lateral.max() < 1e-3, lateral.max()
+    # Level, then down: within a millimetre of the two lines; the cup not turned.
+    path = np.array(path)
+    level = np.linalg.norm(path[:, :2] - p_place[:2], axis=1) > 1e-3
+    assert level[0] and not level[-1]
+    assert np.abs(path[level, 2] - X_start.translation()[2]).max() < 1e-3
+    assert np.abs(path[level, 1] - X_start.translation()[1]).max() < 1e-3
+    assert np.linalg.norm(path[~level, :2] - p_place[:2], axis=1).max() < 1e-3
     np.testing.assert_allclose(X_placed.rotation().matrix(), X_start.rotation().matrix(),
                                atol=1e-3)
-    # 10 cm at place_speed, speeding up and slowing down at place_acceleration.
-    assert t - t0 < 0.10 / config.place_speed + config.place_speed / config.place_acceleration \
-        + 0.1, t - t0
+    # 3 and 10 cm at place_speed, each speeding up and slowing down at
+    # place_acceleration.
+    assert t - t0 < 0.13 / config.place_speed \
+        + 2 * config.place_speed / config.place_acceleration + 0.1, t - t0
     # The move home: up to the start first, then homing (no joint moves sideways
     # while the tool is still in the box).
     follow()
@@ -589,7 +595,7 @@ def test_a_place_lowers_the_tool_straight_down_to_the_drop_point_and_the_move_ho
     risen = None
     while dut.status_output.Eval(context).phase == "rise" and t < 6.0:
         risen = tool().translation()
-        assert np.linalg.norm(risen[:2] - X_start.translation()[:2]) < 1e-3
+        assert np.linalg.norm(risen[:2] - p_place[:2]) < 1e-3
         follow()
         t += config.period
         simulator.AdvanceTo(t)

@@ -387,6 +387,42 @@ def test_a_held_item_is_placed_a_few_centimetres_above_what_is_in_the_box(
     assert p_place[2] <= X_WT.translation()[2]
 
 
+def test_a_held_item_that_hangs_over_a_wall_is_moved_in_before_it_is_placed(default_scenario):
+    # Seed 342: an envelope whose hold had turned from the one the drop point was
+    # chosen for hung over the box's +y wall; lowered, it came to rest on the rim.
+    from pydrake.math import RigidTransform, RollPitchYaw
+
+    from ramo_drake.application.drop_points import DROP_WALL_CLEARANCE
+    from ramo_drake.application.pick_plan import PickPlan
+    from ramo_drake.cell.scene import container_interior
+
+    scenario = dc.replace(default_scenario.scenario, clutter=None, objects=[
+        placed("held", "parcel", [0, -0.5, 0.03])])
+    loaded = dc.replace(default_scenario, scenario=scenario)
+    station = build_station(loaded)
+    scene, plant = station.scene, station.scene.plant
+    X_WX, half = container_interior(scenario.workcell.box)
+    dut = PickSequencer(scene, loaded, loaded.scenario.sequencer)
+    context = dut.CreateDefaultContext()
+    plant_context = plant.CreateDefaultContext()
+    # The parcel (12 x 8 cm) turned a quarter: 6 cm of it along the box's y, its
+    # centre 12 cm from the box's centre towards the +y wall (15 cm away).
+    rim = X_WX.translation()[2] + 2 * half[2]
+    X_WO = RigidTransform(RollPitchYaw(0, 0, np.pi / 2),
+                          X_WX.translation() + [0.02, 0.12, rim + 0.2 - X_WX.translation()[2]])
+    plant.SetFreeBodyPose(plant_context, scene.objects["held"], X_WO)
+    poses = list(plant.get_body_poses_output_port().Eval(plant_context))
+    X_WT = X_WO @ RigidTransform(RollPitchYaw(np.pi, 0, 0), [0.03, 0.0, 0.025])
+    frame = scene.tool_frame
+    poses[int(frame.body().index())] = X_WT @ frame.GetFixedPoseInBodyFrame().inverse()
+    dut.body_poses_input.FixValue(context, AbstractValue.Make(poses))
+    p_place = np.array(dut._place_point(context, PickPlan(target="held")))
+    shift = p_place[:2] - X_WT.translation()[:2]
+    # In along y until its 6 cm half length is DROP_WALL_CLEARANCE inside the wall.
+    wanted = half[1] - 0.06 - DROP_WALL_CLEARANCE - 0.12
+    np.testing.assert_allclose(shift, [0.0, wanted], atol=1e-9)
+
+
 def _driven_sequencer(default_scenario, config=None):
     """A sequencer over ITEMS at rest (with `config`, or the scenario's), its context,
     config, run(status, estimated, duration) that advances it with the controller

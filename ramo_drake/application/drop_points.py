@@ -67,8 +67,10 @@ class DropPoints:
                     shape: ObjectShape,
                     contents: typing.Sequence[typing.Tuple[int, ObjectShape]]
                     ) -> typing.Tuple[float, ...]:
-        """Where the place lowers the tool to, from where it is (X_WB): straight down
-        until the held item (body `item_body`, primitive `shape`) is `place_clearance`
+        """Where the place takes the tool to, from where it is (X_WB): over the point
+        where the held item (body `item_body`, primitive `shape`), as it hangs now,
+        is DROP_WALL_CLEARANCE inside the box's walls (its hold may have turned from
+        the one `for_item` foresaw), and down until the item is `place_clearance`
         above the highest of the box's `contents` (body, shape) under it (their
         bounding circles overlapping) or above the box's floor, the cup at most
         `place_max_depth` below the box's rim; never up."""
@@ -77,9 +79,20 @@ class DropPoints:
         X_WT = X_WB[int(frame.body().index())] @ frame.GetFixedPoseInBodyFrame()
         p_WT = X_WT.translation()
         X_WX, half = self._box
+        X_WO = X_WB[item_body]
+        # Moved in as far as it takes for the item to hang clear of the walls.
+        R_WX = X_WX.rotation().matrix()
+        R_OW = X_WO.rotation().matrix().T
+        reach = np.array([half_extent_along(shape, R_OW @ R_WX[:, k]) for k in range(2)])
+        room = np.maximum(half[:2] - reach - DROP_WALL_CLEARANCE, 0.0)
+        p_XO = X_WX.inverse().multiply(X_WO.translation())
+        shift_X = np.zeros(3)
+        shift_X[:2] = np.clip(p_XO[:2], -room, room) - p_XO[:2]
+        shift = R_WX @ shift_X
         floor = float(X_WX.translation()[2])
         rim = floor + 2 * float(half[2])
-        p_item, bottom, _ = _vertical_extent(X_WB[item_body], shape)
+        p_item, bottom, _ = _vertical_extent(X_WO, shape)
+        p_item = p_item + shift
         below = floor
         radius = bounding_radius(shape)
         for body, other in contents:
@@ -88,7 +101,8 @@ class DropPoints:
                 below = max(below, top)
         drop = bottom - (below + c.place_clearance)
         z = max(p_WT[2] - max(drop, 0.0), rim - c.place_max_depth)
-        return (float(p_WT[0]), float(p_WT[1]), float(min(z, p_WT[2])))
+        return (float(p_WT[0] + shift[0]), float(p_WT[1] + shift[1]),
+                float(min(z, p_WT[2])))
 
 
 def _vertical_extent(X_WO: RigidTransform, shape: ObjectShape

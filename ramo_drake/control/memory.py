@@ -81,8 +81,8 @@ class ControllerMemory:
     # ends (NaN: not started).
     p_lift: np.ndarray = dc.field(default_factory=lambda: np.full(3, np.nan))
     lift_to: float = math.nan
-    # Where the place started (the depart's end over the box), which the rise after it
-    # goes back up to.
+    # Where the place started (the depart's end over the box), whose height the rise
+    # after it goes back up to (the rise's end, while it rises).
     p_place: np.ndarray = dc.field(default_factory=lambda: np.full(3, np.nan))
     # The target pose the approach and the contact follow (`ControllerInputs.followed`);
     # None before.

@@ -121,8 +121,10 @@ class StraightMotions:
                                    (memory.held_type, memory.X_TO))
 
     def start_place(self, context: Context, memory: ControllerMemory) -> ControllerMemory:
-        """The place: from where the depart ended, straight to the point on drop_W
-        (below it, over the box), orientation held."""
+        """The place: from where the depart ended to the point on drop_W (below it,
+        over the box), orientation held: level until the tool is over that point (an
+        item that hangs over a wall moves in before it comes down), then straight
+        down."""
         if not self._inputs.drop_input.HasValue(context):
             raise ControllerFault("a place needs the point to lower the held item to "
                                   "(drop_W)")
@@ -133,17 +135,25 @@ class StraightMotions:
                          qdot=np.zeros(self._nq), status=ControllerStatus(phase="place"))
 
     def place_step(self, context: Context, memory: ControllerMemory) -> ControllerMemory:
-        """One tick of the place, slowing over its last centimetres; "placed" where it
-        ends, or where a joint's limit stops the line (the item is let go there)."""
+        """One tick of the place, level to over drop_W and then down to it, each line
+        from rest to rest; "placed" where it ends, or where a joint's limit stops the
+        line down (the item is let go there)."""
         p_to = np.array(self._inputs.drop_input.Eval(context), dtype=float)
+        if "over" not in memory.events:
+            over = np.array([p_to[0], p_to[1], memory.p_place[2]])
+            self._kin.set_positions(self._inputs.kinematics_q(context, memory))
+            if np.linalg.norm(over - self._kin.tool_pose().translation()) > PLACE_TOLERANCE:
+                return self._line_step(context, memory, over, "place", "place")
+            memory = replaced(memory, tick=0, events={"over": context.get_time()})
         return self._line_step(context, memory, p_to, "place", "placed")
 
     def start_rise(self, context: Context, memory: ControllerMemory) -> ControllerMemory:
-        """The rise after a place: straight back up to where the place started (the
+        """The rise after a place: straight up to the height the place started at (the
         box's walls stay below the tool), orientation held."""
         self._kin.set_positions(self._inputs.kinematics_q(context, memory))
         X_WT = self._kin.tool_pose()
-        return replaced(memory, phase="rise", tick=0, events={},
+        p_up = np.array([*X_WT.translation()[:2], memory.p_place[2]])
+        return replaced(memory, phase="rise", tick=0, events={}, p_place=p_up,
                          R_start=X_WT.rotation().matrix(), qdot=np.zeros(self._nq),
                          status=ControllerStatus(phase="rise"))
 
