@@ -11,6 +11,7 @@ from pydrake.math import RigidTransform, RollPitchYaw
 from pydrake.systems.analysis import Simulator
 
 from ramo_drake.application.sequencer import PickSequencer
+from ramo_drake.cell.scene import container_interior
 from ramo_drake.cell.station import build_station
 from ramo_drake.config.sequencer import SequencerConfig
 from ramo_drake.control.memory import ControllerStatus
@@ -342,6 +343,27 @@ def test_a_target_the_pose_estimator_never_reports_is_recorded_not_waited_for(
         "high_can", False, "not located by the pose estimator")
 
 
+def _place_point_of(default_scenario, boxed, X_WO, X_OT):
+    """The place point of a sequencer whose cup holds a parcel "held" at X_WO (the
+    tool at X_WO X_OT) over a box holding the items `boxed`."""
+    from ramo_drake.application.pick_plan import PickPlan
+
+    scenario = dc.replace(default_scenario.scenario, clutter=None, objects=[
+        *boxed, placed("held", "parcel", [0, -0.5, 0.03])])
+    loaded = dc.replace(default_scenario, scenario=scenario)
+    scene = build_station(loaded).scene
+    dut = PickSequencer(scene, loaded, loaded.scenario.sequencer)
+    context = dut.CreateDefaultContext()
+    plant_context = scene.plant.CreateDefaultContext()
+    scene.plant.SetFreeBodyPose(plant_context, scene.objects["held"], X_WO)
+    poses = list(scene.plant.get_body_poses_output_port().Eval(plant_context))
+    frame = scene.tool_frame
+    poses[int(frame.body().index())] = (X_WO @ X_OT
+                                        @ frame.GetFixedPoseInBodyFrame().inverse())
+    dut.body_poses_input.FixValue(context, AbstractValue.Make(poses))
+    return np.array(dut._place_point(context, PickPlan(target="held")))
+
+
 @pytest.mark.parametrize("held_at, lands_on", [
     ((-0.07, 0.56), "parcel"),  # over the parcel already in the box
     ((0.09, 0.55), "floor"),  # beside it
@@ -351,31 +373,15 @@ def test_a_held_item_is_placed_a_few_centimetres_above_what_is_in_the_box(
     # Dropped from 27 cm above the rim, items fell some 45 cm at 3 m/s and a few
     # bounced out of the box. The place lowers the cup straight down until the held
     # item's lowest point is place_clearance above what lies under it.
-    from pydrake.math import RigidTransform, RollPitchYaw
-
-    from ramo_drake.application.pick_plan import PickPlan
-    from ramo_drake.cell.scene import container_interior
-
-    scenario = dc.replace(default_scenario.scenario, clutter=None, objects=[
-        placed("boxed", "parcel", [-0.08, 0.55, 0.035]), placed("held", "parcel", [0, -0.5, 0.03])])
-    loaded = dc.replace(default_scenario, scenario=scenario)
-    config = loaded.scenario.sequencer
-    station = build_station(loaded)
-    scene, plant = station.scene, station.scene.plant
-    X_WX, half = container_interior(scenario.workcell.box)
+    config = default_scenario.scenario.sequencer
+    X_WX, half = container_interior(default_scenario.scenario.workcell.box)
     floor, rim = X_WX.translation()[2], X_WX.translation()[2] + 2 * half[2]
-    dut = PickSequencer(scene, loaded, config)
-    context = dut.CreateDefaultContext()
-    plant_context = plant.CreateDefaultContext()
     # The held parcel flat (5 cm thick) on the cup, 27 cm above the rim.
     X_WO = RigidTransform([held_at[0], held_at[1], rim + config.drop_height - 0.03])
-    plant.SetFreeBodyPose(plant_context, scene.objects["held"], X_WO)
-    poses = list(plant.get_body_poses_output_port().Eval(plant_context))
-    X_WT = X_WO @ RigidTransform(RollPitchYaw(np.pi, 0, 0), [0.0, 0.0, 0.025])
-    frame = scene.tool_frame
-    poses[int(frame.body().index())] = X_WT @ frame.GetFixedPoseInBodyFrame().inverse()
-    dut.body_poses_input.FixValue(context, AbstractValue.Make(poses))
-    p_place = np.array(dut._place_point(context, PickPlan(target="held")))
+    X_OT = RigidTransform(RollPitchYaw(np.pi, 0, 0), [0.0, 0.0, 0.025])
+    X_WT = X_WO @ X_OT
+    p_place = _place_point_of(default_scenario, [placed("boxed", "parcel",
+                                                        [-0.08, 0.55, 0.035])], X_WO, X_OT)
     np.testing.assert_allclose(p_place[:2], X_WT.translation()[:2])  # straight down
     below = floor + (0.05 if lands_on == "parcel" else 0.0)
     wanted = X_WT.translation()[2] - (X_WO.translation()[2] - 0.025 - below
@@ -390,34 +396,16 @@ def test_a_held_item_is_placed_a_few_centimetres_above_what_is_in_the_box(
 def test_a_held_item_that_hangs_over_a_wall_is_moved_in_before_it_is_placed(default_scenario):
     # Seed 342: an envelope whose hold had turned from the one the drop point was
     # chosen for hung over the box's +y wall; lowered, it came to rest on the rim.
-    from pydrake.math import RigidTransform, RollPitchYaw
-
     from ramo_drake.application.drop_points import DROP_WALL_CLEARANCE
-    from ramo_drake.application.pick_plan import PickPlan
-    from ramo_drake.cell.scene import container_interior
 
-    scenario = dc.replace(default_scenario.scenario, clutter=None, objects=[
-        placed("held", "parcel", [0, -0.5, 0.03])])
-    loaded = dc.replace(default_scenario, scenario=scenario)
-    station = build_station(loaded)
-    scene, plant = station.scene, station.scene.plant
-    X_WX, half = container_interior(scenario.workcell.box)
-    dut = PickSequencer(scene, loaded, loaded.scenario.sequencer)
-    context = dut.CreateDefaultContext()
-    plant_context = plant.CreateDefaultContext()
+    X_WX, half = container_interior(default_scenario.scenario.workcell.box)
     # The parcel (12 x 8 cm) turned a quarter: 6 cm of it along the box's y, its
     # centre 12 cm from the box's centre towards the +y wall (15 cm away).
-    rim = X_WX.translation()[2] + 2 * half[2]
     X_WO = RigidTransform(RollPitchYaw(0, 0, np.pi / 2),
-                          X_WX.translation() + [0.02, 0.12, rim + 0.2 - X_WX.translation()[2]])
-    plant.SetFreeBodyPose(plant_context, scene.objects["held"], X_WO)
-    poses = list(plant.get_body_poses_output_port().Eval(plant_context))
-    X_WT = X_WO @ RigidTransform(RollPitchYaw(np.pi, 0, 0), [0.03, 0.0, 0.025])
-    frame = scene.tool_frame
-    poses[int(frame.body().index())] = X_WT @ frame.GetFixedPoseInBodyFrame().inverse()
-    dut.body_poses_input.FixValue(context, AbstractValue.Make(poses))
-    p_place = np.array(dut._place_point(context, PickPlan(target="held")))
-    shift = p_place[:2] - X_WT.translation()[:2]
+                          X_WX.translation() + [0.02, 0.12, 2 * half[2] + 0.2])
+    X_OT = RigidTransform(RollPitchYaw(np.pi, 0, 0), [0.03, 0.0, 0.025])
+    p_place = _place_point_of(default_scenario, [], X_WO, X_OT)
+    shift = p_place[:2] - (X_WO @ X_OT).translation()[:2]
     # In along y until its 6 cm half length is DROP_WALL_CLEARANCE inside the wall.
     wanted = half[1] - 0.06 - DROP_WALL_CLEARANCE - 0.12
     np.testing.assert_allclose(shift, [0.0, wanted], atol=1e-9)
