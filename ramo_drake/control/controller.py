@@ -19,7 +19,7 @@ The program is compiled once per motion model (`ramo_drake.control.task`); per t
 coefficients change. Phases: ``approach`` -> ``contact`` (straight along -n onto the
 surface) -> ``at_grasp``; ``depart`` runs the same rows with the depart model and
 f(0, chi) pinned to the pick-up position instead of row 2, ending at ``departed``;
-``place`` lowers the held item straight down into the box (``placed``), and the move
+``place`` lowers the held item into the box (``placed``), and the move
 home after it starts with a ``rise`` back up.
 ``stopped`` holds the arm after a fault, with the reason on the status port: no
 exception leaves a tick and no NaN leaves the controller.
@@ -83,10 +83,10 @@ class ReactiveController(LeafSystem):
     distance field without the target's own points: the tick only queries it, and
     waits a tick for a new target's. ``X_WO`` (RigidTransform) and ``target_type``
     (str, a catalog type name) name the item to pick; ``task_command`` (str) is
-    "hold", "approach", "depart", "place" (from the depart's end straight down to
-    ``drop_W``, where the held item is let go) or "home" (back to the home
-    configuration, the arm kept clear of the cloud; after a place, straight back up
-    first), and a new command starts that motion. ``robot_state`` is
+    "hold", "approach", "depart", "place" (from the depart's end level to over
+    ``drop_W``, then down to it, where the held item is let go) or "home" (back to
+    the home configuration, the arm kept clear of the cloud; after a place, straight
+    up first), and a new command starts that motion. ``robot_state`` is
     read every tick: a joint farther from its command than
     `ControllerConfig.max_joint_deviation_deg` stops the arm. ``drop_W`` (3-vector,
     optional) is where a depart is to end, within the spread of the depart
