@@ -139,9 +139,9 @@ class StraightMotions:
         from rest to rest; "placed" where it ends, or where a joint's limit stops the
         line down (the item is let go there)."""
         p_to = np.array(self._inputs.drop_input.Eval(context), dtype=float)
+        self._kin.set_positions(self._inputs.kinematics_q(context, memory))
         if "over" not in memory.events:
             over = np.array([p_to[0], p_to[1], memory.p_place[2]])
-            self._kin.set_positions(self._inputs.kinematics_q(context, memory))
             if np.linalg.norm(over - self._kin.tool_pose().translation()) > PLACE_TOLERANCE:
                 return self._line_step(context, memory, over, "place", "place")
             memory = replaced(memory, tick=0, events={"over": context.get_time()})
@@ -160,6 +160,7 @@ class StraightMotions:
     def rise_step(self, context: Context, memory: ControllerMemory) -> ControllerMemory:
         """One tick of the rise; "risen" where it ends (the caller starts the move
         home)."""
+        self._kin.set_positions(self._inputs.kinematics_q(context, memory))
         return self._line_step(context, memory, memory.p_place, "rise", "risen")
 
     def _line_step(self, context: Context, memory: ControllerMemory, p_to: np.ndarray,
@@ -167,9 +168,9 @@ class StraightMotions:
         """One tick of the tool straight to `p_to` at up to `place_speed`, orientation
         held at R_start, speeding up and slowing down at `place_acceleration`; phase
         `done` at `p_to` (within `PLACE_TOLERANCE`) or where a joint's limit stops the
-        line."""
+        line. The caller has set the kinematics' positions (their pose is computed once
+        per tick)."""
         c = self._config
-        self._kin.set_positions(self._inputs.kinematics_q(context, memory))
         X_WT = self._kin.tool_pose()
         offset = p_to - X_WT.translation()
         remaining = float(np.linalg.norm(offset))
