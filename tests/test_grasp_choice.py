@@ -9,7 +9,7 @@ from pydrake.math import RigidTransform, RotationMatrix
 
 from ramo_drake.config.catalog import CylinderShape
 from ramo_drake.control.grasp_choice import (MAX_REACH_CHECKS, candidate_features,
-                                             choose_clear_grasp)
+                                             choose_clear_grasp, refusal)
 from ramo_drake.geometry.distance import CloudDistance
 from ramo_drake.geometry.primitives import choose_surface, grasp_surfaces
 from ramo_drake.geometry.rotations import tool_rotation
@@ -22,6 +22,7 @@ SPHERES = virtual_tool_spheres(shipped_tool())
 CENTERS_T = np.array([sphere.center for sphere in SPHERES])
 RADII = np.array([sphere.radius for sphere in SPHERES])
 ABOVE = np.array([0.0, 0.0, 1.0])
+ARM_CLEARANCE = 0.01
 
 
 def corner_walls(spacing=0.005):
@@ -59,13 +60,13 @@ def tool_clearance(points, surface, f, X_WO):
     return worst
 
 
-def choose(points, X_WO, min_needed=0.01, reachable=None):
+def choose(points, X_WO, min_needed=0.01, reach=None):
     return choose_clear_grasp(grasp_surfaces(CAN, CUP, sphere_direction_O=X_WO.rotation()
                                              .inverse().multiply(ABOVE)),
                               X_WO, X_WO.translation() + ABOVE, CloudDistance(points),
                               CENTERS_T, RADII, margin=MARGIN, pre_grasp_clearance=min_needed,
                               grasp_clearance=0.005, R_start=np.eye(3), max_distance=0.2,
-                              reachable=reachable)
+                              reach=reach, arm_clearance=ARM_CLEARANCE)
 
 
 def test_a_clear_bin_keeps_the_best_facing_surface_at_its_preferred_point():
@@ -119,15 +120,18 @@ def test_candidates_start_at_the_warm_start_and_stay_within_the_limits():
 
 
 class _Reach:
-    """A reachability test that refuses grasp points on one side (x above a bound),
-    and counts what it is asked."""
+    """A reach test that refuses grasp points on one side (x above a bound), puts
+    the arm near a wall beyond another (arm clearance 3 mm), and counts what it is
+    asked."""
 
-    def __init__(self, x_max):
-        self.x_max, self.asked = x_max, []
+    def __init__(self, x_max, x_arm_clear=np.inf):
+        self.x_max, self.x_arm_clear, self.asked = x_max, x_arm_clear, []
 
     def __call__(self, p_pre, p_grasp, axis):
         self.asked.append((p_pre.copy(), p_grasp.copy(), axis.copy()))
-        return p_grasp[0] <= self.x_max
+        if p_grasp[0] > self.x_max:
+            return None
+        return 0.05 if p_grasp[0] <= self.x_arm_clear else 0.003
 
 
 def test_a_grasp_point_the_arm_cannot_take_is_passed_over_for_the_next_clear_one():
@@ -137,7 +141,7 @@ def test_a_grasp_point_the_arm_cannot_take_is_passed_over_for_the_next_clear_one
     free = choose(floor, X_WO)  # a lying can: its side, at the top
     p_free = X_WO.multiply(free.surface.point(free.features))
     reach = _Reach(x_max=p_free[0] - 0.005)
-    choice = choose(floor, X_WO, reachable=reach)
+    choice = choose(floor, X_WO, reach=reach)
     p_grasp = X_WO.multiply(choice.surface.point(choice.features))
     assert choice.reachable and choice.clearance >= 0.01
     assert p_grasp[0] <= reach.x_max and len(reach.asked) >= 2
@@ -152,7 +156,7 @@ def test_when_the_arm_reaches_no_clear_grasp_point_the_first_stays_after_a_bound
                       for y in np.linspace(-0.8, -0.4, 20)])
     X_WO = RigidTransform(RotationMatrix.MakeXRotation(math.pi / 2), [0.0, -0.6, 0.033])
     reach = _Reach(x_max=-1.0)
-    choice = choose(floor, X_WO, reachable=reach)
+    choice = choose(floor, X_WO, reach=reach)
     free = choose(floor, X_WO)
     assert not choice.reachable and free.reachable
     assert choice.surface.name == free.surface.name
@@ -165,11 +169,35 @@ def test_when_the_arm_reaches_no_clear_grasp_point_the_first_stays_after_a_bound
                     or axis_i @ axis_j < math.cos(math.radians(5.0)))
 
 
+def test_a_grasp_the_arm_takes_only_near_a_wall_is_passed_over_for_one_it_takes_clear():
+    floor = np.array([[x, y, 0.0] for x in np.linspace(-0.2, 0.2, 20)
+                      for y in np.linspace(-0.8, -0.4, 20)])
+    X_WO = RigidTransform(RotationMatrix.MakeXRotation(math.pi / 2), [0.0, -0.6, 0.033])
+    free = choose(floor, X_WO)
+    p_free = X_WO.multiply(free.surface.point(free.features))
+    reach = _Reach(x_max=1.0, x_arm_clear=p_free[0] - 0.005)
+    choice = choose(floor, X_WO, reach=reach)
+    p_grasp = X_WO.multiply(choice.surface.point(choice.features))
+    assert p_grasp[0] <= reach.x_arm_clear and len(reach.asked) >= 2
+    assert choice.arm_clearance == 0.05 and not refusal(choice, 0.01, ARM_CLEARANCE)
+
+
+def test_where_the_arm_reaches_no_grasp_clear_the_choice_is_refused_naming_the_arm():
+    floor = np.array([[x, y, 0.0] for x in np.linspace(-0.2, 0.2, 20)
+                      for y in np.linspace(-0.8, -0.4, 20)])
+    X_WO = RigidTransform(RotationMatrix.MakeXRotation(math.pi / 2), [0.0, -0.6, 0.033])
+    choice = choose(floor, X_WO, reach=_Reach(x_max=1.0, x_arm_clear=-1.0))
+    assert choice.reachable and choice.clearance >= 0.01 and choice.arm_clearance == 0.003
+    assert refusal(choice, 0.01, ARM_CLEARANCE) == (
+        f"no clear grasp: the arm would come within 3 mm of the bin or the clutter at "
+        f"every grasp point it reaches (best: {choice.surface.name})")
+
+
 def test_reachability_is_asked_of_clear_candidates_only():
     X_WO = RigidTransform([0.0, -0.5, 0.06])
     u = np.linspace(-0.15, 0.15, 61)
     U, V = np.meshgrid(u, u)
     lid = np.stack([U.ravel(), -0.5 + V.ravel(), np.full(U.size, 0.14)], axis=1)
     reach = _Reach(x_max=1.0)
-    choice = choose(lid, X_WO, reachable=reach)
+    choice = choose(lid, X_WO, reach=reach)
     assert choice.clearance < 0.0 and reach.asked == []

@@ -8,6 +8,7 @@ import pytest
 from ramo_drake.cell.kinematics import RobotKinematics
 from ramo_drake.config.scenario import load_scenario
 from ramo_drake.control.reach import AXIS_TOLERANCE_DEG, POSITION_TOLERANCE, ReachCheck
+from ramo_drake.geometry.distance import CloudDistance
 
 DOWN = np.array([0.0, 0.0, -1.0])
 
@@ -47,3 +48,35 @@ def test_poses_beyond_the_reach_or_folding_the_elbow_past_its_limit_are_refused(
 def test_a_joint_margin_larger_than_a_joint_range_is_refused(kin):
     with pytest.raises(ValueError, match="margin 200.0 deg: larger than half"):
         ReachCheck(kin, joint_margin_deg=200.0)
+
+
+def far_wall_points(scenario, spacing=0.005):
+    """The bin's far (-y) wall as the cloud shows it: its inner face and its rim."""
+    bin_ = scenario.workcell.bin
+    (x0, y0, _), (sx, sy, sz) = bin_.X_WC.translation, bin_.inner_size
+    top, y_in = bin_.floor_thickness + sz, y0 - sy / 2
+    xs = np.arange(x0 - sx / 2, x0 + sx / 2, spacing)
+    inner = [[x, y_in, z] for x in xs for z in np.arange(bin_.floor_thickness, top, spacing)]
+    rim = [[x, y, top] for x in xs
+           for y in np.arange(y_in - bin_.wall_thickness, y_in + 1e-9, spacing)]
+    return np.array(inner + rim)
+
+
+def test_a_grasp_that_brings_the_forearm_onto_the_far_walls_rim_is_measured_so(kin):
+    # Seed 314's parcel, taken by its side with the cup's axis towards the robot: the
+    # forearm came down onto the far wall's rim in the last centimetres.
+    scenario = load_scenario().scenario
+    field = CloudDistance(far_wall_points(scenario))
+    kin.set_positions(np.radians([-98.0, 62.7, -6.3, -74.7, 25.8, 97.8, -46.9]))
+    X_WT = kin.tool_pose()
+    p, axis = X_WT.translation(), X_WT.rotation().matrix()[:, 2]
+    check = ReachCheck(kin)
+
+    def clearance(shift):
+        grasp = p + shift
+        return check.arm_clearance(field, [(grasp - 0.03 * axis, axis), (grasp, axis)],
+                                   kin.home_q, max_distance=0.2)
+
+    assert clearance(np.zeros(3)) < 0.0
+    assert clearance(np.array([0.0, 0.06, 0.0])) > 0.03  # 6 cm nearer the robot: clear
+    assert clearance(np.array([0.0, 1.0, 0.0])) is None  # behind the robot's base

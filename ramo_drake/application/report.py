@@ -24,7 +24,6 @@ from ramo_drake.config.files import write_text_atomically
 from ramo_drake.config.scenario import LoadedScenario
 from ramo_drake.geometry.primitives import grasp_surfaces
 
-
 # A contact pushes with more than this (N): the hydroelastic margin
 # (scene_graph_config's default_proximity_properties.margin) reports surfaces up to
 # 1 mm apart as in contact, with no force, so that the solver can stop them touching.

@@ -23,7 +23,7 @@ from pydrake.geometry import Box, Capsule, Cylinder, Sphere
 from pydrake.math import RigidTransform
 from pydrake.multibody.plant import AddMultibodyPlantSceneGraph, MultibodyPlant
 from pydrake.multibody.tree import Frame, JacobianWrtVariable
-from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.framework import Context, DiagramBuilder
 
 from ramo_drake.cell.scene import add_robot, tool_model_source
 from ramo_drake.cell.tool import read_tool_geometry
@@ -73,6 +73,10 @@ class RobotKinematics:
             np.concatenate([link.centers_B.T for link in self.links]))
         self._radii = np.concatenate([link.radii for link in self.links])
         self._radii.setflags(write=False)
+        # (n,) whether each sphere is on one of the arm's links (not on the tool).
+        self.on_arm = np.array([link.frame.body().model_instance() == robot
+                                for link in self.links])[self._sphere_link]
+        self.on_arm.setflags(write=False)
         self._moved_by = _moved_by(plant, [link.frame.body() for link in self.links],
                                    tool_frame.body())[self._sphere_link]
         # The shoulder (second joint's origin) and how far the tool frame can be from
@@ -133,10 +137,12 @@ class RobotKinematics:
         return centers, self._radii, J
 
 
-    def sphere_centers(self) -> np.ndarray:
-        """Centres (n, 3) in W of the spheres at the current positions, without their
-        Jacobians: what a planner's validity check needs."""
-        X_WB = np.array([link.frame.CalcPoseInWorld(self._context).GetAsMatrix34()
+    def sphere_centers(self, context: typing.Optional[Context] = None) -> np.ndarray:
+        """Centres (n, 3) in W of the spheres at the current positions (or at those of
+        `context`, a Context of `plant`), without their Jacobians: what a validity
+        check needs."""
+        context = self._context if context is None else context
+        X_WB = np.array([link.frame.CalcPoseInWorld(context).GetAsMatrix34()
                          for link in self.links])
         return _sphere_centers(X_WB, self._sphere_link, self._centers_B)
 

@@ -17,14 +17,18 @@ candidate clear enough wins, at its clear candidate nearest to the warm start;
 where nothing is clear enough the approach is not started (the sequencer tries other
 items first, and this one again once the bin has changed).
 
-Given a `reachable` test (`reach.ReachCheck`), the clear candidates are also asked
-whether the arm can take them, in order, at most `MAX_REACH_CHECKS` of them, and the
-first reachable one wins: an item between two others by the bin's wall on the robot's
-side is taken where the arm reaches it, not with the cup tilted towards the robot,
-which folds the elbow onto its limit. Where none of those asked is reachable the
-first clear one is still the grasp (`reachable` False): the grasp point slides during
-the approach and may end where the arm reaches it; where it does not, the controller
-stops the approach at the joint's limit (`limit_stall.LIMIT_STALL_TIME`).
+Given a `reach` test (`reach.ReachCheck.arm_clearance`), the clear candidates are
+also asked whether the arm can take them and how clear its links are there, in order,
+at most `MAX_REACH_CHECKS` of them, and the first reachable one with the arm clear
+wins: an item between two others by the bin's wall on the robot's side is taken where
+the arm reaches it, not with the cup tilted towards the robot, which folds the elbow
+onto its limit; an item by the far wall is not taken where the forearm would come
+down onto the wall's rim. Where the arm reaches some of those asked but never clear,
+the one it is clearest at is the grasp (its `arm_clearance` says so: the caller
+refuses it, `refusal`). Where it reaches none, the first clear one is still the grasp
+(`reachable` False): the grasp point slides during the approach and may end where the
+arm reaches it; where it does not, the controller stops the approach at the joint's
+limit (`limit_stall.LIMIT_STALL_TIME`).
 """
 
 import dataclasses as dc
@@ -52,6 +56,9 @@ SAME_POSE_DISTANCE = 0.03
 SAME_AXIS_DEG = 5.0
 _SAME_AXIS_COS = math.cos(math.radians(SAME_AXIS_DEG))
 
+# reach(p_pre_W, p_grasp_W, axis_W): the arm's clearance there (m), None if unreachable.
+ReachTest = typing.Callable[[np.ndarray, np.ndarray, np.ndarray], typing.Optional[float]]
+
 
 @dc.dataclass(frozen=True)
 class GraspChoice:
@@ -64,6 +71,22 @@ class GraspChoice:
     facing: float  # cos of the angle between the normal and the direction to the tool
     # False when the arm reaches none of the clear candidates asked.
     reachable: bool = True
+    # The arm's links' clearance to the cloud with the tool there (m; +inf: not asked).
+    arm_clearance: float = math.inf
+
+
+def refusal(choice: GraspChoice, min_grasp_clearance: float, arm_clearance: float) -> str:
+    """Why `choice` is not a grasp to approach ("" when it is): the tool, or the arm,
+    would come nearer the bin or the clutter than it may."""
+    if choice.clearance < min_grasp_clearance:
+        return (f"no clear grasp: the tool would come within "
+                f"{1000 * max(choice.clearance, -1.0):.0f} mm of the bin or the clutter at "
+                f"every allowable grasp point tried (best: {choice.surface.name})")
+    if choice.arm_clearance < arm_clearance:
+        return (f"no clear grasp: the arm would come within "
+                f"{1000 * max(choice.arm_clearance, -1.0):.0f} mm of the bin or the clutter "
+                f"at every grasp point it reaches (best: {choice.surface.name})")
+    return ""
 
 
 def candidate_features(surface: GraspSurface, f0: np.ndarray) -> np.ndarray:
@@ -86,9 +109,8 @@ def choose_clear_grasp(surfaces: typing.Sequence[GraspSurface], X_WO, p_W_from: 
                        field, tool_centers_T: np.ndarray, tool_radii: np.ndarray, *,
                        margin: float, pre_grasp_clearance: float, grasp_clearance: float,
                        R_start: np.ndarray, max_distance: float,
-                       reachable: typing.Optional[typing.Callable[
-                           [np.ndarray, np.ndarray, np.ndarray], bool]] = None
-                       ) -> GraspChoice:
+                       reach: typing.Optional[ReachTest] = None,
+                       arm_clearance: float = 0.0) -> GraspChoice:
     """The grasp an approach from `p_W_from` should aim at (module docstring).
 
     Args:
@@ -102,15 +124,17 @@ def choose_clear_grasp(surfaces: typing.Sequence[GraspSurface], X_WO, p_W_from: 
             pre-grasp and at the grasp pose (m).
         R_start: the tool's orientation now (the spin about the cup's axis follows it).
         max_distance: clearances beyond this count as this (no search that far).
-        reachable: reachable(p_pre_W, p_grasp_W, axis_W), whether the arm can take the
-            tool to the pre-grasp and the grasp point with the cup's axis along axis_W;
-            None: every pose counts as reachable.
+        reach: reach(p_pre_W, p_grasp_W, axis_W), the arm's clearance (m) with the tool
+            at the pre-grasp and at the grasp point, the cup's axis along axis_W; None
+            where the arm cannot take them. None: every pose counts as reachable.
+        arm_clearance: the clearance the arm needs there (m).
 
     Returns:
-        the first clear enough candidate in the facing order (with `reachable`: the
-        first the arm reaches, else the first, with `reachable` False); if none is
-        clear, the clearest (its `clearance` then below what is needed: the caller
-        decides).
+        the first clear enough candidate in the facing order (with `reach`: the first
+        the arm reaches with `arm_clearance`, else the one reached with the arm
+        clearest, else the first, with `reachable` False); if none is clear, the
+        clearest (its `clearance` then below what is needed). The caller decides
+        (`refusal`).
     """
     R_WO = X_WO.rotation().matrix()
     p_WO = X_WO.translation()
@@ -146,11 +170,12 @@ def choose_clear_grasp(surfaces: typing.Sequence[GraspSurface], X_WO, p_W_from: 
         yield from ((choice, False) for choice in sorted(rest, key=lambda c: -c.clearance))
 
     first: typing.Optional[GraspChoice] = None  # the first clear one
-    asked = 0  # clear candidates the arm was asked to reach, and could not
-    unreachable = []  # their grasp points and normals
+    blocked: typing.Optional[GraspChoice] = None  # reached, the arm clearest, not enough
+    asked = 0  # clear candidates the arm was asked to reach, and could not, or not clear
+    unreachable = []  # the grasp points and normals of those it could not reach
     for choice, clear in in_order():
-        if reachable is None or not clear:
-            return choice if first is None else first
+        if reach is None or not clear:
+            return blocked or first or choice
         if first is None:
             first = dc.replace(choice, reachable=False)
         if asked == MAX_REACH_CHECKS:
@@ -160,12 +185,18 @@ def choose_clear_grasp(surfaces: typing.Sequence[GraspSurface], X_WO, p_W_from: 
         if any(n_W @ n >= _SAME_AXIS_COS and np.linalg.norm(p_W - p) <= SAME_POSE_DISTANCE
                for p, n in unreachable):
             continue  # as near one the arm cannot reach: no solve spent on it
-        if reachable(p_W + margin * n_W, p_W, -n_W):
-            return choice
+        arm = reach(p_W + margin * n_W, p_W, -n_W)
         asked += 1
-        unreachable.append((p_W, n_W))
-    if first is not None:
-        return first
+        if arm is None:
+            unreachable.append((p_W, n_W))
+            continue
+        choice = dc.replace(choice, arm_clearance=arm)
+        if arm >= arm_clearance:
+            return choice
+        if blocked is None or arm > blocked.arm_clearance:
+            blocked = choice
+    if blocked or first:
+        return blocked or first
     _, surface, f0 = ranked[0]  # nothing faces the tool: the best-facing warm start
     return GraspChoice(surface, f0, -np.inf, ranked[0][0])
 

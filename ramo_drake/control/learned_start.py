@@ -13,7 +13,7 @@ from pydrake.systems.framework import Context
 from ramo_drake.cell.kinematics import RobotKinematics
 from ramo_drake.config.controller import ControllerConfig
 from ramo_drake.control.depart_plan import DepartSpin
-from ramo_drake.control.grasp_choice import choose_clear_grasp
+from ramo_drake.control.grasp_choice import choose_clear_grasp, refusal
 from ramo_drake.control.memory import (ControllerFault, ControllerMemory, ControllerStatus,
                                        replaced)
 from ramo_drake.control.reach import ReachCheck
@@ -81,13 +81,13 @@ class LearnedStart:
             self._tool_centers_T, self._tool_radii, margin=c.approach_margin,
             pre_grasp_clearance=c.tool_clearance, grasp_clearance=c.grasp_clearance,
             R_start=X_WT.rotation().matrix(), max_distance=c.damper_influence_distance,
-            reachable=lambda p_pre, p_grasp, axis: self._reach.reachable(
-                [(p_pre, axis), (p_grasp, axis)], memory.q))
-        if choice.clearance < c.min_grasp_clearance:
-            raise ControllerFault(f"no clear grasp: the tool would come within "
-                                  f"{1000 * max(choice.clearance, -1.0):.0f} mm of the bin or "
-                                  f"the clutter at every allowable grasp point tried (best: "
-                                  f"{choice.surface.name})", code="no_clear_grasp")
+            reach=lambda p_pre, p_grasp, axis: self._reach.arm_clearance(
+                memory.field, [(p_pre, axis), (p_grasp, axis)], memory.q,
+                max_distance=c.damper_influence_distance),
+            arm_clearance=c.robot_clearance)
+        problem = refusal(choice, c.min_grasp_clearance, c.robot_clearance)
+        if problem:
+            raise ControllerFault(problem, code="no_clear_grasp")
         # Where inverse kinematics reaches none of the candidates asked, the approach
         # still aims at the first: its grasp point slides as it goes, and may end
         # where the arm reaches (a lying can's side, 26 degrees round); where it does

@@ -1,4 +1,5 @@
-"""Whether the arm can take a tool pose within its joint limits.
+"""Whether the arm can take a tool pose within its joint limits, and how clear of the
+cloud its links are there.
 
 The reactive controller follows its trajectory by resolved rates: it never asks
 whether the end of an approach is a pose the arm can take. Where it is not (an item
@@ -7,7 +8,8 @@ limit), the approach slows as a joint's limit damper closes, and stops short of 
 item until the sequencer's watchdog gives it up, twice. The grasp choice asks this
 module first, by inverse kinematics from the arm's current configuration, for the
 pre-grasp and the grasp pose of a candidate; an unreachable candidate is passed over
-for the next clear one.
+for the next clear one, and so is one the arm takes only with a link near the bin
+or the clutter (`ReachCheck.arm_clearance`).
 
 The check is Drake's `InverseKinematics`: generic for any arm a scenario loads, a few
 milliseconds per pose, run only when a motion starts.
@@ -21,6 +23,7 @@ from pydrake.multibody.inverse_kinematics import InverseKinematics
 from pydrake.solvers import Solve
 
 from ramo_drake.cell.kinematics import RobotKinematics
+from ramo_drake.geometry.distance import CloudDistance
 
 # How close a pose must be taken: the tool frame within this of the position, the
 # cup's axis within this angle of the direction (the spin about it is free: the
@@ -35,6 +38,7 @@ class ReachCheck:
     which slow a joint before its limit)."""
 
     def __init__(self, kin: RobotKinematics, joint_margin_deg: float = 2.0):
+        self._kin = kin
         self._plant = kin.plant
         self._tool_frame = kin.tool_frame
         self._lower, self._upper = kin.limits_within(joint_margin_deg)
@@ -61,13 +65,40 @@ class ReachCheck:
         result = Solve(prog)
         return result.GetSolution(q) if result.is_success() else None
 
-    def reachable(self, poses: typing.Sequence[typing.Tuple[np.ndarray, np.ndarray]],
-                  q_guess: np.ndarray) -> bool:
-        """Whether every (p_WT, axis_W) of `poses` is reachable, each solved from the
-        configuration of the one before (the first from `q_guess`)."""
-        q = np.asarray(q_guess, dtype=float)
+    def configurations(self, poses: typing.Sequence[typing.Tuple[np.ndarray, np.ndarray]],
+                       q_guess: np.ndarray) -> typing.Optional[typing.List[np.ndarray]]:
+        """A configuration for each (p_WT, axis_W) of `poses`, each solved from the one
+        before (the first from `q_guess`); None where one is not reachable."""
+        q, solved = np.asarray(q_guess, dtype=float), []
         for p_WT, axis_W in poses:
             q = self.solve(p_WT, axis_W, q)
             if q is None:
-                return False
-        return True
+                return None
+            solved.append(q)
+        return solved
+
+    def reachable(self, poses: typing.Sequence[typing.Tuple[np.ndarray, np.ndarray]],
+                  q_guess: np.ndarray) -> bool:
+        """Whether every (p_WT, axis_W) of `poses` is reachable (`configurations`)."""
+        return self.configurations(poses, q_guess) is not None
+
+    def arm_clearance(self, field: CloudDistance,
+                      poses: typing.Sequence[typing.Tuple[np.ndarray, np.ndarray]],
+                      q_guess: np.ndarray, max_distance: float) -> typing.Optional[float]:
+        """The least clearance (m) of the arm's links (the tool's own spheres left out:
+        at a grasp they are on the target) to `field` at the `configurations` of
+        `poses`, at most `max_distance`; None where a pose is not reachable. The
+        approach keeps the arm clear, but its last centimetres onto the item go
+        straight along the normal: a grasp by the bin's far wall can bring the
+        forearm down onto the wall's rim there."""
+        solved = self.configurations(poses, q_guess)
+        if solved is None:
+            return None
+        least = max_distance
+        for q in solved:
+            self._plant.SetPositions(self._context, q)
+            centers = self._kin.sphere_centers(self._context)[self._kin.on_arm]
+            d, _, _ = field.query(centers, self._kin.sphere_radii[self._kin.on_arm],
+                                  max_distance=max_distance)
+            least = min(least, float(np.min(d, initial=max_distance)))
+        return least

@@ -19,7 +19,7 @@ from pydrake.trajectories import Trajectory
 from ramo_drake.cell.kinematics import RobotKinematics
 from ramo_drake.config.catalog import ObjectType
 from ramo_drake.config.controller import ControllerConfig
-from ramo_drake.control.grasp_choice import choose_clear_grasp
+from ramo_drake.control.grasp_choice import choose_clear_grasp, refusal
 from ramo_drake.control.reach import ReachCheck
 from ramo_drake.geometry.distance import CloudDistance, sphere_arrays
 from ramo_drake.geometry.grasp_surface import GraspSurface
@@ -70,23 +70,27 @@ def plan_approach(kin: RobotKinematics, reach: ReachCheck, config: ControllerCon
     centers_T, radii = sphere_arrays(tool_spheres)
     clearance = ArmClearance(kin, field, config.robot_clearance)
 
-    def reachable_clear(p_pre, p_grasp, axis) -> bool:
+    def reachable_clear(p_pre, p_grasp, axis) -> typing.Optional[float]:
         # Inverse kinematics with the arm's clearance: a pre-grasp the arm takes only
-        # with its wrist in the clutter is passed over for the next candidate.
+        # with its wrist in the clutter is passed over for the next candidate (and the
+        # grasp, where the arm's links come near the bin: the reactive controller's
+        # check).
         q_pre = reach.solve(p_pre, axis, q_start)
-        return (q_pre is not None and clearance.valid(q_pre)
-                and reach.solve(p_grasp, axis, q_pre) is not None)
+        if q_pre is None or not clearance.within_limits(q_pre):
+            return None
+        arm = reach.arm_clearance(field, [(p_grasp, axis)], q_pre,
+                                  max_distance=config.damper_influence_distance)
+        return None if arm is None else min(arm, clearance.clearance(q_pre))
 
     choice = choose_clear_grasp(
         surfaces, X_WO, X_WO.translation() + np.array([0.0, 0.0, 1.0]), field, centers_T,
         radii, margin=config.approach_margin, pre_grasp_clearance=config.tool_clearance,
         grasp_clearance=config.grasp_clearance, R_start=R_start,
         max_distance=config.damper_influence_distance,
-        reachable=reachable_clear)
-    if choice.clearance < config.min_grasp_clearance:
-        return failed(f"no clear grasp: the tool would come within "
-                      f"{1000 * max(choice.clearance, -1.0):.0f} mm of the bin or the "
-                      f"clutter at every allowable grasp point tried")
+        reach=reachable_clear, arm_clearance=config.robot_clearance)
+    problem = refusal(choice, config.min_grasp_clearance, config.robot_clearance)
+    if problem:
+        return failed(problem)
     surface, features = choice.surface, tuple(float(f) for f in choice.features)
     n_W = X_WO.rotation().matrix() @ surface.normal(np.array(features))
     p_grasp = X_WO.multiply(surface.point(np.array(features)))
