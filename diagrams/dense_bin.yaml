@@ -96,6 +96,7 @@ task:
   command: pick_and_place
 sequencer:
   start_after: 3.0  # the clutter's settle time
-  # About 14 s per pick, and some to spare.
-  time_limit: 200.0
+  # 25 s per item, as the default scenario allows: about 15 s per pick, and time for
+  # picks put aside and tried again (at 200 s, seed 300 ran out with five items left).
+  time_limit: 300.0
   max_picks: 12

@@ -158,3 +158,23 @@ def test_a_contact_is_a_touch_that_pushes_not_a_surface_within_the_margin(gap, t
     assert bool(contact_pairs(results)) == touching
     # What an item nearly touches counts where it rests as the cup takes it.
     assert len(contact_pairs(results, pushing=False)) == 1
+
+
+def test_a_held_item_counts_contacts_from_its_depart_on_not_where_it_lay():
+    from ramo_drake.application.report import RestingContacts
+
+    floor = ("can_1::can_1", "bin::bin_floor")
+    neighbour = ("can_1::can_1", "parcel_2::parcel_2")
+    other = ("can_10::can_10", "bin::bin_wall_+x")
+    resting = RestingContacts()
+    # As the cup takes it: on the floor; the seal's pull rocks it onto a neighbour.
+    assert resting.new({floor}, "can_1", "seal", lambda: {floor, other}) == set()
+    assert resting.new({neighbour}, "can_1", "seal", lambda: {floor, neighbour}) == set()
+    # In the depart, only what it was not lying against counts: a wall, and another
+    # item's contacts (can_10 is not can_1).
+    wall = ("can_1::can_1", "bin::bin_wall_-y")
+    assert resting.new({floor, neighbour, wall}, "can_1", "depart",
+                       lambda: {floor, neighbour, wall}) == {wall}
+    assert resting.new({other}, "can_10", "depart", lambda: set()) == {other}
+    # Nothing held (the approach): every contact counts.
+    assert resting.new({floor}, "", "approach", lambda: {floor}) == {floor}

@@ -274,6 +274,27 @@ def _wait_for_rest(run: SimulationRun, t: float):
     return None
 
 
+class RestingContacts:
+    """The held item's contacts where it lay, not counted as the robot's: what it
+    rests against or nearly touches (within the margin) from when the cup takes it
+    until the depart moves it. The seal's pull may lift it off a contact for a step,
+    or rock it onto a neighbour, while the arm stands."""
+
+    def __init__(self):
+        self._resting: typing.Dict[str, typing.Set[typing.Tuple[str, str]]] = {}
+
+    def new(self, found: typing.Set[typing.Tuple[str, str]], held: str, phase: str,
+            near: typing.Callable[[], typing.Set[typing.Tuple[str, str]]]
+            ) -> typing.Set[typing.Tuple[str, str]]:
+        """Of the unwanted contacts `found` in the sequencer's `phase`, those not
+        where the `held` item ("" for none) lay; `near()` gives the contacts and near
+        contacts now, asked only while they count as where it lies."""
+        if held and (held not in self._resting or phase == "seal"):
+            self._resting.setdefault(held, set()).update(
+                pair for pair in near() if pair[0].startswith(held + "::"))
+        return found - self._resting.get(held, set())
+
+
 class _ContactLog:
     """The robot's unwanted contacts (see `unwanted_contacts`), read from the plant's
     contact results after every plant step, in every phase of the sequence; each pick
@@ -287,9 +308,7 @@ class _ContactLog:
                           gripper.GetMyContextFromRoot(root_context))
         self._plant_context = scene.plant.GetMyContextFromRoot(root_context)
         self._geometries: typing.Dict = {}  # what each geometry id stands for
-        # The held item's contacts as it is picked up (it may rest against a wall or
-        # another item): not caused by the robot, so not counted.
-        self._resting: typing.Dict[str, typing.Set] = {}
+        self._resting = RestingContacts()
         # item -> {(geometry, other geometry): phase first seen in}; an item has one
         # pick record at most, and its approaches put aside before it count with it.
         self.contacts: typing.Dict[str, typing.Dict[typing.Tuple[str, str], str]] = {}
@@ -305,16 +324,11 @@ class _ContactLog:
         held = self._gripper.GetOutputPort("held_object").Eval(gripper_context)
         results = self._scene.plant.get_contact_results_output_port().Eval(self._plant_context)
         found = unwanted_contacts(self._scene, results, target, held, self._geometries)
-        if held and held not in self._resting:
-            # What it rests against or nearly touches (within the margin) as the cup
-            # takes it: the seal's pull may lift it off a contact for a step.
-            resting = unwanted_contacts(self._scene, results, target, held,
-                                        self._geometries, pushing=False)
-            self._resting[held] = {pair for pair in resting if pair[0].startswith(held)}
-        found -= self._resting.get(held, set())
+        phase = sequencer.phase(sequencer_context)
+        found = self._resting.new(found, held, phase, lambda: unwanted_contacts(
+            self._scene, results, target, held, self._geometries, pushing=False))
         if found:
             pick = self.contacts.setdefault(target, {})
-            phase = sequencer.phase(sequencer_context)
             for pair in found:
                 pick.setdefault(pair, phase)
 
