@@ -279,6 +279,34 @@ def test_an_approach_to_a_grasp_the_arm_cannot_take_stops_at_the_joint_limit_at_
     assert trace.contacts == []
 
 
+def test_a_depart_that_stands_at_a_joint_limit_is_stopped_half_a_second_after_it_stops():
+    from ramo_drake.config.controller import ControllerConfig
+    from ramo_drake.control.limit_stall import (DEPART_AT_LIMIT, LIMIT_STALL_TIME,
+                                                limit_stall_since)
+    from ramo_drake.control.memory import ControllerFault, ControllerMemory
+
+    config = ControllerConfig()
+    lower, upper = -np.ones(7), np.ones(7)
+    q = np.zeros(7)
+    q[3] = lower[3] + np.radians(0.5)  # joint 4 on its limit
+    memory = ControllerMemory(phase="depart", q=q, qdot=np.zeros(7), s=0.13)
+    slow = 0.05 * config.nominal_sdot
+    since = limit_stall_since(memory, config, True, slow, 10.0, lower, upper)
+    assert since == 10.0
+    memory = dc.replace(memory, at_limit_since=since)
+    assert limit_stall_since(memory, config, True, slow, 10.0 + LIMIT_STALL_TIME - 0.01,
+                             lower, upper) == 10.0
+    # Moving on, or away from the limit: not standing there.
+    assert np.isnan(limit_stall_since(memory, config, True, config.nominal_sdot, 10.3,
+                                      lower, upper))
+    assert np.isnan(limit_stall_since(dc.replace(memory, q=np.zeros(7)), config, True, slow,
+                                      10.3, lower, upper))
+    with pytest.raises(ControllerFault) as fault:
+        limit_stall_since(memory, config, True, slow, 10.0 + LIMIT_STALL_TIME, lower, upper)
+    assert fault.value.code == DEPART_AT_LIMIT
+    assert str(fault.value) == "stalled in depart at s = 0.13: joint 4 stands at its limit"
+
+
 @pytest.mark.parametrize("case, expected, fault", [
     ("out_of_reach", "target out of reach", "out_of_reach"),
     ("unknown_type", "unknown object type 'teapot'", "fault"),

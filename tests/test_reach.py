@@ -80,3 +80,16 @@ def test_a_grasp_that_brings_the_forearm_onto_the_far_walls_rim_is_measured_so(k
     assert clearance(np.zeros(3)) < 0.0
     assert clearance(np.array([0.0, 0.06, 0.0])) > 0.03  # 6 cm nearer the robot: clear
     assert clearance(np.array([0.0, 1.0, 0.0])) is None  # behind the robot's base
+
+
+def test_a_grasp_the_arm_takes_but_cannot_lift_from_is_told_apart(kin):
+    # The cup tilted 45 degrees towards the robot, in the bin's middle: the arm takes
+    # the grasp with its elbow near its limit, and cannot rise 8 cm from there with the
+    # cup so (the depart's straight lift; the learned depart then stood at the limit).
+    check = ReachCheck(kin)
+    axis = np.array([0.0, 1.0, -1.0]) / math.sqrt(2)
+    grasp = np.array([0.0, -0.56, 0.07])
+    pre = grasp - 0.03 * axis
+    assert check.reachable([(pre, axis), (grasp, axis)], kin.home_q)
+    assert not check.reachable([(pre, axis), (grasp, axis), (pre + [0.0, 0.0, 0.08], axis)],
+                               kin.home_q)

@@ -14,6 +14,7 @@ from ramo_drake.application.sequencer import PickSequencer
 from ramo_drake.cell.scene import container_interior
 from ramo_drake.cell.station import build_station
 from ramo_drake.config.sequencer import SequencerConfig
+from ramo_drake.control.limit_stall import DEPART_AT_LIMIT
 from ramo_drake.control.memory import ControllerStatus
 
 ITEMS = [placed("low_can", "can", [0.1, -0.6, 0.053], [90, 0, 0]),
@@ -327,6 +328,26 @@ def test_an_item_lost_over_the_bin_is_put_aside_and_taken_again_one_lost_beyond_
     run(ControllerStatus(phase="stopped", message="QP failed", fault="fault"), "low_can")
     run(ControllerStatus(phase="home"), "")
     assert dut.target_object_output.Eval(context) == "high_can"
+
+
+def test_a_depart_that_stands_at_a_joint_limit_lets_the_item_fall_back_and_takes_it_again(
+        default_scenario):
+    # The controller stops a depart that stands at a joint's limit half a second after
+    # it stops there: over the bin, the item is let go and put aside like one whose
+    # depart stalled, not failed at once, and not after the watchdog's 5 s.
+    dut, context, config, run, _ = _driven_sequencer(default_scenario)
+    run(ControllerStatus(phase="hold"), "", config.start_after + 0.05)
+    dut.seal_input.FixValue(context, [1.0])
+    dut.held_object_input.FixValue(context, AbstractValue.Make("high_can"))
+    run(ControllerStatus(phase="at_grasp", s=1.0), "high_can", 0.1)
+    run(ControllerStatus(phase="depart", s=0.05), "high_can", config.seal_time + 0.1)
+    message = "stalled in depart at s = 0.13: joint 4 stands at its limit"
+    run(ControllerStatus(phase="stopped", s=0.13, message=message, fault=DEPART_AT_LIMIT),
+        "high_can")
+    assert dut.phase(context) == "homing"
+    assert dut.suction_on_output.Eval(context)[0] == 0.0
+    assert dut.report_output.Eval(context) == ()
+    assert dut.skipped_output.Eval(context) == (("high_can", message),)
 
 
 def test_a_target_the_pose_estimator_never_reports_is_recorded_not_waited_for(

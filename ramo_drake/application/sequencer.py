@@ -23,6 +23,7 @@ from ramo_drake.application.pick_plan import (PickPlan, closed, excluded_now, pu
 from ramo_drake.cell.scene import Scene
 from ramo_drake.config.sequencer import SequencerConfig
 from ramo_drake.control.depart_plan import DepartSpin
+from ramo_drake.control.limit_stall import DEPART_AT_LIMIT
 from ramo_drake.control.memory import ControllerStatus
 
 # The controller's faults at the start of an approach that put its target aside (it is
@@ -178,6 +179,8 @@ class PickSequencer(LeafSystem):
         if plan.phase == "depart":
             if held != plan.target:
                 return self._failed_depart(context, plan, t, "lost during depart")
+            if status.phase == "stopped" and status.fault == DEPART_AT_LIMIT:
+                return self._failed_depart(context, plan, t, status.message)
             if status.phase == "stopped":
                 return self._close(plan, t, False, status.message or "controller stopped")
             plan = watch_progress(plan, status, t)

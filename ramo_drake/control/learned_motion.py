@@ -153,7 +153,7 @@ class LearnedMotions:
             return stopped(memory, f"QP failed: {solution.status}", solver_ok=False)
         v, dt = solution.v, c.period
         at_limit_since = limit_stall_since(
-            memory, c, approach and moving > 0.0, float(v[sl["sdot"]][0]), context.get_time(),
+            memory, c, moving > 0.0, float(v[sl["sdot"]][0]), context.get_time(),
             self._rows.q_lower, self._rows.q_upper)
         new_s = path_variable(s + dt * float(v[sl["sdot"]][0]))
         features = memory.features + dt * v[sl["fdot"]]

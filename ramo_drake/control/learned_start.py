@@ -59,10 +59,23 @@ class LearnedStart:
                 raise ControllerFault(f"the drop point {p_drop} is not finite")
             chi = model.condition_on_points(np.array([0.0, 1.0]), np.vstack([p, p_drop]))
         return replaced(memory, phase="depart", s=0.0, tick=0, events={}, warm_start=None,
+                        at_limit_since=math.nan,
                         R_start=X_WT.rotation().matrix(), chi=chi, p_pick=p.copy(),
                         alpha=self._depart_spin.spin(memory.q[-1]),
                         p_drop=p_drop, surface=None, held_type=held_type, X_TO=X_TO,
                         status=ControllerStatus(phase="depart"))
+
+    def _lifted(self, p_pre: np.ndarray, axis: np.ndarray
+                ) -> typing.List[typing.Tuple[np.ndarray, np.ndarray]]:
+        """The tool's pose at the top of the depart's straight lift (`depart_lift_max`
+        above the pre-grasp, where the retreat ends), if it lifts: a grasp the arm
+        takes with its elbow folded to the limit is one it cannot lift from (the lift
+        and then the learned depart stood at joint 4's limit with a leaning envelope
+        on the cup)."""
+        c = self._config
+        if not (c.retreat_before_depart and c.depart_lift_max > 0.0):
+            return []
+        return [(p_pre + np.array([0.0, 0.0, c.depart_lift_max]), axis)]
 
     def _approach(self, context: Context, memory: ControllerMemory, model,
                   X_WT: RigidTransform) -> ControllerMemory:
@@ -82,8 +95,8 @@ class LearnedStart:
             pre_grasp_clearance=c.tool_clearance, grasp_clearance=c.grasp_clearance,
             R_start=X_WT.rotation().matrix(), max_distance=c.damper_influence_distance,
             reach=lambda p_pre, p_grasp, axis: self._reach.arm_clearance(
-                memory.field, [(p_pre, axis), (p_grasp, axis)], memory.q,
-                max_distance=c.damper_influence_distance),
+                memory.field, [(p_pre, axis), (p_grasp, axis)] + self._lifted(p_pre, axis),
+                memory.q, max_distance=c.damper_influence_distance),
             arm_clearance=c.robot_clearance)
         problem = refusal(choice, c.min_grasp_clearance, c.robot_clearance)
         if problem:

@@ -1,6 +1,8 @@
-"""An approach that stands at a joint's limit (`limit_stall_since`): aiming at a
-grasp the arm cannot take. It stops as out of reach, instead of standing there until
-the sequencer's watchdog (5 s) gives it up."""
+"""A learned motion that stands at a joint's limit (`limit_stall_since`). An approach
+there aims at a grasp the arm cannot take, a depart lifts an item from where the arm
+cannot lift it (the elbow folded onto its limit by a grasp tilted towards the robot):
+each stops at once (an approach as out of reach), instead of standing there until the
+sequencer's watchdog (5 s) gives it up."""
 
 import math
 
@@ -15,6 +17,8 @@ from ramo_drake.control.memory import END_OF_PATH, ControllerFault, ControllerMe
 LIMIT_STALL_MARGIN = math.radians(1.0)
 LIMIT_STALL_SDOT = 0.1
 LIMIT_STALL_TIME = 0.5
+# The fault code of a depart that stands at a joint's limit.
+DEPART_AT_LIMIT = "depart_at_limit"
 
 
 def limit_stall_since(memory: ControllerMemory, config: ControllerConfig, watched: bool,
@@ -31,8 +35,11 @@ def limit_stall_since(memory: ControllerMemory, config: ControllerConfig, watche
         return math.nan
     since = t if math.isnan(memory.at_limit_since) else memory.at_limit_since
     if t - since >= LIMIT_STALL_TIME:
-        joint = int(np.argmax(near))
-        raise ControllerFault(f"target out of reach: joint {joint + 1} stands at its limit "
+        joint = int(np.argmax(near)) + 1
+        if memory.phase == "depart":
+            raise ControllerFault(f"stalled in depart at s = {memory.s:.2f}: joint {joint} "
+                                  f"stands at its limit", code=DEPART_AT_LIMIT)
+        raise ControllerFault(f"target out of reach: joint {joint} stands at its limit "
                               f"at s = {memory.s:.2f} (the grasp needs the arm beyond it)",
                               code="out_of_reach")
     return since
