@@ -75,7 +75,7 @@ def test_a_grasp_that_brings_the_forearm_onto_the_far_walls_rim_is_measured_so(k
     def clearance(shift):
         grasp = p + shift
         return check.arm_clearance(field, [(grasp - 0.03 * axis, axis), (grasp, axis)],
-                                   kin.home_q, max_distance=0.2)
+                                   kin.home_q, needed=0.05)
 
     assert clearance(np.zeros(3)) < 0.0
     assert clearance(np.array([0.0, 0.06, 0.0])) > 0.03  # 6 cm nearer the robot: clear

@@ -50,6 +50,8 @@ class RobotKinematics:
         robot, tool, tool_frame = add_robot(plant, loaded)
         plant.Finalize()
         self._diagram = builder.Build()  # owns plant and scene graph
+        self._scene_graph = scene_graph
+        self._geometry_context = None  # a Context of the diagram (`arm_distances`)
         self.plant: MultibodyPlant = plant
         self.tool_frame: Frame = tool_frame
         # The tool's cylinders in T, the cup first (the suction cup's size and the
@@ -77,6 +79,9 @@ class RobotKinematics:
         self.on_arm = np.array([link.frame.body().model_instance() == robot
                                 for link in self.links])[self._sphere_link]
         self.on_arm.setflags(write=False)
+        self._arm_geometries = {geometry for index in plant.GetBodyIndices(robot)
+                                for geometry in plant.GetCollisionGeometriesForBody(
+                                    plant.get_body(index))}
         self._moved_by = _moved_by(plant, [link.frame.body() for link in self.links],
                                    tool_frame.body())[self._sphere_link]
         # The shoulder (second joint's origin) and how far the tool frame can be from
@@ -145,6 +150,26 @@ class RobotKinematics:
         X_WB = np.array([link.frame.CalcPoseInWorld(context).GetAsMatrix34()
                          for link in self.links])
         return _sphere_centers(X_WB, self._sphere_link, self._centers_B)
+
+
+    def arm_distances(self, q: np.ndarray, points_W: np.ndarray, threshold: float
+                      ) -> np.ndarray:
+        """(n,) the exact signed distance (m) of each point to the arm's links' collision
+        geometry (the tool's left out) at positions `q`, `threshold` where farther: the
+        spheres over-cover a link (a short cylinder's end spheres reach out beyond its
+        caps), this does not. A Drake point query per point: for a few points."""
+        if self._geometry_context is None:
+            self._geometry_context = self._diagram.CreateDefaultContext()
+        plant_context = self.plant.GetMyMutableContextFromRoot(self._geometry_context)
+        self.plant.SetPositions(plant_context, np.asarray(q, dtype=float))
+        query = self._scene_graph.get_query_output_port().Eval(
+            self._scene_graph.GetMyContextFromRoot(self._geometry_context))
+        distances = np.full(len(points_W), float(threshold))
+        for i, p in enumerate(np.asarray(points_W, dtype=float)):
+            for found in query.ComputeSignedDistanceToPoint(p, threshold):
+                if found.id_G in self._arm_geometries:
+                    distances[i] = min(distances[i], found.distance)
+        return distances
 
 
 @kernel

@@ -66,6 +66,13 @@ class ControllerConfig:
     # An approach starts only towards a grasp whose tool, at the pre-grasp and the grasp
     # pose, is at least this clear of the cloud (m; `ramo_drake.control.grasp_choice`).
     min_grasp_clearance: float = 0.002
+    # ...and whose arm, at the pre-grasp, the grasp and the top of the depart's lift
+    # (by inverse kinematics), keeps its links' own shapes at least this clear of the
+    # cloud (m; `ramo_drake.control.reach`): the last centimetres onto the item go
+    # straight along the normal, without the arm's rows (default seed 314: the forearm
+    # on the far wall's rim). Contact is what is refused; the margin is for the cloud's
+    # sampling and the arm ending nearby, not at, the configuration solved for.
+    min_grasp_arm_clearance: float = 0.002
     # Where the virtual tools sit ahead of the current s.
     lookahead: typing.List[float] = dc.field(default_factory=lambda: [0.04, 0.12, 0.25, 0.45])
     # Cloud points within this distance of the target's primitive are the target (the

@@ -96,9 +96,9 @@ class LearnedStart:
             R_start=X_WT.rotation().matrix(), max_distance=c.damper_influence_distance,
             reach=lambda p_pre, p_grasp, axis: self._reach.arm_clearance(
                 memory.field, [(p_pre, axis), (p_grasp, axis)] + self._lifted(p_pre, axis),
-                memory.q, max_distance=c.damper_influence_distance),
-            arm_clearance=c.robot_clearance)
-        problem = refusal(choice, c.min_grasp_clearance, c.robot_clearance)
+                memory.q, needed=c.min_grasp_arm_clearance),
+            arm_clearance=c.min_grasp_arm_clearance)
+        problem = refusal(choice, c.min_grasp_clearance, c.min_grasp_arm_clearance)
         if problem:
             raise ControllerFault(problem, code="no_clear_grasp")
         # Where inverse kinematics reaches none of the candidates asked, the approach

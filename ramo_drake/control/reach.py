@@ -84,21 +84,30 @@ class ReachCheck:
 
     def arm_clearance(self, field: CloudDistance,
                       poses: typing.Sequence[typing.Tuple[np.ndarray, np.ndarray]],
-                      q_guess: np.ndarray, max_distance: float) -> typing.Optional[float]:
-        """The least clearance (m) of the arm's links (the tool's own spheres left out:
-        at a grasp they are on the target) to `field` at the `configurations` of
-        `poses`, at most `max_distance`; None where a pose is not reachable. The
-        approach keeps the arm clear, but its last centimetres onto the item go
-        straight along the normal: a grasp by the bin's far wall can bring the
-        forearm down onto the wall's rim there."""
+                      q_guess: np.ndarray, needed: float) -> typing.Optional[float]:
+        """The least clearance (m) of the arm's links (the tool left out: at a grasp it
+        is on the target) to `field` at the `configurations` of `poses`, `needed` where
+        it is at least that; None where a pose is not reachable. The approach keeps the
+        arm clear, but its last centimetres onto the item go straight along the
+        normal: a grasp by the bin's far wall can bring the forearm down onto the
+        wall's rim there.
+
+        The link spheres answer first; where one is nearer than `needed`, the cloud
+        points near it are measured against the links' own shapes, which the spheres
+        over-cover (`RobotKinematics.arm_distances`)."""
         solved = self.configurations(poses, q_guess)
         if solved is None:
             return None
-        least = max_distance
+        kin, points = self._kin, field.points
+        radii = kin.sphere_radii[kin.on_arm]
+        least = needed
         for q in solved:
             self._plant.SetPositions(self._context, q)
-            centers = self._kin.sphere_centers(self._context)[self._kin.on_arm]
-            d, _, _ = field.query(centers, self._kin.sphere_radii[self._kin.on_arm],
-                                  max_distance=max_distance)
-            least = min(least, float(np.min(d, initial=max_distance)))
+            centers = kin.sphere_centers(self._context)[kin.on_arm]
+            d, _, _ = field.query(centers, radii, max_distance=needed)
+            near = np.zeros(len(points), dtype=bool)
+            for center, radius in zip(centers[d < needed], radii[d < needed]):
+                near |= np.linalg.norm(points - center, axis=1) < radius + needed
+            if near.any():
+                least = min(least, float(kin.arm_distances(q, points[near], needed).min()))
         return least

@@ -76,19 +76,18 @@ def plan_approach(kin: RobotKinematics, reach: ReachCheck, config: ControllerCon
         # grasp, where the arm's links come near the bin: the reactive controller's
         # check).
         q_pre = reach.solve(p_pre, axis, q_start)
-        if q_pre is None or not clearance.within_limits(q_pre):
+        if q_pre is None or not clearance.valid(q_pre):
             return None
-        arm = reach.arm_clearance(field, [(p_grasp, axis)], q_pre,
-                                  max_distance=config.damper_influence_distance)
-        return None if arm is None else min(arm, clearance.clearance(q_pre))
+        return reach.arm_clearance(field, [(p_grasp, axis)], q_pre,
+                                   needed=config.min_grasp_arm_clearance)
 
     choice = choose_clear_grasp(
         surfaces, X_WO, X_WO.translation() + np.array([0.0, 0.0, 1.0]), field, centers_T,
         radii, margin=config.approach_margin, pre_grasp_clearance=config.tool_clearance,
         grasp_clearance=config.grasp_clearance, R_start=R_start,
         max_distance=config.damper_influence_distance,
-        reach=reachable_clear, arm_clearance=config.robot_clearance)
-    problem = refusal(choice, config.min_grasp_clearance, config.robot_clearance)
+        reach=reachable_clear, arm_clearance=config.min_grasp_arm_clearance)
+    problem = refusal(choice, config.min_grasp_clearance, config.min_grasp_arm_clearance)
     if problem:
         return failed(problem)
     surface, features = choice.surface, tuple(float(f) for f in choice.features)
