@@ -8,7 +8,7 @@ from helpers import shipped_tool
 from pydrake.math import RigidTransform, RotationMatrix
 
 from ramo_drake.config.catalog import CylinderShape
-from ramo_drake.control.grasp_choice import (MAX_REACH_CHECKS, candidate_features,
+from ramo_drake.control.grasp_choice import (MAX_REACH_CHECKS, Reach, candidate_features,
                                              choose_clear_grasp, refusal)
 from ramo_drake.geometry.distance import CloudDistance
 from ramo_drake.geometry.primitives import choose_surface, grasp_surfaces
@@ -121,17 +121,19 @@ def test_candidates_start_at_the_warm_start_and_stay_within_the_limits():
 
 class _Reach:
     """A reach test that refuses grasp points on one side (x above a bound), puts
-    the arm near a wall beyond another (arm clearance 3 mm), and counts what it is
-    asked."""
+    the arm near a wall beyond another (arm clearance 3 mm), cannot lift beyond a
+    third, and counts what it is asked."""
 
-    def __init__(self, x_max, x_arm_clear=np.inf):
-        self.x_max, self.x_arm_clear, self.asked = x_max, x_arm_clear, []
+    def __init__(self, x_max, x_arm_clear=np.inf, x_liftable=np.inf):
+        self.x_max, self.x_arm_clear, self.x_liftable = x_max, x_arm_clear, x_liftable
+        self.asked = []
 
     def __call__(self, p_pre, p_grasp, axis):
         self.asked.append((p_pre.copy(), p_grasp.copy(), axis.copy()))
         if p_grasp[0] > self.x_max:
             return None
-        return 0.05 if p_grasp[0] <= self.x_arm_clear else 0.003
+        return Reach(0.05 if p_grasp[0] <= self.x_arm_clear else 0.003,
+                     liftable=p_grasp[0] <= self.x_liftable)
 
 
 def test_a_grasp_point_the_arm_cannot_take_is_passed_over_for_the_next_clear_one():
@@ -180,6 +182,23 @@ def test_a_grasp_the_arm_takes_only_near_a_wall_is_passed_over_for_one_it_takes_
     p_grasp = X_WO.multiply(choice.surface.point(choice.features))
     assert p_grasp[0] <= reach.x_arm_clear and len(reach.asked) >= 2
     assert choice.arm_clearance == 0.05 and not refusal(choice, 0.01, ARM_CLEARANCE)
+
+
+def test_a_grasp_the_arm_can_lift_from_is_preferred_and_else_one_it_can_take():
+    floor = np.array([[x, y, 0.0] for x in np.linspace(-0.2, 0.2, 20)
+                      for y in np.linspace(-0.8, -0.4, 20)])
+    X_WO = RigidTransform(RotationMatrix.MakeXRotation(math.pi / 2), [0.0, -0.6, 0.033])
+    free = choose(floor, X_WO)
+    p_free = X_WO.multiply(free.surface.point(free.features))
+    lifted = choose(floor, X_WO, reach=_Reach(x_max=1.0, x_liftable=p_free[0] - 0.005))
+    assert lifted.liftable
+    assert X_WO.multiply(lifted.surface.point(lifted.features))[0] <= p_free[0] - 0.005
+    # None it can lift from: the first it can take, rather than the first clear one,
+    # which it cannot.
+    reach = _Reach(x_max=p_free[0] - 0.005, x_liftable=-1.0)
+    taken = choose(floor, X_WO, reach=reach)
+    assert taken.reachable and not taken.liftable
+    assert X_WO.multiply(taken.surface.point(taken.features))[0] <= reach.x_max
 
 
 def test_where_the_arm_reaches_no_grasp_clear_the_choice_is_refused_naming_the_arm():

@@ -74,12 +74,13 @@ def test_a_grasp_that_brings_the_forearm_onto_the_far_walls_rim_is_measured_so(k
 
     def clearance(shift):
         grasp = p + shift
-        return check.arm_clearance(field, [(grasp - 0.03 * axis, axis), (grasp, axis)],
-                                   kin.home_q, needed=0.05)
+        solved = check.configurations([(grasp - 0.03 * axis, axis), (grasp, axis)],
+                                      kin.home_q)
+        return check.arm_clearance(field, solved, needed=0.05)
 
     assert clearance(np.zeros(3)) < 0.0
-    assert clearance(np.array([0.0, 0.06, 0.0])) > 0.03  # 6 cm nearer the robot: clear
-    assert clearance(np.array([0.0, 1.0, 0.0])) is None  # behind the robot's base
+    assert 0.03 < clearance(np.array([0.0, 0.06, 0.0])) < 0.05  # 6 cm nearer the robot
+    assert clearance(np.array([0.0, 0.2, 0.0])) == 0.05  # as clear as asked, or more
 
 
 def test_a_grasp_the_arm_takes_but_cannot_lift_from_is_told_apart(kin):

@@ -23,7 +23,8 @@ at most `MAX_REACH_CHECKS` of them, and the first reachable one with the arm cle
 wins: an item between two others by the bin's wall on the robot's side is taken where
 the arm reaches it, not with the cup tilted towards the robot, which folds the elbow
 onto its limit; an item by the far wall is not taken where the forearm would come
-down onto the wall's rim. Where the arm reaches some of those asked but never clear,
+down onto the wall's rim; and one the arm can lift from is preferred to one it can
+only take (`Reach.liftable`). Where the arm reaches some of those asked but never clear,
 the one it is clearest at is the grasp (its `arm_clearance` says so: the caller
 refuses it, `refusal`). Where it reaches none, the first clear one is still the grasp
 (`reachable` False): the grasp point slides during the approach and may end where the
@@ -56,8 +57,20 @@ SAME_POSE_DISTANCE = 0.03
 SAME_AXIS_DEG = 5.0
 _SAME_AXIS_COS = math.cos(math.radians(SAME_AXIS_DEG))
 
-# reach(p_pre_W, p_grasp_W, axis_W): the arm's clearance there (m), None if unreachable.
-ReachTest = typing.Callable[[np.ndarray, np.ndarray, np.ndarray], typing.Optional[float]]
+
+
+@dc.dataclass(frozen=True)
+class Reach:
+    """What the arm does at a candidate it can take: its links' clearance to the cloud
+    there (m), and whether it can lift the item from there too (the depart's straight
+    lift)."""
+
+    arm_clearance: float
+    liftable: bool = True
+
+
+# reach(p_pre_W, p_grasp_W, axis_W): the arm there, None if it cannot take the pose.
+ReachTest = typing.Callable[[np.ndarray, np.ndarray, np.ndarray], typing.Optional[Reach]]
 
 
 @dc.dataclass(frozen=True)
@@ -71,8 +84,10 @@ class GraspChoice:
     facing: float  # cos of the angle between the normal and the direction to the tool
     # False when the arm reaches none of the clear candidates asked.
     reachable: bool = True
-    # The arm's links' clearance to the cloud with the tool there (m; +inf: not asked).
+    # The arm's links' clearance to the cloud with the tool there (m; +inf: not asked),
+    # and whether it can lift the item from there.
     arm_clearance: float = math.inf
+    liftable: bool = True
 
 
 def refusal(choice: GraspChoice, min_grasp_clearance: float, arm_clearance: float) -> str:
@@ -124,17 +139,17 @@ def choose_clear_grasp(surfaces: typing.Sequence[GraspSurface], X_WO, p_W_from: 
             pre-grasp and at the grasp pose (m).
         R_start: the tool's orientation now (the spin about the cup's axis follows it).
         max_distance: clearances beyond this count as this (no search that far).
-        reach: reach(p_pre_W, p_grasp_W, axis_W), the arm's clearance (m) with the tool
-            at the pre-grasp and at the grasp point, the cup's axis along axis_W; None
+        reach: reach(p_pre_W, p_grasp_W, axis_W), the arm (`Reach`) with the tool at
+            the pre-grasp and at the grasp point, the cup's axis along axis_W; None
             where the arm cannot take them. None: every pose counts as reachable.
         arm_clearance: the clearance the arm needs there (m).
 
     Returns:
         the first clear enough candidate in the facing order (with `reach`: the first
-        the arm reaches with `arm_clearance`, else the one reached with the arm
-        clearest, else the first, with `reachable` False); if none is clear, the
-        clearest (its `clearance` then below what is needed). The caller decides
-        (`refusal`).
+        the arm reaches with `arm_clearance` and lifts from, else the first it reaches
+        with that clearance, else the one reached with the arm clearest, else the
+        first, with `reachable` False); if none is clear, the clearest (its
+        `clearance` then below what is needed). The caller decides (`refusal`).
     """
     R_WO = X_WO.rotation().matrix()
     p_WO = X_WO.translation()
@@ -170,12 +185,13 @@ def choose_clear_grasp(surfaces: typing.Sequence[GraspSurface], X_WO, p_W_from: 
         yield from ((choice, False) for choice in sorted(rest, key=lambda c: -c.clearance))
 
     first: typing.Optional[GraspChoice] = None  # the first clear one
+    unliftable: typing.Optional[GraspChoice] = None  # the first reached clear, not lifted
     blocked: typing.Optional[GraspChoice] = None  # reached, the arm clearest, not enough
-    asked = 0  # clear candidates the arm was asked to reach, and could not, or not clear
+    asked = 0  # clear candidates the arm was asked about and that would not do
     unreachable = []  # the grasp points and normals of those it could not reach
     for choice, clear in in_order():
         if reach is None or not clear:
-            return blocked or first or choice
+            return unliftable or blocked or first or choice
         if first is None:
             first = dc.replace(choice, reachable=False)
         if asked == MAX_REACH_CHECKS:
@@ -185,18 +201,22 @@ def choose_clear_grasp(surfaces: typing.Sequence[GraspSurface], X_WO, p_W_from: 
         if any(n_W @ n >= _SAME_AXIS_COS and np.linalg.norm(p_W - p) <= SAME_POSE_DISTANCE
                for p, n in unreachable):
             continue  # as near one the arm cannot reach: no solve spent on it
-        arm = reach(p_W + margin * n_W, p_W, -n_W)
+        answer = reach(p_W + margin * n_W, p_W, -n_W)
         asked += 1
-        if arm is None:
+        if answer is None:
             unreachable.append((p_W, n_W))
             continue
-        choice = dc.replace(choice, arm_clearance=arm)
-        if arm >= arm_clearance:
+        choice = dc.replace(choice, arm_clearance=answer.arm_clearance,
+                            liftable=answer.liftable)
+        if answer.arm_clearance < arm_clearance:
+            if blocked is None or answer.arm_clearance > blocked.arm_clearance:
+                blocked = choice
+        elif answer.liftable:
             return choice
-        if blocked is None or arm > blocked.arm_clearance:
-            blocked = choice
-    if blocked or first:
-        return blocked or first
+        elif unliftable is None:
+            unliftable = choice
+    if unliftable or blocked or first:
+        return unliftable or blocked or first
     _, surface, f0 = ranked[0]  # nothing faces the tool: the best-facing warm start
     return GraspChoice(surface, f0, -np.inf, ranked[0][0])
 

@@ -13,7 +13,7 @@ from pydrake.systems.framework import Context
 from ramo_drake.cell.kinematics import RobotKinematics
 from ramo_drake.config.controller import ControllerConfig
 from ramo_drake.control.depart_plan import DepartSpin
-from ramo_drake.control.grasp_choice import choose_clear_grasp, refusal
+from ramo_drake.control.grasp_choice import Reach, choose_clear_grasp, refusal
 from ramo_drake.control.memory import (ControllerFault, ControllerMemory, ControllerStatus,
                                        replaced)
 from ramo_drake.control.reach import ReachCheck
@@ -65,17 +65,23 @@ class LearnedStart:
                         p_drop=p_drop, surface=None, held_type=held_type, X_TO=X_TO,
                         status=ControllerStatus(phase="depart"))
 
-    def _lifted(self, p_pre: np.ndarray, axis: np.ndarray
-                ) -> typing.List[typing.Tuple[np.ndarray, np.ndarray]]:
-        """The tool's pose at the top of the depart's straight lift (`depart_lift_max`
-        above the pre-grasp, where the retreat ends), if it lifts: a grasp the arm
-        takes with its elbow folded to the limit is one it cannot lift from (the lift
-        and then the learned depart stood at joint 4's limit with a leaning envelope
-        on the cup)."""
+    def _arm_at(self, memory: ControllerMemory, p_pre: np.ndarray, p_grasp: np.ndarray,
+                axis: np.ndarray) -> typing.Optional[Reach]:
+        """The arm at a candidate grasp (`grasp_choice.Reach`), by inverse kinematics
+        from where it is: its links' clearance at the pre-grasp and the grasp, and
+        whether it reaches the top of the depart's straight lift from the pre-grasp
+        (`depart_lift_max` above it), where it lifts. A grasp the arm takes with its
+        elbow folded to the limit is one it cannot lift from: the lift, then the
+        learned depart, stood at joint 4's limit with a leaning envelope on the cup."""
         c = self._config
+        solved = self._reach.configurations([(p_pre, axis), (p_grasp, axis)], memory.q)
+        if solved is None:
+            return None
+        arm = self._reach.arm_clearance(memory.field, solved, c.min_grasp_arm_clearance)
         if not (c.retreat_before_depart and c.depart_lift_max > 0.0):
-            return []
-        return [(p_pre + np.array([0.0, 0.0, c.depart_lift_max]), axis)]
+            return Reach(arm)
+        top = p_pre + np.array([0.0, 0.0, c.depart_lift_max])
+        return Reach(arm, self._reach.configurations([(top, axis)], solved[0]) is not None)
 
     def _approach(self, context: Context, memory: ControllerMemory, model,
                   X_WT: RigidTransform) -> ControllerMemory:
@@ -94,9 +100,7 @@ class LearnedStart:
             self._tool_centers_T, self._tool_radii, margin=c.approach_margin,
             pre_grasp_clearance=c.tool_clearance, grasp_clearance=c.grasp_clearance,
             R_start=X_WT.rotation().matrix(), max_distance=c.damper_influence_distance,
-            reach=lambda p_pre, p_grasp, axis: self._reach.arm_clearance(
-                memory.field, [(p_pre, axis), (p_grasp, axis)] + self._lifted(p_pre, axis),
-                memory.q, needed=c.min_grasp_arm_clearance),
+            reach=lambda p_pre, p_grasp, axis: self._arm_at(memory, p_pre, p_grasp, axis),
             arm_clearance=c.min_grasp_arm_clearance)
         problem = refusal(choice, c.min_grasp_clearance, c.min_grasp_arm_clearance)
         if problem:

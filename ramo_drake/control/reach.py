@@ -82,26 +82,21 @@ class ReachCheck:
         """Whether every (p_WT, axis_W) of `poses` is reachable (`configurations`)."""
         return self.configurations(poses, q_guess) is not None
 
-    def arm_clearance(self, field: CloudDistance,
-                      poses: typing.Sequence[typing.Tuple[np.ndarray, np.ndarray]],
-                      q_guess: np.ndarray, needed: float) -> typing.Optional[float]:
+    def arm_clearance(self, field: CloudDistance, configurations: typing.Sequence[np.ndarray],
+                      needed: float) -> float:
         """The least clearance (m) of the arm's links (the tool left out: at a grasp it
-        is on the target) to `field` at the `configurations` of `poses`, `needed` where
-        it is at least that; None where a pose is not reachable. The approach keeps the
-        arm clear, but its last centimetres onto the item go straight along the
-        normal: a grasp by the bin's far wall can bring the forearm down onto the
-        wall's rim there.
+        is on the target) to `field` at `configurations`, `needed` where it is at
+        least that. The approach keeps the arm clear, but its last centimetres onto
+        the item go straight along the normal: a grasp by the bin's far wall can bring
+        the forearm down onto the wall's rim there.
 
         The link spheres answer first; where one is nearer than `needed`, the cloud
         points near it are measured against the links' own shapes, which the spheres
         over-cover (`RobotKinematics.arm_distances`)."""
-        solved = self.configurations(poses, q_guess)
-        if solved is None:
-            return None
         kin, points = self._kin, field.points
         radii = kin.sphere_radii[kin.on_arm]
         least = needed
-        for q in solved:
+        for q in configurations:
             self._plant.SetPositions(self._context, q)
             centers = kin.sphere_centers(self._context)[kin.on_arm]
             d, _, _ = field.query(centers, radii, max_distance=needed)

@@ -19,7 +19,7 @@ from pydrake.trajectories import Trajectory
 from ramo_drake.cell.kinematics import RobotKinematics
 from ramo_drake.config.catalog import ObjectType
 from ramo_drake.config.controller import ControllerConfig
-from ramo_drake.control.grasp_choice import choose_clear_grasp, refusal
+from ramo_drake.control.grasp_choice import Reach, choose_clear_grasp, refusal
 from ramo_drake.control.reach import ReachCheck
 from ramo_drake.geometry.distance import CloudDistance, sphere_arrays
 from ramo_drake.geometry.grasp_surface import GraspSurface
@@ -70,16 +70,18 @@ def plan_approach(kin: RobotKinematics, reach: ReachCheck, config: ControllerCon
     centers_T, radii = sphere_arrays(tool_spheres)
     clearance = ArmClearance(kin, field, config.robot_clearance)
 
-    def reachable_clear(p_pre, p_grasp, axis) -> typing.Optional[float]:
+    def reachable_clear(p_pre, p_grasp, axis) -> typing.Optional[Reach]:
         # Inverse kinematics with the arm's clearance: a pre-grasp the arm takes only
         # with its wrist in the clutter is passed over for the next candidate (and the
         # grasp, where the arm's links come near the bin: the reactive controller's
-        # check).
+        # check). The depart is planned on its own.
         q_pre = reach.solve(p_pre, axis, q_start)
         if q_pre is None or not clearance.valid(q_pre):
             return None
-        return reach.arm_clearance(field, [(p_grasp, axis)], q_pre,
-                                   needed=config.min_grasp_arm_clearance)
+        q_grasp = reach.solve(p_grasp, axis, q_pre)
+        if q_grasp is None:
+            return None
+        return Reach(reach.arm_clearance(field, [q_grasp], config.min_grasp_arm_clearance))
 
     choice = choose_clear_grasp(
         surfaces, X_WO, X_WO.translation() + np.array([0.0, 0.0, 1.0]), field, centers_T,
