@@ -119,6 +119,16 @@ def test_candidates_start_at_the_warm_start_and_stay_within_the_limits():
     assert np.ptp(candidates[:, 0]) == pytest.approx(math.radians(120.0))
 
 
+def _can_lying_on_a_floor():
+    """A floor of points, a can lying on it, the grasp chosen with no reach test and
+    its grasp point."""
+    floor = np.array([[x, y, 0.0] for x in np.linspace(-0.2, 0.2, 20)
+                      for y in np.linspace(-0.8, -0.4, 20)])
+    X_WO = RigidTransform(RotationMatrix.MakeXRotation(math.pi / 2), [0.0, -0.6, 0.033])
+    free = choose(floor, X_WO)
+    return floor, X_WO, free, X_WO.multiply(free.surface.point(free.features))
+
+
 class _Reach:
     """A reach test that refuses grasp points on one side (x above a bound), puts
     the arm near a wall beyond another (arm clearance 3 mm), cannot lift beyond a
@@ -137,11 +147,7 @@ class _Reach:
 
 
 def test_a_grasp_point_the_arm_cannot_take_is_passed_over_for_the_next_clear_one():
-    floor = np.array([[x, y, 0.0] for x in np.linspace(-0.2, 0.2, 20)
-                      for y in np.linspace(-0.8, -0.4, 20)])
-    X_WO = RigidTransform(RotationMatrix.MakeXRotation(math.pi / 2), [0.0, -0.6, 0.033])
-    free = choose(floor, X_WO)  # a lying can: its side, at the top
-    p_free = X_WO.multiply(free.surface.point(free.features))
+    floor, X_WO, _, p_free = _can_lying_on_a_floor()  # free: its side, at the top
     reach = _Reach(x_max=p_free[0] - 0.005)
     choice = choose(floor, X_WO, reach=reach)
     p_grasp = X_WO.multiply(choice.surface.point(choice.features))
@@ -154,12 +160,9 @@ def test_a_grasp_point_the_arm_cannot_take_is_passed_over_for_the_next_clear_one
 
 
 def test_when_the_arm_reaches_no_clear_grasp_point_the_first_stays_after_a_bounded_search():
-    floor = np.array([[x, y, 0.0] for x in np.linspace(-0.2, 0.2, 20)
-                      for y in np.linspace(-0.8, -0.4, 20)])
-    X_WO = RigidTransform(RotationMatrix.MakeXRotation(math.pi / 2), [0.0, -0.6, 0.033])
+    floor, X_WO, free, _ = _can_lying_on_a_floor()
     reach = _Reach(x_max=-1.0)
     choice = choose(floor, X_WO, reach=reach)
-    free = choose(floor, X_WO)
     assert not choice.reachable and free.reachable
     assert choice.surface.name == free.surface.name
     np.testing.assert_allclose(choice.features, free.features)
@@ -172,11 +175,7 @@ def test_when_the_arm_reaches_no_clear_grasp_point_the_first_stays_after_a_bound
 
 
 def test_a_grasp_the_arm_takes_only_near_a_wall_is_passed_over_for_one_it_takes_clear():
-    floor = np.array([[x, y, 0.0] for x in np.linspace(-0.2, 0.2, 20)
-                      for y in np.linspace(-0.8, -0.4, 20)])
-    X_WO = RigidTransform(RotationMatrix.MakeXRotation(math.pi / 2), [0.0, -0.6, 0.033])
-    free = choose(floor, X_WO)
-    p_free = X_WO.multiply(free.surface.point(free.features))
+    floor, X_WO, _, p_free = _can_lying_on_a_floor()
     reach = _Reach(x_max=1.0, x_arm_clear=p_free[0] - 0.005)
     choice = choose(floor, X_WO, reach=reach)
     p_grasp = X_WO.multiply(choice.surface.point(choice.features))
@@ -185,11 +184,7 @@ def test_a_grasp_the_arm_takes_only_near_a_wall_is_passed_over_for_one_it_takes_
 
 
 def test_a_grasp_the_arm_can_lift_from_is_preferred_and_else_one_it_can_take():
-    floor = np.array([[x, y, 0.0] for x in np.linspace(-0.2, 0.2, 20)
-                      for y in np.linspace(-0.8, -0.4, 20)])
-    X_WO = RigidTransform(RotationMatrix.MakeXRotation(math.pi / 2), [0.0, -0.6, 0.033])
-    free = choose(floor, X_WO)
-    p_free = X_WO.multiply(free.surface.point(free.features))
+    floor, X_WO, _, p_free = _can_lying_on_a_floor()
     lifted = choose(floor, X_WO, reach=_Reach(x_max=1.0, x_liftable=p_free[0] - 0.005))
     assert lifted.liftable
     assert X_WO.multiply(lifted.surface.point(lifted.features))[0] <= p_free[0] - 0.005
@@ -202,9 +197,7 @@ def test_a_grasp_the_arm_can_lift_from_is_preferred_and_else_one_it_can_take():
 
 
 def test_where_the_arm_reaches_no_grasp_clear_the_choice_is_refused_naming_the_arm():
-    floor = np.array([[x, y, 0.0] for x in np.linspace(-0.2, 0.2, 20)
-                      for y in np.linspace(-0.8, -0.4, 20)])
-    X_WO = RigidTransform(RotationMatrix.MakeXRotation(math.pi / 2), [0.0, -0.6, 0.033])
+    floor, X_WO, _, _ = _can_lying_on_a_floor()
     choice = choose(floor, X_WO, reach=_Reach(x_max=1.0, x_arm_clear=-1.0))
     assert choice.reachable and choice.clearance >= 0.01 and choice.arm_clearance == 0.003
     assert refusal(choice, 0.01, ARM_CLEARANCE) == (

@@ -266,21 +266,24 @@ def test_the_baselines_depart_lifts_a_parcel_out_from_among_its_neighbours():
     assert pick["arm_tool_contacts"] == 0, pick["contacts"]
 
 
-def test_an_envelope_pushed_against_a_wall_keeps_the_cup_off_the_wall_and_the_run_goes_on():
-    # Push scene, seed 329: envelope_1, the first target, is pushed against the bin's
+def test_a_target_pushed_in_its_approach_keeps_the_arm_off_the_walls_and_the_run_goes_on():
+    # Push scene, seed 329: envelope_1, the first target, was pushed against the bin's
     # -x wall during its approach. The wall's points beside it were cut from the field
     # with it, the cup went onto the wall, and homing from the pressed command blocked
     # the arm: the run ended with 4 items never attempted. Now the wall stays in the
-    # field and homing starts from where the arm is; the next item is picked.
+    # field and homing starts from where the arm is. Since 5a57ee5 envelope_1 is put
+    # aside at first (at the grasps the arm reaches, its links would touch the
+    # clutter) and the push meets the next target, ball_4, whose approach stalls; the
+    # run goes on, with no contact, and envelope_1 is picked once ball_3 is out.
     from ramo_drake.config.scenario import with_seed
 
     loaded = with_seed(_with_picks(DEFAULT_SCENARIO.parent / "dynamic" / "push.yaml", 2), 329)
     report, _ = run_pick_and_place(loaded)
     summary = report["summary"]
     pushed = [event for event in summary["events"] if event["event"] == "Push"]
-    assert pushed and pushed[0]["items"] == ["envelope_1"], summary["events"]
+    assert pushed, summary["events"]
     assert summary["arm_tool_contacts"] == 0, (report["picks"], summary["not_attempted"])
     assert not any("could not get home" in entry["reason"]
                    for entry in summary["not_attempted"]), summary["not_attempted"]
-    assert any(p["object"] != "envelope_1" and p["success"] for p in report["picks"]), \
-        report["picks"]
+    picked = [p["object"] for p in report["picks"] if p["success"]]
+    assert "envelope_1" in picked and len(picked) == 2, report["picks"]
