@@ -178,3 +178,19 @@ def test_a_held_item_counts_contacts_from_its_depart_on_not_where_it_lay():
     assert resting.new({other}, "can_10", "depart", lambda: set()) == {other}
     # Nothing held (the approach): every contact counts.
     assert resting.new({floor}, "", "approach", lambda: {floor}) == {floor}
+
+
+def test_a_release_is_judged_by_where_the_item_rests_at_the_end():
+    from ramo_drake.application.report import judged_at_end
+
+    # Let go over the box: in it when the sequencer looked, then bounced out.
+    assert judged_at_end(True, "in the box", False) == (
+        False, "left the box after its release")
+    # Still on the rim when the sequencer looked, then rolled in: in the box.
+    assert judged_at_end(False, "released outside the box", True) == (True, "in the box")
+    assert judged_at_end(False, "released outside the box", False) == (
+        False, "released outside the box")
+    # Other failures stand, wherever the item ends (one lost over the box and fallen in
+    # was not placed).
+    assert judged_at_end(False, "lost during depart", True) == (False, "lost during depart")
+    assert judged_at_end(True, "in the box", True) == (True, "in the box")

@@ -715,6 +715,26 @@ def test_the_depart_spin_brings_the_last_joint_back_towards_the_middle_of_its_ra
     assert DepartSpin(0.0, 0.0).spin(1.0) == 0.0  # a last joint that does not spin the cup
 
 
+def test_a_joint_may_lag_more_while_it_moves_fast_but_not_while_it_is_meant_to_stand():
+    from ramo_drake.control.inputs import joint_behind
+
+    bound, lag_time = np.radians(2.0), 0.02
+    q = np.zeros(7)
+    qdot = np.zeros(7)
+    qdot[2] = np.radians(100.0)  # joint 3 at its speed limit, as in a fast depart
+    measured = q.copy()
+    measured[2] = -np.radians(3.5)  # 3.5 deg behind: within 2 + 0.02 * 100 deg
+    assert joint_behind(q, qdot, measured, bound, lag_time) is None
+    measured[2] = -np.radians(4.5)
+    joint, deviation = joint_behind(q, qdot, measured, bound, lag_time)
+    assert joint == 2 and np.degrees(deviation) == pytest.approx(4.5)
+    # The same 3.5 deg on a joint meant to stand is a blocked arm, whatever the others do.
+    measured = q.copy()
+    measured[5] = np.radians(3.5)
+    assert joint_behind(q, qdot, measured, bound, lag_time)[0] == 5
+    assert joint_behind(q, qdot, q + np.radians(1.9), bound, 0.0) is None
+
+
 def test_an_arm_blocked_by_what_the_cloud_does_not_show_is_stopped_within_a_tenth_of_a_second():
     # From t = 1 s the arm is held where it is (its joints put back at every tick, as
     # by something the cloud does not show); its command goes on. The controller sees

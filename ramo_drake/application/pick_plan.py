@@ -11,6 +11,9 @@ from ramo_drake.control.memory import ControllerStatus
 # How much the path variable s must move to count as progress (see
 # SequencerConfig.stall_time).
 STALL_PROGRESS = 0.01
+# A pick whose item was let go but lay outside the box `release_time` later (the
+# report judges it again where the item rests at the end of the run).
+RELEASED_OUTSIDE = "released outside the box"
 
 
 @dc.dataclass(frozen=True)

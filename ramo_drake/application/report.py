@@ -13,7 +13,7 @@ import numpy as np
 from pydrake.geometry import Meshcat
 
 from ramo_drake.application.pick_and_place import pick_and_place_commander
-from ramo_drake.application.pick_plan import PickRecord
+from ramo_drake.application.pick_plan import RELEASED_OUTSIDE, PickRecord
 from ramo_drake.application.pipeline import controller_in
 from ramo_drake.application.statistics import median_p90
 from ramo_drake.cell.guard import SimulationDiverged
@@ -187,9 +187,8 @@ def run_pick_and_place(loaded: LoadedScenario, *, meshcat: typing.Optional[Meshc
         # Where the item is at the end of the run (world, m): in the box, or where not.
         pick["final_p_W"] = [round(float(x), 4) if math.isfinite(x) else None
                              for x in final[record.object]]
-        if record.success and not settled.get(record.object, False):
-            pick["success"] = False  # it came to rest outside the box, or is still moving
-            pick["outcome"] = "left the box after its release"
+        pick["success"], pick["outcome"] = judged_at_end(
+            record.success, record.outcome, settled.get(record.object, False))
         pick["grasp_features"] = dict(zip(_feature_names(scene, loaded, record),
                                           record.grasp_features))
         found = contact_log.contacts.get(record.object, {})
@@ -331,6 +330,18 @@ class _ContactLog:
             pick = self.contacts.setdefault(target, {})
             for pair in found:
                 pick.setdefault(pair, phase)
+
+
+def judged_at_end(success: bool, outcome: str, rests_in_box: bool) -> typing.Tuple[bool, str]:
+    """A pick's success and outcome once the run is over. A release is judged by where
+    the item rests at the end, both ways: one that bounced out of the box (or still
+    rolls) failed; one that rolled over the rim into the box after the sequencer looked
+    (`release_time` after letting go) is in it. Other picks stand as they ended."""
+    if success and not rests_in_box:
+        return False, "left the box after its release"
+    if outcome == RELEASED_OUTSIDE and rests_in_box:
+        return True, "in the box"
+    return success, outcome
 
 
 def _settled_in_box(loaded: LoadedScenario, run: SimulationRun,

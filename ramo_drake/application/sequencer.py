@@ -18,8 +18,8 @@ from pydrake.systems.framework import BasicVector, Context, LeafSystem, State
 
 from ramo_drake.application.cell_items import CellItems
 from ramo_drake.application.drop_points import DropPoints
-from ramo_drake.application.pick_plan import (PickPlan, closed, excluded_now, put_aside,
-                                              skipped_items, stalls, watch_progress)
+from ramo_drake.application.pick_plan import (RELEASED_OUTSIDE, PickPlan, closed, excluded_now,
+                                              put_aside, skipped_items, stalls, watch_progress)
 from ramo_drake.cell.scene import Scene
 from ramo_drake.config.sequencer import SequencerConfig
 from ramo_drake.control.depart_plan import DepartSpin
@@ -202,7 +202,7 @@ class PickSequencer(LeafSystem):
             if t - plan.since >= c.release_time:
                 inside = self._in_box(context, plan.target)
                 return self._close(plan, t, inside,
-                                    "in the box" if inside else "released outside the box")
+                                    "in the box" if inside else RELEASED_OUTSIDE)
             return plan
         if plan.phase == "homing":  # back to where the approaches start
             if status.phase == "home":  # a retry keeps its target

@@ -122,9 +122,13 @@ class ControllerConfig:
     # The arm stops if the tool falls this far behind the trajectory (m).
     max_tracking_error: float = 0.1
     # The arm stops where it is if a joint's measured position is this far from its
-    # command (deg): the arm is blocked. Its PD joints lag by up to 1.3 deg where the
-    # command's speed steps (the end of a homing move, joint speed limits in a depart).
+    # command (deg), plus `joint_lag_time` times the joint's commanded speed: the arm is
+    # blocked. Its PD joints lag behind a command that speeds up (their inertia, which
+    # the gravity compensation does not cancel): in departs, 2.1 deg at 64 deg/s (the
+    # 99th percentile of lag over speed 0.025 s, on seed 306), where a joint's speed
+    # steps up to its limit of 100 deg/s.
     max_joint_deviation_deg: float = 2.0
+    joint_lag_time: float = 0.02
     # Where the rows take the arm's kinematics: "command" (the joint positions the
     # controller commands; the measured ones are held to them by the bound above) or
     # "measured" (robot_state: the loop closed on the arm as it is). With "measured", a
@@ -170,7 +174,8 @@ class ControllerConfig:
 
 
 # The settings that may be 0 (every other number must be positive).
-NON_NEGATIVE = ("separation_above_rim", "planning_held_contact_lift", "depart_lift_max")
+NON_NEGATIVE = ("separation_above_rim", "planning_held_contact_lift", "depart_lift_max",
+                "joint_lag_time")
 
 
 def check_controller_config(config: ControllerConfig,
