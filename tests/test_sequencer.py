@@ -153,10 +153,8 @@ def test_a_held_item_is_let_go_where_it_hangs_clear_of_the_box_walls(default_sce
     # last joint at `wrist` (rad).
     spin = DepartSpin(0.0, 0.0) if wrist is None else DepartSpin(np.pi, 1.0)
     dut = PickSequencer(scene, loaded, depart_spin=spin)
-    context = dut.CreateDefaultContext()
-    q = np.zeros(14)
+    q = np.zeros(7)
     q[6] = wrist or 0.0
-    dut.robot_state_input.FixValue(context, q)
     plant = scene.plant
     plant_context = plant.CreateDefaultContext()
     # The cup on the envelope's top face, grip_offset along its length from its centre.
@@ -166,11 +164,11 @@ def test_a_held_item_is_let_go_where_it_hangs_clear_of_the_box_walls(default_sce
     X_WT = X_WO @ RigidTransform(RollPitchYaw(np.pi, 0, 0), [grip_offset, 0, 0.005])
     frame = scene.tool_frame
     poses[int(frame.body().index())] = X_WT @ frame.GetFixedPoseInBodyFrame().inverse()
-    dut.body_poses_input.FixValue(context, AbstractValue.Make(poses))
+    now = _reading(poses, q)
     X_WX, half = container_interior(scenario.workcell.box)
     for picks in range(4):  # each drop offset in turn
         plan = PickPlan(target="envelope", records=(None,) * picks)
-        p_drop = np.array(dut._drop_point(context, plan))
+        p_drop = np.array(dut.transitions.drop_point(plan, now))
         # The item as the cup holds it at the drop: cup down (R_start is a half turn
         # about x, so the smallest turn to cup-down is none), spun as the depart will.
         R_end, _ = depart_end_turn(X_WT.rotation().matrix(), spin.spin(q[6]))
@@ -309,7 +307,7 @@ def test_an_item_lost_over_the_bin_is_put_aside_and_taken_again_one_lost_beyond_
     assert dut.phase(context) == "depart"
     if not over_bin:  # on its way to the box, beyond the bin's +y wall (y = -0.37)
         poses = list(dut.body_poses_input.Eval(context))
-        index = int(dut._bodies["high_can"])
+        index = int(dut.transitions.items.bodies["high_can"])
         poses[index] = RigidTransform(poses[index].rotation(), [-0.1, -0.2, 0.4])
         dut.body_poses_input.FixValue(context, AbstractValue.Make(poses))
     dut.held_object_input.FixValue(context, AbstractValue.Make(""))
@@ -374,15 +372,21 @@ def _place_point_of(default_scenario, boxed, X_WO, X_OT):
     loaded = dc.replace(default_scenario, scenario=scenario)
     scene = build_station(loaded).scene
     dut = PickSequencer(scene, loaded, loaded.scenario.sequencer)
-    context = dut.CreateDefaultContext()
     plant_context = scene.plant.CreateDefaultContext()
     scene.plant.SetFreeBodyPose(plant_context, scene.objects["held"], X_WO)
     poses = list(scene.plant.get_body_poses_output_port().Eval(plant_context))
     frame = scene.tool_frame
     poses[int(frame.body().index())] = (X_WO @ X_OT
                                         @ frame.GetFixedPoseInBodyFrame().inverse())
-    dut.body_poses_input.FixValue(context, AbstractValue.Make(poses))
-    return np.array(dut._place_point(context, PickPlan(target="held")))
+    return np.array(dut.transitions.place_point(PickPlan(target="held"),
+                                                _reading(poses, np.zeros(7))))
+
+
+def _reading(poses, q):
+    """What a sequencer reads with the bodies at `poses` and the arm still at `q`."""
+    from ramo_drake.application.pick_transitions import SequencerReading
+
+    return SequencerReading(0.0, ControllerStatus(), "", "", poses, q, np.zeros(7))
 
 
 @pytest.mark.parametrize("held_at, lands_on", [

@@ -39,7 +39,8 @@ import numpy as np
 import osqp
 from pydrake.solvers import ClarabelSolver, MathematicalProgram, SolverOptions
 
-from ramo_drake.control.task_rows import Monitor, RowGroup, TaskRows
+from ramo_drake.control.task_layout import Monitor, RowGroup
+from ramo_drake.control.task_rows import TaskRows
 
 # OSQP 1.x settings (the osqp module refuses unknown names). Polishing is off: it costs
 # a second factorisation per solve. Data scaling is off: OSQP redoes its equilibration

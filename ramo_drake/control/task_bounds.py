@@ -1,4 +1,4 @@
-"""The two compiled passes over a task's QP numbers each tick (`task_rows.TaskRows`):
+"""The two compiled passes over a task's QP numbers each tick (`task_layout.TaskLayout`):
 gathering A's values in OSQP's order while checking that the tick's numbers can be
 solved (`gather_and_check`), and the bounds l <= A x <= u of the tick's e
 (`push_bounds`)."""

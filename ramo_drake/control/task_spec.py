@@ -17,7 +17,7 @@ DESIGN §4.2). Each row has a per-tick Jacobian J (d e / d v) and value e, and a
   bounds: ``max(lower, min(-K e_lower, 0)) <= v_g <= min(upper, max(K e_upper, 0))``.
 
 `TaskSpec` declares the groups and rows; `TaskSpec.compile` builds the program once
-(`task.CompiledTask`; its numbers' layout in `task_rows`).
+(`task.CompiledTask`; its numbers' layout in `task_layout`).
 """
 
 from __future__ import annotations
@@ -29,7 +29,7 @@ import numpy as np
 
 from ramo_drake.config.errors import RamoInputError
 from ramo_drake.control.task import DEFAULT_OSQP_OPTIONS, CompiledTask
-from ramo_drake.control.task_rows import Monitor, RowGroup, RowKind, nonnegative, per_row
+from ramo_drake.control.task_layout import Monitor, RowGroup, RowKind, nonnegative, per_row
 
 DEFAULT_REGULARIZATION = 1e-4
 
