@@ -103,7 +103,7 @@ def test_the_cameras_scenario_picks_by_fitted_poses_into_the_box():
 def test_a_contact_names_the_arm_link_it_is_on(default_scenario):
     # Links 1, 3 and 5 each have a "collision_1": a report of "iiwa::collision_1" on
     # the bin's wall did not say which part of the arm touched it.
-    from ramo_drake.application.report import _geometry_info
+    from ramo_drake.application.contact_log import _geometry_info
     from ramo_drake.cell.station import build_station
 
     scene = build_station(default_scenario).scene
@@ -132,7 +132,7 @@ def test_a_contact_is_a_touch_that_pushes_not_a_surface_within_the_margin(gap, t
     from pydrake.systems.analysis import Simulator
     from pydrake.systems.framework import DiagramBuilder
 
-    from ramo_drake.application.report import contact_pairs
+    from ramo_drake.application.contact_log import contact_pairs
 
     builder = DiagramBuilder()
     plant, _ = AddMultibodyPlant(MultibodyPlantConfig(
@@ -161,7 +161,7 @@ def test_a_contact_is_a_touch_that_pushes_not_a_surface_within_the_margin(gap, t
 
 
 def test_a_held_item_counts_contacts_from_its_depart_on_not_where_it_lay():
-    from ramo_drake.application.report import RestingContacts
+    from ramo_drake.application.contact_log import RestingContacts
 
     floor = ("can_1::can_1", "bin::bin_floor")
     neighbour = ("can_1::can_1", "parcel_2::parcel_2")

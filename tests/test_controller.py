@@ -15,8 +15,8 @@ from pydrake.common.value import Value
 from pydrake.math import RigidTransform, RollPitchYaw
 from pydrake.systems.framework import LeafSystem
 
+from ramo_drake.application.contact_log import unwanted_contacts
 from ramo_drake.application.pipeline import controller_in, reactive_commander
-from ramo_drake.application.report import unwanted_contacts
 from ramo_drake.cell.simulation import SimulationRun, build_simulation, settle
 from ramo_drake.config.scenario import DEFAULT_SCENARIO, ObjectInstance, load_scenario
 from ramo_drake.control.memory import ControllerStatus
