@@ -187,7 +187,8 @@ def test_a_release_is_judged_by_where_the_item_rests_at_the_end():
     assert judged_at_end(True, "in the box", False) == (
         False, "left the box after its release")
     # Still on the rim when the sequencer looked, then rolled in: in the box.
-    assert judged_at_end(False, "released outside the box", True) == (True, "in the box")
+    assert judged_at_end(False, "released outside the box", True) == (
+        True, "rolled into the box after its release")
     assert judged_at_end(False, "released outside the box", False) == (
         False, "released outside the box")
     # Other failures stand, wherever the item ends (one lost over the box and fallen in

@@ -715,24 +715,34 @@ def test_the_depart_spin_brings_the_last_joint_back_towards_the_middle_of_its_ra
     assert DepartSpin(0.0, 0.0).spin(1.0) == 0.0  # a last joint that does not spin the cup
 
 
-def test_a_joint_may_lag_more_while_it_moves_fast_but_not_while_it_is_meant_to_stand():
-    from ramo_drake.control.inputs import joint_behind
+def test_a_joint_may_be_farther_from_its_command_while_it_moves_fast_not_while_it_stands():
+    from ramo_drake.control.inputs import joint_off_command
 
     bound, lag_time = np.radians(2.0), 0.02
     q = np.zeros(7)
-    qdot = np.zeros(7)
-    qdot[2] = np.radians(100.0)  # joint 3 at its speed limit, as in a fast depart
+    speed = np.zeros(7)
+    speed[2] = np.radians(100.0)  # joint 3 at its speed limit, as in a fast depart
+
+    def off(measured, measured_speed=speed, lag=lag_time):
+        return joint_off_command(q, measured, measured_speed, bound, lag)
+
     measured = q.copy()
     measured[2] = -np.radians(3.5)  # 3.5 deg behind: within 2 + 0.02 * 100 deg
-    assert joint_behind(q, qdot, measured, bound, lag_time) is None
+    assert off(measured) is None
+    measured[2] = np.radians(3.5)  # or ahead (it overshoots a command that slows down)
+    assert off(measured) is None
     measured[2] = -np.radians(4.5)
-    joint, deviation = joint_behind(q, qdot, measured, bound, lag_time)
+    joint, deviation = off(measured)
     assert joint == 2 and np.degrees(deviation) == pytest.approx(4.5)
-    # The same 3.5 deg on a joint meant to stand is a blocked arm, whatever the others do.
-    measured = q.copy()
-    measured[5] = np.radians(3.5)
-    assert joint_behind(q, qdot, measured, bound, lag_time)[0] == 5
-    assert joint_behind(q, qdot, q + np.radians(1.9), bound, 0.0) is None
+    # A joint that stands is held to 2 deg, even where a moving one is farther off...
+    measured[2] = -np.radians(3.5)
+    measured[5] = np.radians(2.5)
+    joint, deviation = off(measured)
+    assert joint == 5 and np.degrees(deviation) == pytest.approx(2.5)
+    # ... and so is one held still while its command moves on: its command's speed
+    # buys it nothing.
+    assert off(measured, measured_speed=np.zeros(7))[0] == 2
+    assert off(q + np.radians(1.9), lag=0.0) is None
 
 
 def test_an_arm_blocked_by_what_the_cloud_does_not_show_is_stopped_within_a_tenth_of_a_second():

@@ -47,6 +47,28 @@ def _first_target(default_scenario, items, target="", **sequencer):
     return dut.target_object_output.Eval(context)
 
 
+def test_the_sequencer_reads_its_inputs_into_one_reading(default_scenario):
+    scenario = dc.replace(default_scenario.scenario, objects=ITEMS, clutter=None)
+    loaded = dc.replace(default_scenario, scenario=scenario)
+    scene = build_station(loaded).scene
+    dut = PickSequencer(scene, loaded)
+    context = dut.CreateDefaultContext()
+    context.SetTime(1.25)
+    poses = scene.plant.get_body_poses_output_port().Eval(scene.plant.CreateDefaultContext())
+    status = ControllerStatus(phase="approach", s=0.5)
+    dut.body_poses_input.FixValue(context, AbstractValue.Make(poses))
+    dut.controller_status_input.FixValue(context, AbstractValue.Make(status))
+    dut.robot_state_input.FixValue(context, np.arange(14.0))
+    dut.held_object_input.FixValue(context, AbstractValue.Make("high_can"))
+    dut.estimated_object_input.FixValue(context, AbstractValue.Make("low_can"))
+    now = dut.reading(context)
+    assert now.t == 1.25 and now.status == status
+    assert (now.held, now.estimated) == ("high_can", "low_can")
+    np.testing.assert_array_equal(now.q, np.arange(7.0))
+    np.testing.assert_array_equal(now.qdot, np.arange(7.0, 14.0))
+    assert len(now.X_WB) == scene.plant.num_bodies()
+
+
 @pytest.mark.parametrize("target, expected", [("", "high_can"), ("low_can", "low_can"),
                                               ("boxed", "high_can")])
 def test_target_is_the_named_item_or_the_highest_left_in_the_bin(default_scenario, target,

@@ -63,10 +63,11 @@ class PickPlan:
     records: typing.Tuple[PickRecord, ...] = ()
     finished: typing.FrozenSet[str] = frozenset()
     # Items put aside: their approach was not started (the controller's fault is one
-    # of DEFERRING_FAULTS), or a motion of theirs failed for the first time (an
-    # approach stalled, a depart over the bin stalled or lost the item). Per item: the
-    # reason, how many picks had been recorded then, how many of its motions failed,
-    # and whether the last put-aside was such a failure (not an approach never started).
+    # of `pick_transitions.DEFERRING_FAULTS`), or a motion of theirs failed for the
+    # first time (an approach stalled, a depart over the bin stalled or lost the
+    # item). Per item: the reason, how many picks had been recorded then, how many of
+    # its motions failed, and whether the last put-aside was such a failure (not an
+    # approach never started).
     # Each is tried again once another pick has changed the bin.
     deferred: typing.Tuple[typing.Tuple[str, str, int, int, bool], ...] = ()
     # The item of the pick in progress, or of the last one while the arm goes home:

@@ -205,15 +205,21 @@ def _wait_for_rest(run: SimulationRun, t: float):
     return None
 
 
+# A pick whose item lay outside the box `release_time` after its release and rests in
+# it at the end of the run: a success.
+ROLLED_IN = "rolled into the box after its release"
+
+
 def judged_at_end(success: bool, outcome: str, rests_in_box: bool) -> typing.Tuple[bool, str]:
     """A pick's success and outcome once the run is over. A release is judged by where
     the item rests at the end, both ways: one that bounced out of the box (or still
     rolls) failed; one that rolled over the rim into the box after the sequencer looked
-    (`release_time` after letting go) is in it. Other picks stand as they ended."""
+    (`release_time` after letting go) is in it (`ROLLED_IN`). Other picks stand as
+    they ended."""
     if success and not rests_in_box:
         return False, "left the box after its release"
     if outcome == RELEASED_OUTSIDE and rests_in_box:
-        return True, "in the box"
+        return True, ROLLED_IN
     return success, outcome
 
 

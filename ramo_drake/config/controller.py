@@ -122,11 +122,11 @@ class ControllerConfig:
     # The arm stops if the tool falls this far behind the trajectory (m).
     max_tracking_error: float = 0.1
     # The arm stops where it is if a joint's measured position is this far from its
-    # command (deg), plus `joint_lag_time` times the joint's commanded speed: the arm is
-    # blocked. Its PD joints lag behind a command that speeds up (their inertia, which
-    # the gravity compensation does not cancel): in departs, 2.1 deg at 64 deg/s (the
-    # 99th percentile of lag over speed 0.025 s, on seed 306), where a joint's speed
-    # steps up to its limit of 100 deg/s.
+    # command (deg), plus `joint_lag_time` times the joint's measured speed: the arm is
+    # blocked. A moving PD joint trails a command that speeds up and overshoots one that
+    # slows (their inertia, which the gravity compensation does not cancel): in the fast
+    # departs of seed 306, up to 2.1 deg at 66 deg/s (3.3 deg allowed; the least margin
+    # there was 0.95 deg). A joint held still gets no allowance.
     max_joint_deviation_deg: float = 2.0
     joint_lag_time: float = 0.02
     # Where the rows take the arm's kinematics: "command" (the joint positions the

@@ -88,7 +88,9 @@ class ReactiveController(LeafSystem):
     the home configuration, the arm kept clear of the cloud; after a place, straight
     up first), and a new command starts that motion. ``robot_state`` is
     read every tick: a joint farther from its command than
-    `ControllerConfig.max_joint_deviation_deg` stops the arm. ``drop_W`` (3-vector,
+    `ControllerConfig.max_joint_deviation_deg` (plus `joint_lag_time` times its measured
+    speed)
+    stops the arm. ``drop_W`` (3-vector,
     optional) is where a depart is to end, within the spread of the depart
     demonstrations' drop points (the sequencer spreads items over the box);
     unconnected, a depart ends where its model's mean does. ``motion_model`` (a

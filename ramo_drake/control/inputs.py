@@ -149,28 +149,31 @@ class ControllerInputs:
         return field.distance
 
     def check_following(self, context: Context, memory: ControllerMemory) -> None:
-        """Stops the arm when a joint is farther from its command than it lags at its
-        speed (`joint_behind`): something the cloud does not show holds it."""
+        """Stops the arm when a joint is farther from its command than it may be at its
+        speed (`joint_off_command`): something the cloud does not show holds it."""
         if memory.phase in ("idle", "stopped"):
             return
-        behind = joint_behind(memory.q, memory.qdot, self.measured_q(context),
-                              math.radians(self._config.max_joint_deviation_deg),
-                              self._config.joint_lag_time)
-        if behind is not None:
-            joint, deviation = behind
+        x = self.robot_state_input.Eval(context)
+        off = joint_off_command(memory.q, x[:self._nq], x[self._nq:],
+                                math.radians(self._config.max_joint_deviation_deg),
+                                self._config.joint_lag_time)
+        if off is not None:
+            joint, deviation = off
             raise ControllerFault(f"the arm does not follow its command: joint {joint + 1} is "
                                   f"{math.degrees(deviation):.1f} deg from it "
                                   f"(blocked?)", code="blocked")
 
 
-def joint_behind(q_command: np.ndarray, qdot_command: np.ndarray, q_measured: np.ndarray,
-                 bound: float, lag_time: float) -> typing.Optional[typing.Tuple[int, float]]:
+def joint_off_command(q_command: np.ndarray, q_measured: np.ndarray,
+                      qdot_measured: np.ndarray, bound: float, lag_time: float
+                      ) -> typing.Optional[typing.Tuple[int, float]]:
     """The joint farthest beyond its allowance, and its deviation from the command
-    (rad), if any is: a joint may lag `bound` plus `lag_time` times its commanded speed
-    (a PD joint trails a command that speeds up; one held still falls behind it by the
-    command's speed every second, and is caught a `lag_time` later than at rest)."""
+    (rad), if any is. A joint may be `bound` plus `lag_time` times its measured speed
+    from its command: a moving PD joint trails a command that speeds up and overshoots
+    one that slows down. A joint held still gets no allowance, however fast its
+    command goes on."""
     deviation = np.abs(q_command - q_measured)
-    excess = deviation - (bound + lag_time * np.abs(qdot_command))
+    excess = deviation - (bound + lag_time * np.abs(qdot_measured))
     joint = int(np.argmax(excess))
     return (joint, float(deviation[joint])) if excess[joint] > 0.0 else None
 

@@ -40,6 +40,6 @@ def limit_stall_since(memory: ControllerMemory, config: ControllerConfig, watche
             raise ControllerFault(f"stalled in depart at s = {memory.s:.2f}: joint {joint} "
                                   f"stands at its limit", code=DEPART_AT_LIMIT)
         raise ControllerFault(f"target out of reach: joint {joint} stands at its limit "
-                              f"at s = {memory.s:.2f} (the grasp needs the arm beyond it)",
+                              f"at s = {memory.s:.2f} (the way to this grasp needs the arm beyond it)",
                               code="out_of_reach")
     return since

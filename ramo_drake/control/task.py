@@ -1,6 +1,6 @@
-"""A task's QP solved per tick (`CompiledTask`): its numbers (`task_rows.TaskRows`)
-solved by DAQP (an active-set method, the default) or OSQP, with an interior-point
-fallback, and one-shot monitors.
+"""A task's QP solved per tick (`CompiledTask`): its numbers (laid out by
+`task_layout.TaskLayout`, set by `task_rows.TaskRows`) solved by DAQP (an active-set
+method, the default) or OSQP, with an interior-point fallback, and one-shot monitors.
 
 The program is held twice over the same numbers: in the solvers' own form (DAQP takes
 the arrays as they are; an OSQP workspace is set up once with A's fixed sparsity
@@ -158,7 +158,7 @@ class CompiledTask(TaskRows):
                  upper: np.ndarray, regularization: np.ndarray,
                  monitors: Mapping[str, Monitor], osqp_options: Mapping[str, float | int],
                  solver: str = "daqp") -> None:
-        """The QP of `TaskRows` (see there for the layout's arguments), its `monitors`
+        """The QP of `TaskRows` (see `TaskLayout` for the layout's arguments), its `monitors`
         and the solver; built by `TaskSpec.compile`."""
         super().__init__(variables, groups, limit_dampers, lower, upper, regularization,
                          _OSQP_INFINITY)

@@ -198,7 +198,8 @@ class TaskLayout:
         # The hard rows' indices in A (the dampers whose binding a solution reports).
         self._hard_rows = n_eq + np.flatnonzero(self._hard_in)
         self._dirty_rows = True
-        self._in_place = False  # views handed out (`row`, `limit_damper`): numbers change unseen
+        # Views handed out (`row`, `limit_damper`): the numbers may change unseen.
+        self._in_place = False
         self._dirty_cost = False
         self._dirty_box = False
 
@@ -226,7 +227,8 @@ class TaskLayout:
     def slice(self, name: str) -> slice:
         """The indices of variable group `name` in v."""
         if name not in self._var_slices:
-            raise KeyError(f"unknown variable group {name!r}; groups: {list(self._var_slices)}")
+            raise KeyError(f"unknown variable group {name!r}; "
+                           f"groups: {list(self._var_slices)}")
         return self._var_slices[name]
 
     def slack_slice(self, name: str) -> slice:
