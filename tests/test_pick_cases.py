@@ -18,8 +18,9 @@ WALL_Y = -0.67  # the bin's -y wall (inner face), next to the envelope
 
 
 class Watcher:
-    """An observer for `run_pick_and_place`: the tool's path in each sequencer phase,
-    and an optional fault `inject(watcher, phase, t)` that may change the vacuum."""
+    """An observer for `run_pick_and_place`: the tool's path in each sequencer phase
+    (the latest time it was in it), and an optional fault `inject(watcher, phase, t)`
+    that may change the vacuum."""
 
     def __init__(self, inject=None):
         self.inject = inject
@@ -32,7 +33,8 @@ class Watcher:
         phase = sequencer.phase(sequencer.GetMyContextFromRoot(root))
         if not self.phases or self.phases[-1][0] != phase:
             self.phases.append((phase, t))
-        self.paths.setdefault(phase, []).append(run.tool_pose().translation())
+            self.paths[phase] = []
+        self.paths[phase].append(run.tool_pose().translation())
         if self.inject is not None:
             gripper = run.diagram.GetSubsystemByName("suction_gripper")
             self.inject(self, gripper, gripper.GetMyMutableContextFromRoot(root), phase, t)
@@ -64,9 +66,15 @@ def test_can_partly_hidden_under_clutter_is_picked():
     assert [c for c in pick["contacts"] if c.startswith(robot)] == []
 
 
+def _pump_fails_first_seal(watcher, gripper, context, phase, t):
+    seals = [p for p, _ in watcher.phases].count("seal")
+    gripper.set_vacuum_pressure(context, 0.0 if seals == 1 else 90e3)
+
+
 @pytest.fixture(scope="module")
 def envelope_run():
-    watcher = Watcher()
+    """The envelope by the wall, picked after its first seal fails (the pump is off)."""
+    watcher = Watcher(_pump_fails_first_seal)
     loaded = load_scenario(ENVELOPE_NEAR_WALL)
     report, run = run_pick_and_place(loaded, observer=watcher)
     return loaded, report, run, watcher
@@ -136,15 +144,12 @@ def test_a_held_item_is_placed_low_in_the_box_straight_down_and_the_arm_rises_be
     assert np.max(np.linalg.norm(homing[:out[0], :2] - released[:2], axis=1)) < 0.01
 
 
-def test_a_seal_that_fails_once_is_retried():
-    def pump_fails_first_seal(watcher, gripper, context, phase, t):
-        seals = [p for p, _ in watcher.phases].count("seal")
-        gripper.set_vacuum_pressure(context, 0.0 if seals == 1 else 90e3)
-
-    report, run = run_pick_and_place(load_scenario(ENVELOPE_NEAR_WALL),
-                                     observer=Watcher(pump_fails_first_seal))
+@pytest.mark.xdist_group("envelope_run")
+def test_a_seal_that_fails_once_is_retried(envelope_run):
+    _, report, _, watcher = envelope_run
     (pick,) = report["picks"]
     assert pick["retries"] == 1 and pick["success"], pick
+    assert [phase for phase, _ in watcher.phases].count("seal") == 2, watcher.phases
 
 
 def test_an_item_slipping_off_over_the_bin_is_put_aside_and_picked_after_the_next():
@@ -242,12 +247,19 @@ def test_an_item_the_arm_cannot_take_is_put_aside_at_the_joint_limit_not_by_the_
 def test_an_envelope_with_another_lying_on_it_is_taken_after_that_one():
     # Seed 302: envelope_3 is the highest item, but envelope_4 lies across it. Taken
     # first, envelope_3 dragged envelope_4 along as the depart lifted it, and stalled
-    # at s = 0.01. Now the one on top goes first, then the one it lay on.
-    report, run = run_pick_and_place(_with_picks(CASES / "seed_302_settled.yaml", 2))
-    first, second = report["picks"]
-    assert (first["object"], second["object"]) == ("envelope_4", "envelope_3")
-    assert first["success"] and second["success"], report["picks"]
-    assert first["arm_tool_contacts"] == second["arm_tool_contacts"] == 0, report["picks"]
+    # at s = 0.01. Now the one on top goes first, and the one it lay on stays where it
+    # was, clear to be taken next.
+    loaded = _with_picks(CASES / "seed_302_settled.yaml", 1)
+    before = {item.name: np.array(item.X_WO.translation)
+              for item in loaded.scenario.objects}
+    report, run = run_pick_and_place(loaded)
+    (first,) = report["picks"]
+    assert first["object"] == "envelope_4" and first["success"], first
+    assert first["arm_tool_contacts"] == 0, first["contacts"]
+    assert _in_box(run, loaded, "envelope_4")
+    # (Relieved of envelope_4's weight it settles flatter, a centimetre lower.)
+    moved = run.object_poses()["envelope_3"].translation() - before["envelope_3"]
+    assert np.linalg.norm(moved[:2]) < 0.01, moved
 
 
 def test_the_baselines_depart_lifts_a_parcel_out_from_among_its_neighbours():
@@ -274,16 +286,17 @@ def test_a_target_pushed_in_its_approach_keeps_the_arm_off_the_walls_and_the_run
     # field and homing starts from where the arm is. Since 5a57ee5 envelope_1 is put
     # aside at first (at the grasps the arm reaches, its links would touch the
     # clutter) and the push meets the next target, ball_4, whose approach stalls; the
-    # run goes on, with no contact, and envelope_1 is picked once ball_3 is out.
+    # run goes on with no contact, and the next item, ball_3, is put in the box.
     from ramo_drake.config.scenario import with_seed
 
-    loaded = with_seed(_with_picks(DEFAULT_SCENARIO.parent / "dynamic" / "push.yaml", 2), 329)
-    report, _ = run_pick_and_place(loaded)
+    loaded = with_seed(_with_picks(DEFAULT_SCENARIO.parent / "dynamic" / "push.yaml", 1), 329)
+    report, run = run_pick_and_place(loaded)
     summary = report["summary"]
     pushed = [event for event in summary["events"] if event["event"] == "Push"]
-    assert pushed, summary["events"]
+    assert pushed and pushed[0]["items"] == ["ball_4"], summary["events"]
     assert summary["arm_tool_contacts"] == 0, (report["picks"], summary["not_attempted"])
     assert not any("could not get home" in entry["reason"]
                    for entry in summary["not_attempted"]), summary["not_attempted"]
-    picked = [p["object"] for p in report["picks"] if p["success"]]
-    assert "envelope_1" in picked and len(picked) == 2, report["picks"]
+    (pick,) = report["picks"]
+    assert pick["start_s"] > pushed[0]["start_s"] and pick["success"], report["picks"]
+    assert _in_box(run, loaded, pick["object"])

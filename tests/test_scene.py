@@ -180,8 +180,8 @@ def test_a_time_step_too_long_for_a_thin_item_to_land_is_refused(default_scenari
     from ramo_drake.cell.station import build_station
     from ramo_drake.config.errors import RamoInputError
 
-    with pytest.raises(RamoInputError, match=r"plant_config.time_step: 0.01 s is too long "
-                                             r"for a envelope .* expected at most 0.003"):
+    with pytest.raises(RamoInputError, match=r"plant_config.time_step: 0.01 s is too long for "
+                       r"an item of type 'envelope' .* expected at most 0.003"):
         build_station(_with_time_step(default_scenario, 0.01))
 
 
