@@ -325,8 +325,9 @@ def _check_landing(loaded: LoadedScenario, type_names: typing.Set[str]) -> None:
             longest = (MAX_MARGIN_SHARE_OF_SLAB * slab + float(extents(shape).min()) / 2) / speed
             raise RamoInputError(
                 f"{loaded.source}: plant_config.time_step: {time_step:g} s is too long for "
-                f"an item of type '{name}' landing at {speed:.2f} m/s: in one step it would pass into the "
-                f"cell's {100 * slab:g} cm slabs; expected at most {longest:.4g} s")
+                f"an item of type '{name}' landing at {speed:.2f} m/s: in one step it would "
+                f"pass into the cell's {100 * slab:g} cm slabs; expected at most "
+                f"{longest:.4g} s")
 
 
 def _default_margin(scenario) -> float:
