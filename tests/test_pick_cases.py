@@ -1,7 +1,9 @@
 """Systems-level regression tests of the application on the paper's cases and on faults:
 a can partly hidden under clutter (the paper's simulation), an envelope close to a
 bin wall (its experiment, Fig. 7), a seal that fails once and an item that slips off
-the cup while departing. Each runs the whole Diagram of a scenario in `diagrams/`.
+the cup while departing; a smoke run of the dense bin; and the worst seeds found in
+the evaluations, from `ramo-drake settle` snapshots. Each runs the whole Diagram of a
+scenario in `diagrams/`.
 """
 
 import dataclasses as dc
@@ -173,6 +175,35 @@ def test_an_item_slipping_off_over_the_bin_is_put_aside_and_picked_after_the_nex
     assert second["object"] == "envelope" and second["success"], second
     assert second["retries"] == 1, second
     assert _in_box(run, loaded, "envelope")
+
+
+def test_the_dense_bin_settles_twelve_items_in_the_bin_and_its_first_pick_is_in_the_box():
+    # A smoke run of diagrams/dense_bin.yaml, seed 0: the clutter dropped and settled
+    # (`ramo-drake settle`'s snapshot), then the first pick from the snapshot.
+    from ramo_drake.cell.scene import container_interior, items_not_in_bin
+    from ramo_drake.cell.simulation import settle
+
+    loaded = load_scenario(DEFAULT_SCENARIO.parent / "dense_bin.yaml")
+    assert loaded.scenario.sequencer.max_picks >= 12
+    snapshot = settle(loaded)
+    objects = snapshot.scenario.objects
+    assert len(objects) == 12
+    assert {o.type for o in objects} == {"can", "parcel", "envelope", "ball"}
+    poses = {o.name: o.X_WO.GetDeterministicValue() for o in objects}
+    # Settled: every item within the bin's footprint, none fallen out of it.
+    X_WI, half = container_interior(loaded.scenario.workcell.bin)
+    for name, X_WO in poses.items():
+        p = X_WI.inverse().multiply(X_WO.translation())
+        assert np.all(np.abs(p[:2]) < half[:2]) and 0 < p[2] < 2 * half[2], name
+    assert len(items_not_in_bin(snapshot, poses)) <= 2  # a few may lean over a wall
+
+    snapshot = dc.replace(snapshot, scenario=dc.replace(snapshot.scenario, sequencer=dc.replace(
+        snapshot.scenario.sequencer, max_picks=1)))
+    report, run = run_pick_and_place(snapshot)
+    (pick,) = report["picks"]
+    assert report["summary"]["items"] == 12
+    assert pick["success"] and _in_box(run, snapshot, pick["object"]), pick
+    assert pick["arm_tool_contacts"] == 0, pick["contacts"]
 
 
 CASES = DEFAULT_SCENARIO.parent / "cases"

@@ -2,13 +2,12 @@
 
 import shutil
 
-import numpy as np
 import pytest
 
 from ramo_drake.cli import main
 from ramo_drake.config.catalog import BoxShape, CylinderShape, EnvelopeShape, SphereShape
 from ramo_drake.config.errors import RamoInputError
-from ramo_drake.config.scenario import DEFAULT_SCENARIO, MODELS_DIR, load_scenario, with_seed
+from ramo_drake.config.scenario import MODELS_DIR, load_scenario, with_seed
 
 
 def test_default_scenario_loads_with_every_primitive(default_scenario):
@@ -114,26 +113,6 @@ def test_relative_model_paths_resolve_next_to_the_scenario(scenario_file, tmp_pa
 def test_library_callers_get_the_same_errors(scenario_file):
     with pytest.raises(RamoInputError, match="clutter.seed"):
         load_scenario(scenario_file("  seed: 0", "  seed: []"))
-
-
-def test_the_dense_bin_settles_twelve_items_of_all_four_types_inside_the_bin():
-    from ramo_drake.cell.scene import items_not_in_bin
-    from ramo_drake.cell.simulation import settle
-
-    loaded = load_scenario(DEFAULT_SCENARIO.parent / "dense_bin.yaml")
-    assert loaded.scenario.sequencer.max_picks >= 12
-    snapshot = settle(loaded)
-    objects = snapshot.scenario.objects
-    assert len(objects) == 12
-    assert {o.type for o in objects} == {"can", "parcel", "envelope", "ball"}
-    poses = {o.name: o.X_WO.GetDeterministicValue() for o in objects}
-    # Settled: every item within the bin's footprint, none fallen out of it.
-    from ramo_drake.cell.scene import container_interior
-    X_WI, half = container_interior(loaded.scenario.workcell.bin)
-    for name, X_WO in poses.items():
-        p = X_WI.inverse().multiply(X_WO.translation())
-        assert np.all(np.abs(p[:2]) < half[:2]) and 0 < p[2] < 2 * half[2], name
-    assert len(items_not_in_bin(snapshot, poses)) <= 2  # a few may lean over a wall
 
 
 @pytest.mark.parametrize("old, new, field", [
