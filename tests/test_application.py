@@ -195,3 +195,22 @@ def test_a_release_is_judged_by_where_the_item_rests_at_the_end():
     # was not placed).
     assert judged_at_end(False, "lost during depart", True) == (False, "lost during depart")
     assert judged_at_end(True, "in the box", True) == (True, "in the box")
+
+
+def test_an_item_fallen_out_of_the_bin_is_reported_as_outside_it():
+    # Seed 1 of the dense bin: envelope_10 fell over the bin's corner as the clutter was
+    # dropped, and the report said only that the sequencer found no more to pick.
+    from pydrake.math import RigidTransform
+
+    from ramo_drake.application.report import outside_bin
+    from ramo_drake.cell.scene import clutter_drop_poses, container_interior
+
+    loaded = load_scenario(DEFAULT_SCENARIO)
+    names = [item.name for item in clutter_drop_poses(loaded)]
+    X_WI, half = container_interior(loaded.scenario.workcell.bin)
+    X_WX, _ = container_interior(loaded.scenario.workcell.box)
+    lift = [0.0, 0.0, 0.05]
+    poses = {names[0]: RigidTransform(X_WI.multiply(lift)),  # in the bin
+             names[1]: RigidTransform(X_WI.multiply([half[0] + 0.04, 0.0, 0.05])),  # beside
+             names[2]: RigidTransform(X_WX.multiply(lift))}  # in the box
+    assert outside_bin(loaded, poses) == [names[1]]

@@ -19,7 +19,7 @@ from ramo_drake.application.pipeline import controller_in
 from ramo_drake.application.statistics import median_p90
 from ramo_drake.cell.guard import SimulationDiverged
 from ramo_drake.cell.intruder import IntruderClearance
-from ramo_drake.cell.scene import Scene, items_outside
+from ramo_drake.cell.scene import Scene, container_interior, items_outside
 from ramo_drake.cell.simulation import SimulationRun, build_simulation
 from ramo_drake.config.files import write_text_atomically
 from ramo_drake.config.scenario import LoadedScenario
@@ -133,8 +133,10 @@ def run_pick_and_place(loaded: LoadedScenario, *, meshcat: typing.Optional[Meshc
         picks.append({k: _json_number(v) for k, v in pick.items()})
     attempted = {record.object for record in records}
     skipped = dict(sequencer.skipped_output.Eval(contexts[sequencer]))
-    not_attempted = [{"object": name, "reason": skipped.get(name, end)}
-                     for name in scene.objects if name not in attempted]
+    outside = set(outside_bin(loaded, run.object_poses()))
+    not_attempted = [{"object": name, "reason": skipped.get(name) or (
+        OUTSIDE_BIN if name in outside else end)}
+        for name in scene.objects if name not in attempted]
     for entry in not_attempted:  # an approach put aside may have touched something
         found = contact_log.contacts.get(entry["object"], {})
         if found:
@@ -208,6 +210,18 @@ def _wait_for_rest(run: SimulationRun, t: float):
 # A pick whose item lay outside the box `release_time` after its release and rests in
 # it at the end of the run: a success.
 ROLLED_IN = "rolled into the box after its release"
+# Why an item was never attempted, when it lies outside the bin (it fell out as the
+# clutter was dropped, or was knocked out): the sequencer picks from the bin only.
+OUTSIDE_BIN = "it lies outside the bin"
+
+
+def outside_bin(loaded: LoadedScenario, poses) -> typing.List[str]:
+    """The items whose centre lies outside the bin's walls (fallen out of it: the
+    sequencer picks from the bin only) and not in the box."""
+    X_WI, half = container_interior(loaded.scenario.workcell.bin)
+    in_box = set(poses) - set(items_outside(loaded, loaded.scenario.workcell.box, poses))
+    return [name for name, X_WO in poses.items() if name not in in_box and np.any(
+        np.abs(X_WI.inverse().multiply(X_WO.translation())[:2]) > half[:2])]
 
 
 def judged_at_end(success: bool, outcome: str, rests_in_box: bool) -> typing.Tuple[bool, str]:
