@@ -206,6 +206,51 @@ def test_a_held_item_is_let_go_where_it_hangs_clear_of_the_box_walls(default_sce
         assert np.linalg.norm(p_drop[:2] - X_WX.translation()[:2]) <= 0.12
 
 
+def test_the_drop_offsets_are_taken_in_turn_among_those_with_least_under_them():
+    from ramo_drake.application.drop_points import HEAP_TOLERANCE, lowest_offset
+
+    assert [lowest_offset([0.0] * 4, pick) for pick in range(6)] == [0, 1, 2, 3, 0, 1]
+    # Pick 4's own offset holds a heap: the next one in turn that is as low as the
+    # lowest, counting one within HEAP_TOLERANCE of it as low.
+    tops = [0.15, 0.10, HEAP_TOLERANCE, 0.0]
+    assert lowest_offset(tops, 4) == 2
+    assert lowest_offset(tops, 3) == 3
+    assert lowest_offset([0.0, 0.0, HEAP_TOLERANCE + 1e-3, 0.0], 2) == 3
+
+
+def test_a_held_item_is_dropped_beside_a_heap_not_on_it(default_scenario):
+    # Seed 0 of the dense bin: taken in turn, the offsets piled three items under each,
+    # and the twelfth rested above the rim on the heap under its offset.
+    from pydrake.math import RigidTransform, RollPitchYaw
+
+    from ramo_drake.application.pick_plan import PickPlan
+    from ramo_drake.cell.scene import container_interior
+
+    X_WX, half = container_interior(default_scenario.scenario.workcell.box)
+    offsets = default_scenario.scenario.sequencer.drop_offsets
+    first = X_WX.multiply([offsets[0].x, offsets[0].y, 0.0])
+    # Two parcels stacked on their ends (12 cm each) under pick 0's own offset.
+    heap = [placed(f"boxed_{k}", "parcel", first + [0.0, 0.0, 0.07 + 0.12 * k], [0, 90, 0])
+            for k in range(2)]
+    scenario = dc.replace(default_scenario.scenario, clutter=None, objects=[
+        *heap, placed("held", "parcel", [0.0, -0.5, 0.03])])
+    loaded = dc.replace(default_scenario, scenario=scenario)
+    scene = build_station(loaded).scene
+    dut = PickSequencer(scene, loaded, loaded.scenario.sequencer)
+    plant_context = scene.plant.CreateDefaultContext()
+    X_WO = RigidTransform([0.0, -0.5, 0.03])
+    scene.plant.SetFreeBodyPose(plant_context, scene.objects["held"], X_WO)
+    poses = list(scene.plant.get_body_poses_output_port().Eval(plant_context))
+    frame = scene.tool_frame
+    X_WT = X_WO @ RigidTransform(RollPitchYaw(np.pi, 0, 0), [0.0, 0.0, 0.025])
+    poses[int(frame.body().index())] = X_WT @ frame.GetFixedPoseInBodyFrame().inverse()
+    p_drop = np.array(dut.transitions.drop_point(PickPlan(target="held"),
+                                                 _reading(poses, np.zeros(7))))
+    # Not over the heap (pick 0's offset), but over the next offset in turn.
+    p_X = X_WX.inverse().multiply(p_drop)
+    np.testing.assert_allclose(p_X[:2], [offsets[1].x, offsets[1].y], atol=1e-9)
+
+
 def test_an_item_without_a_clear_grasp_is_put_aside_tried_again_after_a_pick_and_reported(
         default_scenario):
     dut, context, config, run, _ = _driven_sequencer(default_scenario)

@@ -1,7 +1,13 @@
-"""Where a held item is let go over the box (`DropPoints`): each pick's drop offset in
-turn, moved towards the box's centre as far as it takes for the item, as the cup will
-hold it there, to hang clear of the box's walls; and how far below it the item is
-placed, a few centimetres above what is already in the box."""
+"""Where a held item is let go over the box (`DropPoints`): the drop offset with least
+under it (the offsets in turn among those as low), moved towards the box's centre as
+far as it takes for the item, as the cup will hold it there, to hang clear of the
+box's walls; and how far below it the item is placed, a few centimetres above what is
+already in the box.
+
+Taken strictly in turn, the offsets of a dense bin's twelve picks piled three items
+under each: the twelfth, an envelope laid on the heap under its offset, rested
+reaching above the box's rim (seed 0 of `dense_bin.yaml`) beside an offset with only
+a ball and a flat envelope under it."""
 
 import typing
 
@@ -18,6 +24,9 @@ from ramo_drake.geometry.shapes import bounding_radius, half_extent_along
 # meets the rim on its way down tumbles, and lands on a corner faster than its
 # hydroelastic margin catches.
 DROP_WALL_CLEARANCE = 0.02
+# Drop offsets with at most this much more under them than the lowest (m: an envelope
+# lying flat, and the settling of what lies there) count as low as it.
+HEAP_TOLERANCE = 0.02
 
 
 class DropPoints:
@@ -39,14 +48,16 @@ class DropPoints:
         return self.nominal[pick % len(self.nominal)]
 
     def for_item(self, pick: int, X_WB: typing.Sequence[RigidTransform], item_body: int,
-                 shape: ObjectShape, q_last: float) -> typing.Tuple[float, ...]:
+                 shape: ObjectShape, q_last: float,
+                 contents: typing.Sequence[typing.Tuple[int, ObjectShape]] = ()
+                 ) -> typing.Tuple[float, ...]:
         """Where the tool lets go of the held item (its body `item_body` among the
-        poses X_WB, its primitive `shape`) on pick number `pick`: the nominal drop
-        offset moved in as far as it takes for the item, as the cup will hold it there
-        (cup down, turned from its pick-up orientation and spun as the depart will turn
-        it for a last joint at `q_last` rad), to hang DROP_WALL_CLEARANCE clear of the
+        poses X_WB, its primitive `shape`) on pick number `pick`: the drop offset with
+        least of the box's `contents` (body, shape) under it (`lowest_offset`), moved
+        in as far as it takes for the item, as the cup will hold it there (cup down,
+        turned from its pick-up orientation and spun as the depart will turn it for a
+        last joint at `q_last` rad), to hang DROP_WALL_CLEARANCE clear of the
         walls."""
-        p_nominal = self.nominal_for(pick)
         frame = self._scene.tool_frame
         X_WT = X_WB[int(frame.body().index())] @ frame.GetFixedPoseInBodyFrame()
         X_TO = X_WT.inverse() @ X_WB[item_body]
@@ -57,11 +68,35 @@ class DropPoints:
         R_WX = X_WX.rotation().matrix()
         reach = np.array([half_extent_along(shape, R_WO.T @ R_WX[:, k]) for k in range(2)])
         room = np.maximum(half[:2] - reach - DROP_WALL_CLEARANCE, 0.0)
-        # The item's centre in the box frame as the nominal drop would place it, moved in.
-        wanted = X_WX.inverse().multiply(p_nominal + p_TO_W)
-        wanted[:2] = np.clip(wanted[:2], -room, room)
-        placed = X_WX.multiply(wanted) - p_TO_W
-        return (float(placed[0]), float(placed[1]), float(p_nominal[2]))
+        # The item's centre in the box frame as each drop offset would place it, moved in.
+        centres = []
+        for p_nominal in self.nominal:
+            wanted = X_WX.inverse().multiply(p_nominal + p_TO_W)
+            wanted[:2] = np.clip(wanted[:2], -room, room)
+            centres.append(wanted)
+        tops = [self._highest_under(X_WB, centre[:2], reach, contents) for centre in centres]
+        chosen = lowest_offset(tops, pick)
+        placed = X_WX.multiply(centres[chosen]) - p_TO_W
+        return (float(placed[0]), float(placed[1]), float(self.nominal[chosen][2]))
+
+    def _highest_under(self, X_WB: typing.Sequence[RigidTransform], p_X: np.ndarray,
+                       reach: np.ndarray,
+                       contents: typing.Sequence[typing.Tuple[int, ObjectShape]]) -> float:
+        """The highest point (world z; the box's floor for none) of `contents` whose
+        footprint meets that of an item centred at `p_X` (box frame, x y) reaching
+        `reach` (x y) from it: footprints as rectangles along the box's walls."""
+        X_WX, _ = self._box
+        R_WX = X_WX.rotation().matrix()
+        highest = float(X_WX.translation()[2])
+        for body, other in contents:
+            X_WO = X_WB[body]
+            R_OW = X_WO.rotation().matrix().T
+            other_reach = np.array([half_extent_along(other, R_OW @ R_WX[:, k])
+                                    for k in range(2)])
+            q_X = X_WX.inverse().multiply(X_WO.translation())[:2]
+            if np.all(np.abs(q_X - p_X) < reach + other_reach):
+                highest = max(highest, _vertical_extent(X_WO, other)[2])
+        return highest
 
     def place_point(self, X_WB: typing.Sequence[RigidTransform], item_body: int,
                     shape: ObjectShape,
@@ -103,6 +138,15 @@ class DropPoints:
         z = max(p_WT[2] - max(drop, 0.0), rim - c.place_max_depth)
         return (float(p_WT[0] + shift[0]), float(p_WT[1] + shift[1]),
                 float(min(z, p_WT[2])))
+
+
+def lowest_offset(tops: typing.Sequence[float], pick: int) -> int:
+    """The drop offset for pick number `pick`, given the height of what lies under the
+    item at each offset (`tops`): the first in turn from `pick`'s own (the offsets
+    taken in turn) with at most HEAP_TOLERANCE more under it than the lowest."""
+    lowest = min(tops)
+    order = [(pick + k) % len(tops) for k in range(len(tops))]
+    return next(i for i in order if tops[i] <= lowest + HEAP_TOLERANCE)
 
 
 def _vertical_extent(X_WO: RigidTransform, shape: ObjectShape

@@ -194,9 +194,11 @@ class PickTransitions:
                                    self._config.uncovered_first)
 
     def drop_point(self, plan: PickPlan, now: SequencerReading) -> typing.Tuple[float, ...]:
-        """Where this pick lets go of its held item (`DropPoints.for_item`)."""
+        """Where this pick lets go of its held item (`DropPoints.for_item`), over what
+        the box holds."""
         return self._drops.for_item(len(plan.records), now.X_WB, self._bodies[plan.target],
-                                    self._shapes[plan.target], now.q[-1])
+                                    self._shapes[plan.target], now.q[-1],
+                                    self.items.box_contents(now.X_WB, plan.target))
 
     def place_point(self, plan: PickPlan, now: SequencerReading) -> typing.Tuple[float, ...]:
         """Where this pick's place lowers the held item to (`DropPoints.place_point`),

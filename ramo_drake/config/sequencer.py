@@ -48,8 +48,9 @@ class SequencerConfig:
     # go of a held item, and the next target is taken.
     stall_time: float = 5.0
     # Items are dropped this high above the box's rim (m; the depart demonstrations'
-    # drop height), at these (x, y) offsets from the box's centre in turn (m), so they
-    # spread over the box instead of piling up (within the demonstrations' spread).
+    # drop height), at these (x, y) offsets from the box's centre (m): in turn, among
+    # those with least under them (`drop_points.lowest_offset`), so they spread over
+    # the box instead of piling up (within the demonstrations' spread).
     drop_height: float = 0.27
     drop_offsets: typing.List[DropOffset] = dc.field(default_factory=lambda: [
         DropOffset(-0.06, -0.05), DropOffset(0.06, 0.05), DropOffset(-0.06, 0.05),
