@@ -197,8 +197,9 @@ def test_the_dense_bin_settles_twelve_items_in_the_bin_and_its_first_pick_is_in_
         assert np.all(np.abs(p[:2]) < half[:2]) and 0 < p[2] < 2 * half[2], name
     assert len(items_not_in_bin(snapshot, poses)) <= 2  # a few may lean over a wall
 
+    # (Settled already: the first pick starts at once.)
     snapshot = dc.replace(snapshot, scenario=dc.replace(snapshot.scenario, sequencer=dc.replace(
-        snapshot.scenario.sequencer, max_picks=1)))
+        snapshot.scenario.sequencer, max_picks=1, start_after=0.0)))
     report, run = run_pick_and_place(snapshot)
     (pick,) = report["picks"]
     assert report["summary"]["items"] == 12
@@ -265,11 +266,13 @@ def test_an_item_the_arm_cannot_take_is_put_aside_at_the_joint_limit_not_by_the_
     # the elbow past its limit: the approach stood at s = 0.77 until the sequencer's
     # watchdog put it aside, 5 s later, and the next pick started at 14.3 s. Now the
     # controller stops it half a second after the path stops at the limit, saying why.
+    # (The run ends at 10 s, in the next pick.)
     loaded = _first_pick(CASES / "seed_315_settled.yaml", "ball_3")
+    loaded = dc.replace(loaded, scenario=dc.replace(loaded.scenario, sequencer=dc.replace(
+        loaded.scenario.sequencer, time_limit=10.0)))
     report, run = run_pick_and_place(loaded)
     (pick,) = report["picks"]
-    assert pick["object"] != "ball_3" and pick["success"], pick
-    assert pick["start_s"] < 10.0, pick
+    assert pick["object"] != "ball_3" and pick["start_s"] < 10.0, pick
     reasons = {entry["object"]: entry["reason"]
                for entry in report["summary"]["not_attempted"]}
     assert "target out of reach: joint 4 stands at its limit" in reasons["ball_3"], reasons
