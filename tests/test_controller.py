@@ -15,7 +15,7 @@ from pydrake.common.value import Value
 from pydrake.math import RigidTransform, RollPitchYaw
 from pydrake.systems.framework import LeafSystem
 
-from ramo_drake.application.contact_log import unwanted_contacts
+from ramo_drake.application.contact_log import ContactKinds
 from ramo_drake.application.pipeline import controller_in, reactive_commander
 from ramo_drake.cell.simulation import SimulationRun, build_simulation, settle
 from ramo_drake.config.scenario import DEFAULT_SCENARIO, ObjectInstance, load_scenario
@@ -77,6 +77,7 @@ def _approach(loaded, duration=6.0, during=None, commander=None) -> Trace:
     plant = scene.plant
     target = loaded.scenario.task.target
     trace = Trace(run, [], [], [])
+    kinds = ContactKinds(scene)
     period = loaded.scenario.controller.period
     for tick in range(1, int(round(duration / period)) + 1):
         t = tick * period
@@ -86,7 +87,7 @@ def _approach(loaded, duration=6.0, during=None, commander=None) -> Trace:
         trace.statuses.append(controller.status_output.Eval(context))
         trace.tool_positions.append(run.tool_pose().translation())
         results = plant.get_contact_results_output_port().Eval(run.plant_context)
-        trace.contacts += sorted(unwanted_contacts(scene, results, target, held=""))
+        trace.contacts += sorted(kinds.unwanted(results, target, held=""))
         if trace.final.phase in ("at_grasp", "stopped"):
             break
     return trace

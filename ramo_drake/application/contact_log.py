@@ -5,6 +5,8 @@ item lay against when the cup took it (`RestingContacts`)."""
 
 import typing
 
+from pydrake.geometry import Role
+
 from ramo_drake.cell.scene import Scene
 
 # A contact pushes with more than this (N): the hydroelastic margin
@@ -13,53 +15,84 @@ from ramo_drake.cell.scene import Scene
 MIN_CONTACT_FORCE = 1e-6
 
 
-def contact_pairs(results, pushing: bool = True) -> typing.Set[typing.Tuple[int, int]]:
+def contact_pairs(results, pushing: bool = True,
+                  among: typing.Optional[typing.AbstractSet] = None
+                  ) -> typing.Set[typing.Tuple[int, int]]:
     """The pairs of geometries in contact (point and hydroelastic contacts that push
     with more than `MIN_CONTACT_FORCE`; not `pushing`: also those within the margin),
-    by id."""
+    by id; given `among`, only the pairs with a geometry in it."""
     pairs = set()
     least = MIN_CONTACT_FORCE**2 if pushing else -1.0  # (squared: this runs every step)
     for i in range(results.num_point_pair_contacts()):
         info = results.point_pair_contact_info(i)
+        pair = info.point_pair()
+        a, b = pair.id_A, pair.id_B
+        if among is not None and a not in among and b not in among:
+            continue
         f = info.contact_force()
         if f @ f > least:
-            pairs.add((info.point_pair().id_A, info.point_pair().id_B))
+            pairs.add((a, b))
     for i in range(results.num_hydroelastic_contacts()):
         info = results.hydroelastic_contact_info(i)
+        surface = info.contact_surface()
+        a, b = surface.id_M(), surface.id_N()
+        if among is not None and a not in among and b not in among:
+            continue
         f = info.F_Ac_W().translational()
         if f @ f > least:
-            surface = info.contact_surface()
-            pairs.add((surface.id_M(), surface.id_N()))
+            pairs.add((a, b))
     return pairs
 
 
+class ContactKinds:
+    """What each of a scene's proximity geometries stands for (its body, whether it is
+    the robot's or the tool's, its name, whether it is a wall), looked up once, and the
+    robot's unwanted contacts in the plant's contact results (`unwanted`). A contact
+    results' pair counts only if one of its geometries is the robot's, the tool's or the
+    held item's, so only those pairs are looked at: in a pile most contacts are between
+    items, and this runs after every plant step."""
+
+    def __init__(self, scene: Scene):
+        self._scene = scene
+        inspector = scene.scene_graph.model_inspector()
+        self._info = {g: _geometry_info(scene, g)
+                      for g in inspector.GetAllGeometryIds(Role.kProximity)}
+        self._robot = frozenset(g for g, info in self._info.items() if info[1])
+        self._of_item: typing.Dict[str, typing.FrozenSet] = {}  # item -> robot's and its
+
+    def unwanted(self, results, target: str, held: str,
+                 pushing: bool = True) -> typing.Set[typing.Tuple[str, str]]:
+        """See `unwanted_contacts`."""
+        among = self._of_item.get(held)
+        if among is None:
+            among = self._of_item.setdefault(held, self._robot | frozenset(
+                g for g, info in self._info.items() if held and info[0] == held))
+        objects = self._scene.objects
+        found = set()
+        for a, b in contact_pairs(results, pushing, among):
+            info = {a: self._info[a], b: self._info[b]}
+            for mine, other in ((a, b), (b, a)):
+                (mine_body, mine_robot, mine_name, _), (other_body, other_robot, other_name,
+                                                        other_wall) = info[mine], info[other]
+                if other_robot:
+                    continue
+                if mine_robot:
+                    counts = other_body != target
+                else:
+                    counts = mine_body == held and (other_body in objects or other_wall)
+                if counts:
+                    found.add((mine_name, other_name))
+        return found
+
+
 def unwanted_contacts(scene: Scene, results, target: str, held: str,
-                      geometries: typing.Optional[typing.Dict] = None,
                       pushing: bool = True) -> typing.Set[typing.Tuple[str, str]]:
     """Contacts of the robot (arm and tool) with anything but the target, and of the
     held item with the walls of the bin or the box or with other items, as pairs of
     geometry names (`contact_pairs`, `pushing` or not). (The held item leaving the
-    floor it rested on is not one.)
-
-    `geometries`, a dict kept by the caller across calls, holds what each geometry id
-    stands for once it has been looked up: this runs at every controller tick."""
-    geometries = {} if geometries is None else geometries
-    found = set()
-    for a, b in contact_pairs(results, pushing):
-        info = {g: geometries.get(g) or geometries.setdefault(g, _geometry_info(scene, g))
-                for g in (a, b)}
-        for mine, other in ((a, b), (b, a)):
-            (mine_body, mine_robot, mine_name, _), (other_body, other_robot, other_name,
-                                                    other_wall) = info[mine], info[other]
-            if other_robot:
-                continue
-            if mine_robot:
-                counts = other_body != target
-            else:
-                counts = mine_body == held and (other_body in scene.objects or other_wall)
-            if counts:
-                found.add((mine_name, other_name))
-    return found
+    floor it rested on is not one.) A caller that asks at every step keeps a
+    `ContactKinds` instead."""
+    return ContactKinds(scene).unwanted(results, target, held, pushing)
 
 
 def _geometry_info(scene: Scene, geometry) -> typing.Tuple[str, bool, str, bool]:
@@ -110,7 +143,7 @@ class ContactLog:
         self._contexts = (sequencer.GetMyContextFromRoot(root_context),
                           gripper.GetMyContextFromRoot(root_context))
         self._plant_context = scene.plant.GetMyContextFromRoot(root_context)
-        self._geometries: typing.Dict = {}  # what each geometry id stands for
+        self._kinds = ContactKinds(scene)
         self._resting = RestingContacts()
         # item -> {(geometry, other geometry): phase first seen in}; an item has one
         # pick record at most, and its approaches put aside before it count with it.
@@ -126,10 +159,10 @@ class ContactLog:
             return  # before the first pick: the arm has not moved
         held = self._gripper.GetOutputPort("held_object").Eval(gripper_context)
         results = self._scene.plant.get_contact_results_output_port().Eval(self._plant_context)
-        found = unwanted_contacts(self._scene, results, target, held, self._geometries)
+        found = self._kinds.unwanted(results, target, held)
         phase = sequencer.phase(sequencer_context)
-        found = self._resting.new(found, held, phase, lambda: unwanted_contacts(
-            self._scene, results, target, held, self._geometries, pushing=False))
+        found = self._resting.new(found, held, phase, lambda: self._kinds.unwanted(
+            results, target, held, pushing=False))
         if found:
             pick = self.contacts.setdefault(target, {})
             for pair in found:
