@@ -1,7 +1,7 @@
 """The robot's unwanted contacts, as a run's report counts them: the arm or the tool
 touching anything but the target, and the held item touching the walls or other items
-(`unwanted_contacts`), read after every plant step (`ContactLog`), without what the held
-item lay against when the cup took it (`RestingContacts`)."""
+(`ContactKinds.unwanted`), read after every plant step (`ContactLog`), without what the
+held item lay against when the cup took it (`RestingContacts`)."""
 
 import typing
 
@@ -62,7 +62,10 @@ class ContactKinds:
 
     def unwanted(self, results, target: str, held: str,
                  pushing: bool = True) -> typing.Set[typing.Tuple[str, str]]:
-        """See `unwanted_contacts`."""
+        """Contacts of the robot (arm and tool) with anything but the `target`, and of
+        the `held` item ("" for none) with the walls of the bin or the box or with other
+        items, as pairs of geometry names (`contact_pairs`, `pushing` or not). (The held
+        item leaving the floor it rested on is not one.)"""
         among = self._of_item.get(held)
         if among is None:
             among = self._of_item.setdefault(held, self._robot | frozenset(
@@ -83,16 +86,6 @@ class ContactKinds:
                 if counts:
                     found.add((mine_name, other_name))
         return found
-
-
-def unwanted_contacts(scene: Scene, results, target: str, held: str,
-                      pushing: bool = True) -> typing.Set[typing.Tuple[str, str]]:
-    """Contacts of the robot (arm and tool) with anything but the target, and of the
-    held item with the walls of the bin or the box or with other items, as pairs of
-    geometry names (`contact_pairs`, `pushing` or not). (The held item leaving the
-    floor it rested on is not one.) A caller that asks at every step keeps a
-    `ContactKinds` instead."""
-    return ContactKinds(scene).unwanted(results, target, held, pushing)
 
 
 def _geometry_info(scene: Scene, geometry) -> typing.Tuple[str, bool, str, bool]:
@@ -132,7 +125,7 @@ class RestingContacts:
 
 
 class ContactLog:
-    """The robot's unwanted contacts (see `unwanted_contacts`), read from the plant's
+    """The robot's unwanted contacts (see `ContactKinds.unwanted`), read from the plant's
     contact results after every plant step, in every phase of the sequence; each pick
     gets those seen from its start to the start of the next one (its homing included,
     where its item is still its target: the cup leaving the item it let go of is not
