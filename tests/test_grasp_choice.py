@@ -8,8 +8,8 @@ from helpers import shipped_tool
 from pydrake.math import RigidTransform, RotationMatrix
 
 from ramo_drake.config.catalog import CylinderShape
-from ramo_drake.control.grasp_choice import (MAX_REACH_CHECKS, Reach, candidate_features,
-                                             choose_clear_grasp, refusal)
+from ramo_drake.control.grasp_choice import (AVOID_DISTANCE, MAX_REACH_CHECKS, Reach,
+                                             candidate_features, choose_clear_grasp, refusal)
 from ramo_drake.geometry.distance import CloudDistance
 from ramo_drake.geometry.primitives import choose_surface, grasp_surfaces
 from ramo_drake.geometry.rotations import tool_rotation
@@ -60,13 +60,13 @@ def tool_clearance(points, surface, f, X_WO):
     return worst
 
 
-def choose(points, X_WO, min_needed=0.01, reach=None):
+def choose(points, X_WO, min_needed=0.01, reach=None, avoid=()):
     return choose_clear_grasp(grasp_surfaces(CAN, CUP, sphere_direction_O=X_WO.rotation()
                                              .inverse().multiply(ABOVE)),
                               X_WO, X_WO.translation() + ABOVE, CloudDistance(points),
                               CENTERS_T, RADII, margin=MARGIN, pre_grasp_clearance=min_needed,
                               grasp_clearance=0.005, R_start=np.eye(3), max_distance=0.2,
-                              reach=reach, arm_clearance=ARM_CLEARANCE)
+                              reach=reach, arm_clearance=ARM_CLEARANCE, avoid=avoid)
 
 
 def test_a_clear_bin_keeps_the_best_facing_surface_at_its_preferred_point():
@@ -92,6 +92,29 @@ def test_a_can_leaning_into_a_corner_is_taken_where_the_tool_clears_both_walls()
     assert tool_clearance(walls, choice.surface, choice.features, X_WO) == pytest.approx(
         choice.clearance, abs=1e-6)
     assert choice.facing >= math.cos(math.radians(60.0))  # still from above
+
+
+def test_a_grasp_an_approach_stalled_at_is_not_aimed_at_again():
+    X_WO, walls = leaning_can(), corner_walls()
+    first = choose(walls, X_WO)
+    stalled = (first.surface.name, tuple(first.features))
+    second = choose(walls, X_WO, avoid=[stalled])
+    assert second.clearance >= 0.01
+    moved = np.linalg.norm(second.surface.point(second.features)
+                           - first.surface.point(first.features))
+    assert second.surface.name != first.surface.name or moved >= AVOID_DISTANCE
+    # Grasps of another surface, or of another primitive's, change nothing.
+    other = choose(walls, X_WO, avoid=[("no such surface", tuple(first.features))])
+    np.testing.assert_allclose(other.features, first.features)
+
+
+def test_with_every_grasp_avoided_the_choice_is_refused_saying_so():
+    X_WO = RigidTransform([0.0, -0.5, 0.06])  # upright, in the open
+    surfaces = grasp_surfaces(CAN, CUP)
+    avoid = [(surface.name, tuple(f)) for surface in surfaces
+             for f in candidate_features(surface, surface.preferred)]
+    choice = choose(np.array([[1.0, 1.0, 1.0]]), X_WO, avoid=avoid)
+    assert "no allowable grasp point faces the tool" in refusal(choice, 0.005, ARM_CLEARANCE)
 
 
 def test_no_clear_grasp_is_reported_by_a_clearance_below_what_is_needed():

@@ -278,6 +278,51 @@ def test_an_item_the_arm_cannot_take_is_put_aside_at_the_joint_limit_not_by_the_
     assert "target out of reach: joint 4 stands at its limit" in reasons["ball_3"], reasons
 
 
+def _first_pick_until(path, target, time_limit):
+    loaded = _first_pick(path, target)
+    return dc.replace(loaded, scenario=dc.replace(loaded.scenario, sequencer=dc.replace(
+        loaded.scenario.sequencer, time_limit=time_limit)))
+
+
+def _skipped(report):
+    return {entry["object"]: entry["reason"] for entry in report["summary"]["not_attempted"]}
+
+
+def test_a_contact_a_joint_limit_stops_just_short_of_the_item_seals_across_the_gap():
+    # Seed 371, after its first pick: parcel_1 is taken by its -x face with the elbow
+    # on its limit. The contact's rates could bring the cup no nearer than 1.5 mm;
+    # waiting for the 1 mm it asked, it stood there until the watchdog, twice. Within
+    # the lip's reach, the contact ends there and the cup seals.
+    loaded = _first_pick(CASES / "seed_371_after_1_pick.yaml", "parcel_1")
+    report, run = run_pick_and_place(loaded)
+    (pick,) = report["picks"]
+    assert pick["object"] == "parcel_1" and pick["success"], pick
+    assert pick["retries"] == 0 and pick["approach_s"] < 6.0, pick
+    assert pick["arm_tool_contacts"] == 0, pick["contacts"]
+    assert _in_box(run, loaded, "parcel_1")
+
+
+def test_an_approach_its_clearance_rows_hold_still_is_given_up_before_the_watchdog():
+    # Seed 371, after its first two picks: envelope_3's approach crept to s = 0.81
+    # against two binding clearance rows, 2 mm from the clutter, and stood there until
+    # the watchdog, 5 s later; taken again, it aimed at the same grasp and stood there
+    # again. Now it is given up a second after it stops (the run ends at 6 s, before
+    # the watchdog could have), and its next approach is to aim elsewhere.
+    loaded = _first_pick_until(CASES / "seed_371_after_2_picks.yaml", "envelope_3", 6.0)
+    report, _ = run_pick_and_place(loaded)
+    assert _skipped(report)["envelope_3"].startswith("stuck in approach at s = 0.8"), report
+
+
+def test_an_approach_a_joint_limit_keeps_from_its_end_is_put_aside_at_once():
+    # Seed 388, after its first two picks: envelope_3's approach reached s = 1 with
+    # the elbow on its limit, the tool a centimetre off its end, and stood there until
+    # the watchdog, twice. Now it is put aside as out of reach half a second later
+    # (the run ends at 6 s), and taken again elsewhere after the next pick.
+    loaded = _first_pick_until(CASES / "seed_388_after_2_picks.yaml", "envelope_3", 6.0)
+    report, _ = run_pick_and_place(loaded)
+    assert "joint 4 stands at its limit at s = 1.00" in _skipped(report)["envelope_3"], report
+
+
 def test_an_envelope_with_another_lying_on_it_is_taken_after_that_one():
     # Seed 302: envelope_3 is the highest item, but envelope_4 lies across it. Taken
     # first, envelope_3 dragged envelope_4 along as the depart lifted it, and stalled

@@ -310,6 +310,60 @@ def test_an_approach_that_stalls_is_tried_once_more_when_nothing_else_is_left(de
     assert dut.skipped_output.Eval(context) == (("low_can", "no clear grasp"),)
 
 
+def test_an_approach_its_hard_rows_hold_still_is_given_up_early_and_aimed_elsewhere_next(
+        default_scenario):
+    # Seed 381: ball_1's approach crept to s = 0.90 against two binding clearance rows
+    # and stood there until the watchdog, 5 s later; taken again it aimed at the same
+    # grasp and stood there again.
+    dut, context, config, run, _ = _driven_sequencer(default_scenario)
+    run(ControllerStatus(phase="hold"), "", config.start_after + 0.05)
+    assert dut.target_object_output.Eval(context) == "high_can"
+    aimed = ControllerStatus(phase="approach", s=0.2, grasp_surface="top",
+                             grasp_features=(0.0, 0.0))
+    run(aimed, "high_can", 0.1)
+    held = dc.replace(aimed, s=0.9, grasp_features=(0.01, 0.0), binding_rows=2)
+    run(held, "high_can", 0.2)
+    # Still without binding rows (waiting on something else) is not stuck...
+    run(dc.replace(held, binding_rows=0), "high_can", config.stuck_time)
+    assert dut.phase(context) == "approach"
+    # ...held by them, it is, well before the watchdog.
+    run(held, "high_can", 0.05)
+    assert dut.phase(context) == "homing"
+    assert dut.skipped_output.Eval(context) == (("high_can", "stuck in approach at s = 0.90"),)
+    run(ControllerStatus(phase="home"), "")
+    assert dut.target_object_output.Eval(context) == "low_can"
+    assert dut.avoided_grasps_output.Eval(context) == ()
+    run(ControllerStatus(phase="stopped", message="no clear grasp", fault="no_clear_grasp"),
+        "low_can")
+    run(ControllerStatus(phase="home"), "")
+    # Taken again, its approach is told where the stuck one first aimed and stood.
+    assert dut.target_object_output.Eval(context) == "high_can"
+    assert set(dut.avoided_grasps_output.Eval(context)) == {("top", (0.0, 0.0)),
+                                                           ("top", (0.01, 0.0))}
+
+
+def test_an_approach_out_of_reach_where_the_arm_went_aims_elsewhere_when_taken_again(
+        default_scenario):
+    dut, context, config, run, _ = _driven_sequencer(default_scenario, dc.replace(
+        default_scenario.scenario.sequencer, max_put_asides=0))
+    run(ControllerStatus(phase="hold"), "", config.start_after + 0.05)
+    run(ControllerStatus(phase="approach", s=0.5, grasp_surface="side",
+                         grasp_features=(0.3, 0.0)), "high_can", 0.1)
+    run(ControllerStatus(phase="stopped", message="target out of reach: joint 4 stands at "
+                         "its limit", fault="out_of_reach"), "high_can", 0.01)
+    run(ControllerStatus(phase="home"), "")
+    # Put aside, not failed (out of reach is a reason to leave an item); low_can's
+    # pick then fails, stuck, and high_can is taken again, aimed elsewhere.
+    assert dut.report_output.Eval(context) == ()
+    assert dut.target_object_output.Eval(context) == "low_can"
+    run(ControllerStatus(phase="approach", s=0.3, binding_rows=1), "low_can",
+        config.stuck_time + 0.1)
+    run(ControllerStatus(phase="home"), "")
+    assert len(dut.report_output.Eval(context)) == 1
+    assert dut.target_object_output.Eval(context) == "high_can"
+    assert dut.avoided_grasps_output.Eval(context) == (("side", (0.3, 0.0)),)
+
+
 def test_an_item_that_stalled_and_then_found_no_clear_grasp_is_not_taken_again_at_once(
         default_scenario):
     # Seed 330: envelope_3 stalled once, was taken again once nothing else was left and
@@ -404,7 +458,8 @@ def test_a_depart_that_stands_at_a_joint_limit_lets_the_item_fall_back_and_takes
     run(ControllerStatus(phase="hold"), "", config.start_after + 0.05)
     dut.seal_input.FixValue(context, [1.0])
     dut.held_object_input.FixValue(context, AbstractValue.Make("high_can"))
-    run(ControllerStatus(phase="at_grasp", s=1.0), "high_can", 0.1)
+    run(ControllerStatus(phase="at_grasp", s=1.0, grasp_surface="side",
+                         grasp_features=(1.2, 0.0)), "high_can", 0.1)
     run(ControllerStatus(phase="depart", s=0.05), "high_can", config.seal_time + 0.1)
     message = "stalled in depart at s = 0.13: joint 4 stands at its limit"
     run(ControllerStatus(phase="stopped", s=0.13, message=message, fault=DEPART_AT_LIMIT),
@@ -413,6 +468,13 @@ def test_a_depart_that_stands_at_a_joint_limit_lets_the_item_fall_back_and_takes
     assert dut.suction_on_output.Eval(context)[0] == 0.0
     assert dut.report_output.Eval(context) == ()
     assert dut.skipped_output.Eval(context) == (("high_can", message),)
+    # Taken again (nothing else is left), it is not taken where the arm cannot lift it.
+    run(ControllerStatus(phase="home"), "")
+    run(ControllerStatus(phase="stopped", message="no clear grasp", fault="no_clear_grasp"),
+        "low_can")
+    run(ControllerStatus(phase="home"), "")
+    assert dut.target_object_output.Eval(context) == "high_can"
+    assert dut.avoided_grasps_output.Eval(context) == (("side", (1.2, 0.0)),)
 
 
 def test_a_target_the_pose_estimator_never_reports_is_recorded_not_waited_for(

@@ -70,6 +70,13 @@ class PickPlan:
     # approach never started).
     # Each is tried again once another pick has changed the bin.
     deferred: typing.Tuple[typing.Tuple[str, str, int, int, bool], ...] = ()
+    # Where the approach in progress first aimed (surface name, features), and per
+    # item (item, surface name, features) the grasps its failed motions aimed at: an
+    # approach that stalled (where it first aimed and where it stood) or stood at a
+    # joint's limit, a depart the arm could not lift from there. An approach of the
+    # item again aims elsewhere (`grasp_choice.AVOID_DISTANCE`).
+    aimed: typing.Tuple[str, typing.Tuple[float, ...]] = ("", ())
+    avoided: typing.Tuple[typing.Tuple[str, str, typing.Tuple[float, ...]], ...] = ()
     # The item of the pick in progress, or of the last one while the arm goes home:
     # what the robot's contacts are attributed to.
     last_target: str = ""
@@ -89,6 +96,36 @@ def watch_progress(plan: PickPlan, status: ControllerStatus, t: float) -> PickPl
     if status.planning or abs(status.s - plan.progress_s) >= STALL_PROGRESS:
         return dc.replace(plan, progress_time=t, progress_s=status.s)
     return plan
+
+
+def watch_aim(plan: PickPlan, status: ControllerStatus) -> PickPlan:
+    """Notes where the approach aims as the controller first reports it."""
+    if plan.aimed[0] or status.phase != "approach" or not status.grasp_surface:
+        return plan
+    return dc.replace(plan, aimed=(status.grasp_surface, tuple(status.grasp_features)))
+
+
+def failed_at(plan: PickPlan, status: ControllerStatus) -> PickPlan:
+    """The plan with the grasps of an approach that stalled, or stood at a joint's
+    limit, where it first aimed and where it stood, to be avoided by the item's next
+    approach; the record's grasp is where it stood (it is otherwise set at the
+    grasp)."""
+    stood = (status.grasp_surface, tuple(status.grasp_features))
+    return dc.replace(avoiding(plan, (plan.aimed, stood)), grasp=stood)
+
+
+def avoiding(plan: PickPlan, grasps) -> PickPlan:
+    """The plan with the target's `grasps` ((surface name, features); those without a
+    surface left out) to be avoided by its next approach."""
+    new = sorted({(plan.target,) + tuple(grasp) for grasp in grasps if grasp[0]})
+    return dc.replace(plan, avoided=plan.avoided + tuple(new))
+
+
+def avoided_grasps(plan: PickPlan) -> typing.Tuple[typing.Tuple[str, typing.Tuple[float, ...]],
+                                                     ...]:
+    """(surface name, features) of the current target's grasps to avoid (`avoided`)."""
+    return tuple((surface, features) for name, surface, features in plan.avoided
+                 if name == plan.target and plan.target)
 
 
 def stalls(plan: PickPlan, name: str) -> int:
@@ -111,7 +148,7 @@ def closed(plan: PickPlan, t: float, success: bool, outcome: str, type_name: str
     return dc.replace(plan, phase="homing", since=t, target="", retries=0, drop=(),
                       depart_start=float("nan"), grasp_time=float("nan"),
                       records=plan.records + (record,),
-                      finished=plan.finished | {plan.target}, grasp=("", ()))
+                      finished=plan.finished | {plan.target}, grasp=("", ()), aimed=("", ()))
 
 
 def put_aside(plan: PickPlan, t: float, reason: str, stalled: bool = False) -> PickPlan:
@@ -120,7 +157,7 @@ def put_aside(plan: PickPlan, t: float, reason: str, stalled: bool = False) -> P
     count = stalls(plan, plan.target) + int(stalled)
     deferred = tuple(entry for entry in plan.deferred if entry[0] != plan.target)
     return dc.replace(plan, phase="homing", since=t, target="", retries=0,
-                      grasp_time=float("nan"), grasp=("", ()), drop=(),
+                      grasp_time=float("nan"), grasp=("", ()), aimed=("", ()), drop=(),
                       depart_start=float("nan"),
                       deferred=deferred + ((plan.target, reason, len(plan.records), count,
                                             stalled),))

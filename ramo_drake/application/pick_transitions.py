@@ -12,8 +12,9 @@ from pydrake.math import RigidTransform
 
 from ramo_drake.application.cell_items import CellItems
 from ramo_drake.application.drop_points import DropPoints
-from ramo_drake.application.pick_plan import (RELEASED_OUTSIDE, PickPlan, closed, excluded_now,
-                                              put_aside, stalls, watch_progress)
+from ramo_drake.application.pick_plan import (RELEASED_OUTSIDE, PickPlan, avoiding, closed,
+                                              excluded_now, failed_at, put_aside, stalls,
+                                              watch_aim, watch_progress)
 from ramo_drake.config.sequencer import SequencerConfig
 from ramo_drake.control.limit_stall import DEPART_AT_LIMIT
 from ramo_drake.control.memory import ControllerStatus
@@ -83,17 +84,24 @@ class PickTransitions:
         if plan.phase == "approach":
             plan = self._watch_motion(plan, now)
             if status.phase == "stopped" and status.fault in DEFERRING_FAULTS:
+                # Out of reach where the arm went (a joint stood at its limit): that
+                # grasp is not aimed at again.
+                if status.fault == "out_of_reach" and plan.aimed[0]:
+                    plan = failed_at(plan, status)
                 return put_aside(plan, t, status.message)
             if (status.phase == "stopped" and status.fault == LOST_TRACK
                     and stalls(plan, plan.target) < c.max_put_asides):
                 return put_aside(plan, t, status.message, stalled=True)
             if status.phase == "stopped":
                 return self._close(plan, t, False, status.message or "controller stopped")
-            plan = watch_progress(plan, status, t)
-            if t - plan.progress_time > c.stall_time:
-                outcome = f"stalled in approach at s = {status.s:.2f}"
-                # Where it was aiming (the record's grasp is otherwise set at the grasp).
-                plan = dc.replace(plan, grasp=(status.grasp_surface, status.grasp_features))
+            plan = watch_aim(watch_progress(plan, status, t), status)
+            still = t - plan.progress_time
+            stuck = still > c.stuck_time and status.phase == "approach" \
+                and status.binding_rows > 0
+            if stuck or still > c.stall_time:
+                how = "stuck" if stuck else "stalled"
+                outcome = f"{how} in approach at s = {status.s:.2f}"
+                plan = failed_at(plan, status)
                 if stalls(plan, plan.target) < c.max_put_asides:
                     return put_aside(plan, t, outcome, stalled=True)
                 return self._close(plan, t, False, outcome)
@@ -114,14 +122,16 @@ class PickTransitions:
             if t - plan.since >= c.seal_timeout:
                 if plan.retries < c.max_retries:  # back home, then approach it again
                     return dc.replace(plan, phase="homing", since=t, retries=plan.retries + 1,
-                                      grasp_time=float("nan"))
+                                      grasp_time=float("nan"), aimed=("", ()))
                 return self._close(plan, t, False, "seal failed")
             return plan
         if plan.phase == "depart":
             if held != plan.target:
                 return self._failed_depart(plan, now, "lost during depart")
             if status.phase == "stopped" and status.fault == DEPART_AT_LIMIT:
-                return self._failed_depart(plan, now, status.message)
+                # The arm cannot lift the item from that grasp: not taken there again.
+                return self._failed_depart(avoiding(plan, (plan.grasp,)), now,
+                                           status.message)
             if status.phase == "stopped":
                 return self._close(plan, t, False, status.message or "controller stopped")
             plan = watch_progress(plan, status, t)

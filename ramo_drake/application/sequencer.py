@@ -17,7 +17,7 @@ from pydrake.systems.framework import BasicVector, Context, LeafSystem, State
 
 from ramo_drake.application.cell_items import CellItems
 from ramo_drake.application.drop_points import DropPoints
-from ramo_drake.application.pick_plan import PickPlan, skipped_items
+from ramo_drake.application.pick_plan import PickPlan, avoided_grasps, skipped_items
 from ramo_drake.application.pick_transitions import PickTransitions, SequencerReading
 from ramo_drake.cell.scene import Scene
 from ramo_drake.config.sequencer import SequencerConfig
@@ -42,6 +42,7 @@ class PickSequencer(LeafSystem):
         - task_command
         - suction_on
         - drop_W
+        - avoided_grasps
         - target_object
         - report
         - skipped
@@ -51,7 +52,9 @@ class PickSequencer(LeafSystem):
     the pose estimator, ``suction_on`` (1-vector) to the suction gripper, ``drop_W``
     (3-vector) to the controller: where this pick's depart ends, the scenario's
     `drop_offsets` in turn, and then where its place lowers the item to;
-    ``report`` is the tuple of `PickRecord`s so far, ``skipped`` the (item, reason)
+    ``avoided_grasps`` (tuple of (surface name, features)) to the controller: the
+    grasps of the target where its earlier motions failed (`PickPlan.avoided`), not
+    to be aimed at again; ``report`` is the tuple of `PickRecord`s so far, ``skipped`` the (item, reason)
     pairs of the items put aside and not attempted since (no clear grasp, out of
     reach), and ``done`` (1-vector) is 1 once the bin is empty or a limit is reached.
     """
@@ -86,6 +89,8 @@ class PickSequencer(LeafSystem):
         self.suction_on_output = self.DeclareVectorOutputPort(
             "suction_on", 1, self._calc_suction, plan)
         self.drop_output = self.DeclareVectorOutputPort("drop_W", 3, self._calc_drop, plan)
+        self.avoided_grasps_output = self.DeclareAbstractOutputPort(
+            "avoided_grasps", lambda: AbstractValue.Make(()), self._calc_avoided, plan)
         self.target_object_output = self.DeclareAbstractOutputPort(
             "target_object", lambda: Value(""), self._calc_target, plan)
         self.report_output = self.DeclareAbstractOutputPort(
@@ -150,6 +155,9 @@ class PickSequencer(LeafSystem):
         plan = self._plan_of(context)
         output.SetFromVector(plan.drop if plan.drop else
                              self._drops.nominal_for(len(plan.records)))
+
+    def _calc_avoided(self, context: Context, value: AbstractValue) -> None:
+        value.set_value(avoided_grasps(self._plan_of(context)))
 
     def _calc_target(self, context: Context, value: AbstractValue) -> None:
         value.set_value(self._plan_of(context).target)

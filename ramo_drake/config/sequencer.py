@@ -47,6 +47,12 @@ class SequencerConfig:
     # (s) is given up as stalled (e.g. a held item caught under clutter); the cup lets
     # go of a held item, and the next target is taken.
     stall_time: float = 5.0
+    # An approach whose s has not grown by 0.01 for this long while the controller's
+    # hard rows hold it (`ControllerStatus.binding_rows`) is stuck where its
+    # constraints cancel its progress, the method's known weak spot in dense clutter:
+    # it is given up at once as stalled (not stall_time later), and the item's next
+    # approach aims at another grasp (`grasp_choice`'s grasps to avoid).
+    stuck_time: float = 1.0
     # Items are dropped this high above the box's rim (m; the depart demonstrations'
     # drop height), at these (x, y) offsets from the box's centre (m): in turn, among
     # those with least under them (`drop_points.lowest_offset`), so they spread over
@@ -74,6 +80,10 @@ def check_sequencer_config(config: SequencerConfig, box_inner_size, source: str)
     if not config.stall_time > 0:
         raise RamoInputError(f"{source}: sequencer.stall_time: expected a positive number of "
                              f"seconds, got {config.stall_time}")
+    if not 0 < config.stuck_time <= config.stall_time:
+        raise RamoInputError(f"{source}: sequencer.stuck_time: expected a positive number of "
+                             f"seconds, at most stall_time ({config.stall_time}), got "
+                             f"{config.stuck_time}")
     if not config.place_clearance >= 0:
         raise RamoInputError(f"{source}: sequencer.place_clearance: expected a distance "
                              f">= 0 m above the box's contents, got {config.place_clearance}")

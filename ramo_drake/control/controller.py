@@ -70,6 +70,7 @@ class ReactiveController(LeafSystem):
         - task_command
         - motion_model
         - drop_W (optional)
+        - avoided_grasps (optional)
         output_ports:
         - robot_desired_state
         - X_WT_target
@@ -93,7 +94,10 @@ class ReactiveController(LeafSystem):
     stops the arm. ``drop_W`` (3-vector,
     optional) is where a depart is to end, within the spread of the depart
     demonstrations' drop points (the sequencer spreads items over the box);
-    unconnected, a depart ends where its model's mean does. ``motion_model`` (a
+    unconnected, a depart ends where its model's mean does. ``avoided_grasps``
+    (optional; a tuple of (surface name, features)) are grasps of the target an
+    approach is not to aim at again (`grasp_choice`: the sequencer's, where an
+    approach of it stalled). ``motion_model`` (a
     `MotionModel`) is the learned model of the commanded motion, from a
     `TrajectoryGenerator`; the controller conditions it on the motion's constraints
     and adapts its latent variables chi every tick.
@@ -134,6 +138,7 @@ class ReactiveController(LeafSystem):
         self.target_type_input = inputs.target_type_input
         self.task_command_input = inputs.task_command_input
         self.drop_input = inputs.drop_input
+        self.avoided_grasps_input = inputs.avoided_grasps_input
         self.motion_model_input = inputs.motion_model_input
         # The motions, each with its program, built once.
         self._learned = LearnedMotions(self._kin, inputs, config, loaded.catalog, self._models,

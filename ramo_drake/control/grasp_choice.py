@@ -30,6 +30,11 @@ refuses it, `refusal`). Where it reaches none, the first clear one is still the 
 (`reachable` False): the grasp point slides during the approach and may end where the
 arm reaches it; where it does not, the controller stops the approach at the joint's
 limit (`limit_stall.LIMIT_STALL_TIME`).
+
+Grasps to `avoid` are those an earlier approach of the same item stalled at (the
+sequencer's `PickPlan.avoided`): candidates within `AVOID_DISTANCE` of one, on the same
+surface, are passed over, so the item is tried again elsewhere (another face, the other
+end of a face) instead of where its approach stood still, in the same bin, before.
 """
 
 import dataclasses as dc
@@ -56,6 +61,9 @@ MAX_REACH_CHECKS = 6
 SAME_POSE_DISTANCE = 0.03
 SAME_AXIS_DEG = 5.0
 _SAME_AXIS_COS = math.cos(math.radians(SAME_AXIS_DEG))
+# A candidate this near (its grasp point, in the item's frame) a grasp to avoid is not
+# a candidate: about the spacing of a face's candidates on a small item's face.
+AVOID_DISTANCE = 0.03
 
 
 
@@ -69,6 +77,8 @@ class Reach:
     liftable: bool = True
 
 
+# (surface name, features): a grasp an earlier approach aimed at.
+AvoidedGrasp = typing.Tuple[str, typing.Tuple[float, ...]]
 # reach(p_pre_W, p_grasp_W, axis_W): the arm there, None if it cannot take the pose.
 ReachTest = typing.Callable[[np.ndarray, np.ndarray, np.ndarray], typing.Optional[Reach]]
 
@@ -93,6 +103,9 @@ class GraspChoice:
 def refusal(choice: GraspChoice, min_grasp_clearance: float, arm_clearance: float) -> str:
     """Why `choice` is not a grasp to approach ("" when it is): the tool, or the arm,
     would come nearer the bin or the clutter than it may."""
+    if choice.clearance == -math.inf:
+        return ("no clear grasp: no allowable grasp point faces the tool (but any an "
+                "earlier approach of it stalled at)")
     if choice.clearance < min_grasp_clearance:
         return (f"no clear grasp: the tool would come within "
                 f"{1000 * max(choice.clearance, -1.0):.0f} mm of the bin or the clutter at "
@@ -125,7 +138,8 @@ def choose_clear_grasp(surfaces: typing.Sequence[GraspSurface], X_WO, p_W_from: 
                        margin: float, pre_grasp_clearance: float, grasp_clearance: float,
                        R_start: np.ndarray, max_distance: float,
                        reach: typing.Optional[ReachTest] = None,
-                       arm_clearance: float = 0.0) -> GraspChoice:
+                       arm_clearance: float = 0.0,
+                       avoid: typing.Sequence[AvoidedGrasp] = ()) -> GraspChoice:
     """The grasp an approach from `p_W_from` should aim at (module docstring).
 
     Args:
@@ -143,6 +157,7 @@ def choose_clear_grasp(surfaces: typing.Sequence[GraspSurface], X_WO, p_W_from: 
             the pre-grasp and at the grasp point, the cup's axis along axis_W; None
             where the arm cannot take them. None: every pose counts as reachable.
         arm_clearance: the clearance the arm needs there (m).
+        avoid: (surface name, features) of grasps not to take again (module docstring).
 
     Returns:
         the first clear enough candidate in the facing order (with `reach`: the first
@@ -169,7 +184,7 @@ def choose_clear_grasp(surfaces: typing.Sequence[GraspSurface], X_WO, p_W_from: 
         for _, surface, f0 in ranked:
             candidates = candidate_features(surface, f0)
             scores = np.array([facing(surface, f, p_O_from) for f in candidates])
-            keep = scores >= min_facing
+            keep = (scores >= min_facing) & ~_avoided(surface, candidates, avoid)
             candidates, scores = candidates[keep], scores[keep]
             if len(candidates) == 0:
                 continue
@@ -219,6 +234,22 @@ def choose_clear_grasp(surfaces: typing.Sequence[GraspSurface], X_WO, p_W_from: 
         return unliftable or blocked or first
     _, surface, f0 = ranked[0]  # nothing faces the tool: the best-facing warm start
     return GraspChoice(surface, f0, -np.inf, ranked[0][0])
+
+
+def _avoided(surface: GraspSurface, candidates: np.ndarray,
+             avoid: typing.Sequence[AvoidedGrasp]) -> np.ndarray:
+    """Per candidate, whether it lies within AVOID_DISTANCE of a grasp to avoid on
+    `surface`."""
+    near = np.zeros(len(candidates), dtype=bool)
+    points = None
+    for name, features in avoid:
+        if name != surface.name or len(features) != surface.num_features:
+            continue
+        if points is None:
+            points = np.array([surface.point(f) for f in candidates]).reshape(-1, 3)
+        p_avoid = surface.point(np.asarray(features, dtype=float))
+        near |= np.linalg.norm(points - p_avoid, axis=1) < AVOID_DISTANCE
+    return near
 
 
 def _tool_clearances(surface, candidates, R_WO, p_WO, field, tool_centers_T, tool_radii,

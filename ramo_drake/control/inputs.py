@@ -45,6 +45,8 @@ class ControllerInputs:
         self.task_command_input = system.DeclareAbstractInputPort("task_command",
                                                                   Value("hold"))
         self.drop_input = system.DeclareVectorInputPort("drop_W", 3)
+        self.avoided_grasps_input = system.DeclareAbstractInputPort(
+            "avoided_grasps", AbstractValue.Make(()))
         self.motion_model_input = system.DeclareAbstractInputPort(
             "motion_model", AbstractValue.Make(models["approach"]))
 
@@ -83,6 +85,13 @@ class ControllerInputs:
                          f"{model.n_components} latent variables; the {motion} program "
                          f"was made for {expected}")
         return model
+
+    def avoided_grasps(self, context: Context) -> tuple:
+        """The (surface name, features) of grasps of the target not to aim at again
+        (`grasp_choice`): none when the port is not connected."""
+        if not self.avoided_grasps_input.HasValue(context):
+            return ()
+        return tuple(self.avoided_grasps_input.Eval(context))
 
     def target(self, context: Context) -> typing.Tuple[ObjectType, RigidTransform]:
         type_name = self.target_type_input.Eval(context)

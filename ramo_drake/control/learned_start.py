@@ -101,7 +101,8 @@ class LearnedStart:
             pre_grasp_clearance=c.tool_clearance, grasp_clearance=c.grasp_clearance,
             R_start=X_WT.rotation().matrix(), max_distance=c.damper_influence_distance,
             reach=lambda p_pre, p_grasp, axis: self._arm_at(memory, p_pre, p_grasp, axis),
-            arm_clearance=c.min_grasp_arm_clearance)
+            arm_clearance=c.min_grasp_arm_clearance,
+            avoid=self._inputs.avoided_grasps(context))
         problem = refusal(choice, c.min_grasp_clearance, c.min_grasp_arm_clearance)
         if problem:
             raise ControllerFault(problem, code="no_clear_grasp")

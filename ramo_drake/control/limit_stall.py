@@ -2,7 +2,8 @@
 there aims at a grasp the arm cannot take, a depart lifts an item from where the arm
 cannot lift it (the elbow folded onto its limit by a grasp tilted towards the robot):
 each stops at once (an approach as out of reach), instead of standing there until the
-sequencer's watchdog (5 s) gives it up."""
+sequencer's watchdog (5 s) gives it up; so does an approach at the path's end that a
+joint's limit keeps from reaching it."""
 
 import math
 
@@ -29,9 +30,13 @@ def limit_stall_since(memory: ControllerMemory, config: ControllerConfig, watche
     q = memory.q
     near = np.minimum(q - q_lower, q_upper - q) < LIMIT_STALL_MARGIN
     # The speed s would have: the nominal, or less near the end (the path-end damper).
+    # At the path's end s stands still anyway: there the motion stands at the limit
+    # while it does not reach its end (the caller's "end_reached" changes the phase):
+    # the tool a centimetre off the pre-grasp, the elbow folded onto its limit.
     expected = min(config.nominal_sdot, config.limit_gain * (1.0 - memory.s))
-    if not (watched and near.any() and sdot < LIMIT_STALL_SDOT * expected
-            and memory.s < 1.0 - END_OF_PATH):
+    at_end = memory.s >= 1.0 - END_OF_PATH
+    slowed = memory.phase == "approach" if at_end else sdot < LIMIT_STALL_SDOT * expected
+    if not (watched and near.any() and slowed):
         return math.nan
     since = t if math.isnan(memory.at_limit_since) else memory.at_limit_since
     if t - since >= LIMIT_STALL_TIME:

@@ -24,6 +24,10 @@ from ramo_drake.geometry.signed_distance import signed_distance_to_shape
 # What follows the retreat: (context, memory, (held type, X_TO)) -> the next memory.
 # The place and the rise end this near their end point (m).
 PLACE_TOLERANCE = 0.002
+# A contact a joint's limit stops this near the item (m) ends there: the cup's lip
+# seals across such a gap (the default suction's full force reaches 2 mm,
+# `SuctionConfig.full_force_gap`). Farther, the item is out of reach from there.
+SHORT_CONTACT_GAP = 0.002
 
 AfterRetreat = typing.Callable[[Context, ControllerMemory, typing.Tuple[str, RigidTransform]],
                                ControllerMemory]
@@ -217,8 +221,18 @@ class StraightMotions:
         along = min(c.contact_speed, max(gap, 0.0) / 0.2)
         v_des = -c.tracking_gain * lateral - along * n_W
         w_des = -c.tracking_gain * log_rotation(X_WT.rotation().matrix() @ R_end.T)
-        qdot = self._rates(memory, np.concatenate([w_des, v_des])).qdot
+        rates = self._rates(memory, np.concatenate([w_des, v_des]))
+        qdot = rates.qdot
         done = gap <= c.contact_tolerance
+        if not done and rates.clamped and float(-n_W @ rates.twist[3:]) < 0.2 * along:
+            # A joint's limit keeps the cup from coming nearer (it closes the gap at a
+            # fifth of the speed asked, or less): within the lip's reach it seals
+            # across the gap; farther, the item is out of reach from here.
+            done = gap <= SHORT_CONTACT_GAP
+            if not done:
+                raise ControllerFault(
+                    f"target out of reach: joint {rates.clamped[0] + 1} stands at its limit "
+                    f"{1000 * gap:.0f} mm short of the item", code="out_of_reach")
         phase = "at_grasp" if done else "contact"
         events = {**memory.events, "contact": context.get_time()} if done else memory.events
         status = replaced(memory.status, phase=phase, endpoint_distance=gap,

@@ -19,7 +19,7 @@ from pydrake.trajectories import Trajectory
 from ramo_drake.cell.kinematics import RobotKinematics
 from ramo_drake.config.catalog import ObjectType
 from ramo_drake.config.controller import ControllerConfig
-from ramo_drake.control.grasp_choice import Reach, choose_clear_grasp, refusal
+from ramo_drake.control.grasp_choice import AvoidedGrasp, Reach, choose_clear_grasp, refusal
 from ramo_drake.control.reach import ReachCheck
 from ramo_drake.geometry.distance import CloudDistance, sphere_arrays
 from ramo_drake.geometry.grasp_surface import GraspSurface
@@ -54,10 +54,12 @@ class ApproachPlan:
 def plan_approach(kin: RobotKinematics, reach: ReachCheck, config: ControllerConfig,
                   field: CloudDistance, tool_spheres, target: ObjectType, X_WO,
                   q_start: np.ndarray, *,
-                  max_checks: int = ControllerConfig.planning_max_checks) -> ApproachPlan:
+                  max_checks: int = ControllerConfig.planning_max_checks,
+                  avoid: typing.Sequence[AvoidedGrasp] = ()) -> ApproachPlan:
     """The approach from `q_start` to the target (its catalog type, posed at X_WO),
     against `field` (the cloud without the target's points), with the controller's
-    clearances and margins (`config`)."""
+    clearances and margins (`config`), at a grasp away from those to `avoid`
+    (`grasp_choice`)."""
     begin = time.perf_counter()
 
     def failed(problem: str) -> ApproachPlan:
@@ -88,7 +90,7 @@ def plan_approach(kin: RobotKinematics, reach: ReachCheck, config: ControllerCon
         radii, margin=config.approach_margin, pre_grasp_clearance=config.tool_clearance,
         grasp_clearance=config.grasp_clearance, R_start=R_start,
         max_distance=config.damper_influence_distance,
-        reach=reachable_clear, arm_clearance=config.min_grasp_arm_clearance)
+        reach=reachable_clear, arm_clearance=config.min_grasp_arm_clearance, avoid=avoid)
     problem = refusal(choice, config.min_grasp_clearance, config.min_grasp_arm_clearance)
     if problem:
         return failed(problem)

@@ -68,6 +68,7 @@ class SensePlanActController(LeafSystem):
         - task_command
         - motion_model
         - drop_W (optional)
+        - avoided_grasps (optional)
         output_ports:
         - robot_desired_state
         - X_WT_target
@@ -98,7 +99,7 @@ class SensePlanActController(LeafSystem):
         self._inputs = inputs = ControllerInputs(self, loaded.catalog, config,
                                                  {m: models[m] for m in MOTIONS}, nq)
         for name in ("robot_state", "obstacle_field", "X_WO", "target_type", "task_command",
-                     "drop", "motion_model"):
+                     "drop", "avoided_grasps", "motion_model"):
             setattr(self, f"{name}_input", getattr(inputs, f"{name}_input"))
         self._straight = StraightMotions(kin, inputs, config, loaded.catalog, self._start_depart)
         self._a_max = acceleration_limits(kin.plant)
@@ -199,7 +200,8 @@ class SensePlanActController(LeafSystem):
             return holding(memory, "waiting", "waiting for the target's distance field")
         plan, planning = self._planned(lambda: plan_approach(
             self._kin, self._reach, self._config, field, self._tool_spheres, object_type,
-            X_WO, memory.q, max_checks=self._config.planning_max_checks))
+            X_WO, memory.q, max_checks=self._config.planning_max_checks,
+            avoid=self._inputs.avoided_grasps(context)))
         surface = plan.grasp_surface
         self._kin.set_positions(memory.q)
         return self._executing(context, memory, "approach", plan.trajectory, planning,
