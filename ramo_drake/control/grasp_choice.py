@@ -31,10 +31,12 @@ refuses it, `refusal`). Where it reaches none, the first clear one is still the 
 arm reaches it; where it does not, the controller stops the approach at the joint's
 limit (`limit_stall.LIMIT_STALL_TIME`).
 
-Grasps to `avoid` are those an earlier approach of the same item stalled at (the
-sequencer's `PickPlan.avoided`): candidates within `AVOID_DISTANCE` of one, on the same
-surface, are passed over, so the item is tried again elsewhere (another face, the other
-end of a face) instead of where its approach stood still, in the same bin, before.
+Grasps to `avoid` are those where an earlier motion of the same item failed (the
+sequencer's `PickPlan.avoided`: an approach that stalled or stood at a joint's limit,
+a depart the arm could not lift from there): candidates within `AVOID_DISTANCE` of
+one, on the same surface, are passed over, so the item is tried again elsewhere
+(another face, the other end of a face) instead of where it failed, in the same bin,
+before.
 """
 
 import dataclasses as dc
@@ -77,7 +79,7 @@ class Reach:
     liftable: bool = True
 
 
-# (surface name, features): a grasp an earlier approach aimed at.
+# (surface name, features): a grasp where an earlier motion of the item failed.
 AvoidedGrasp = typing.Tuple[str, typing.Tuple[float, ...]]
 # reach(p_pre_W, p_grasp_W, axis_W): the arm there, None if it cannot take the pose.
 ReachTest = typing.Callable[[np.ndarray, np.ndarray, np.ndarray], typing.Optional[Reach]]
@@ -104,8 +106,8 @@ def refusal(choice: GraspChoice, min_grasp_clearance: float, arm_clearance: floa
     """Why `choice` is not a grasp to approach ("" when it is): the tool, or the arm,
     would come nearer the bin or the clutter than it may."""
     if choice.clearance == -math.inf:
-        return ("no clear grasp: no allowable grasp point faces the tool (but any an "
-                "earlier approach of it stalled at)")
+        return ("no clear grasp: no allowable grasp point faces the tool (but any where "
+                "an earlier motion of it failed)")
     if choice.clearance < min_grasp_clearance:
         return (f"no clear grasp: the tool would come within "
                 f"{1000 * max(choice.clearance, -1.0):.0f} mm of the bin or the clutter at "
