@@ -108,13 +108,19 @@ def test_a_grasp_an_approach_stalled_at_is_not_aimed_at_again():
     np.testing.assert_allclose(other.features, first.features)
 
 
-def test_with_every_grasp_avoided_the_choice_is_refused_saying_so():
-    X_WO = RigidTransform([0.0, -0.5, 0.06])  # upright, in the open
+def test_with_every_clear_grasp_avoided_one_of_them_is_taken_again():
+    # An upright can in the open: every candidate of every face is one where an
+    # earlier motion failed. The item has been put aside since and the bin has
+    # changed, so it is tried again where it failed rather than never again.
+    X_WO = RigidTransform([0.0, -0.5, 0.06])
     surfaces = grasp_surfaces(CAN, CUP)
     avoid = [(surface.name, tuple(f)) for surface in surfaces
              for f in candidate_features(surface, surface.preferred)]
+    alone = choose(np.array([[1.0, 1.0, 1.0]]), X_WO)
     choice = choose(np.array([[1.0, 1.0, 1.0]]), X_WO, avoid=avoid)
-    assert "no allowable grasp point faces the tool" in refusal(choice, 0.005, ARM_CLEARANCE)
+    assert refusal(choice, 0.005, ARM_CLEARANCE) == ""
+    assert choice.surface.name == alone.surface.name
+    np.testing.assert_allclose(choice.features, alone.features)
 
 
 def test_no_clear_grasp_is_reported_by_a_clearance_below_what_is_needed():

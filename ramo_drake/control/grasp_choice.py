@@ -34,9 +34,12 @@ limit (`limit_stall.LIMIT_STALL_TIME`).
 Grasps to `avoid` are those where an earlier motion of the same item failed (the
 sequencer's `PickPlan.avoided`: an approach that stalled or stood at a joint's limit,
 a depart the arm could not lift from there): candidates within `AVOID_DISTANCE` of
-one, on the same surface, are passed over, so the item is tried again elsewhere
-(another face, the other end of a face) instead of where it failed, in the same bin,
-before.
+one, on the same surface, come after every other clear candidate, so the item is
+tried again elsewhere (another face, the other end of a face) instead of where it
+failed. Where no other is clear they are still tried: the item was put aside while
+others were taken, so the bin around it has changed, and the sequencer's retry limit
+bounds how often (a can whose only face up is a 6 cm cap is otherwise never taken
+again after one approach that stood at a joint's limit).
 """
 
 import dataclasses as dc
@@ -63,8 +66,8 @@ MAX_REACH_CHECKS = 6
 SAME_POSE_DISTANCE = 0.03
 SAME_AXIS_DEG = 5.0
 _SAME_AXIS_COS = math.cos(math.radians(SAME_AXIS_DEG))
-# A candidate this near (its grasp point, in the item's frame) a grasp to avoid is not
-# a candidate: about the spacing of a face's candidates on a small item's face.
+# A candidate this near (its grasp point, in the item's frame) a grasp to avoid is
+# taken as that grasp: about the spacing of a face's candidates on a small item's face.
 AVOID_DISTANCE = 0.03
 
 
@@ -106,8 +109,7 @@ def refusal(choice: GraspChoice, min_grasp_clearance: float, arm_clearance: floa
     """Why `choice` is not a grasp to approach ("" when it is): the tool, or the arm,
     would come nearer the bin or the clutter than it may."""
     if choice.clearance == -math.inf:
-        return ("no clear grasp: no allowable grasp point faces the tool (but any where "
-                "an earlier motion of it failed)")
+        return "no clear grasp: no allowable grasp point faces the tool"
     if choice.clearance < min_grasp_clearance:
         return (f"no clear grasp: the tool would come within "
                 f"{1000 * max(choice.clearance, -1.0):.0f} mm of the bin or the clutter at "
@@ -159,7 +161,8 @@ def choose_clear_grasp(surfaces: typing.Sequence[GraspSurface], X_WO, p_W_from: 
             the pre-grasp and at the grasp point, the cup's axis along axis_W; None
             where the arm cannot take them. None: every pose counts as reachable.
         arm_clearance: the clearance the arm needs there (m).
-        avoid: (surface name, features) of grasps not to take again (module docstring).
+        avoid: (surface name, features) of grasps to take again only where no other
+            is clear (module docstring).
 
     Returns:
         the first clear enough candidate in the facing order (with `reach`: the first
@@ -179,14 +182,14 @@ def choose_clear_grasp(surfaces: typing.Sequence[GraspSurface], X_WO, p_W_from: 
     min_facing = min(ranked[0][0], math.cos(math.radians(MAX_ALTERNATIVE_ANGLE_DEG)))
 
     def in_order() -> typing.Iterator[typing.Tuple[GraspChoice, bool]]:
-        """(candidate, whether it is clear): the clear ones, surface by surface in the
-        facing order (each nearest its warm start first); then the others, clearest
-        first."""
-        rest = []
+        """(candidate, whether it is clear): the clear ones not to avoid, surface by
+        surface in the facing order (each nearest its warm start first); then the
+        clear ones to avoid, in the same order; then the others, clearest first."""
+        clear_avoided, rest = [], []
         for _, surface, f0 in ranked:
             candidates = candidate_features(surface, f0)
             scores = np.array([facing(surface, f, p_O_from) for f in candidates])
-            keep = (scores >= min_facing) & ~_avoided(surface, candidates, avoid)
+            keep = scores >= min_facing
             candidates, scores = candidates[keep], scores[keep]
             if len(candidates) == 0:
                 continue
@@ -194,11 +197,14 @@ def choose_clear_grasp(surfaces: typing.Sequence[GraspSurface], X_WO, p_W_from: 
                                           tool_centers_T, tool_radii, margin, R_start,
                                           max_distance)
             clear = (pre >= pre_grasp_clearance) & (grasp >= grasp_clearance)
+            avoided = _avoided(surface, candidates, avoid)
             clearance = np.minimum(pre, grasp)
             choices = [GraspChoice(surface, f, float(d), float(score))
                        for f, d, score in zip(candidates, clearance, scores)]
-            yield from ((choices[i], True) for i in np.flatnonzero(clear))
+            yield from ((choices[i], True) for i in np.flatnonzero(clear & ~avoided))
+            clear_avoided.extend(choices[i] for i in np.flatnonzero(clear & avoided))
             rest.extend(choices[i] for i in np.flatnonzero(~clear))
+        yield from ((choice, True) for choice in clear_avoided)
         yield from ((choice, False) for choice in sorted(rest, key=lambda c: -c.clearance))
 
     first: typing.Optional[GraspChoice] = None  # the first clear one
