@@ -341,6 +341,18 @@ def test_an_envelope_with_another_lying_on_it_is_taken_after_that_one():
     assert np.linalg.norm(moved[:2]) < 0.01, moved
 
 
+def test_a_ball_rolling_under_the_cup_by_a_wall_keeps_the_tube_off_the_wall():
+    # Seed 388: ball_4 lies by the bin's -y wall. As the cup pressed on it, it rolled,
+    # and its cap, turning with the ball's frame, tilted the tube 11 degrees onto the
+    # wall's rim. A ball's grasp now goes where the ball goes, not as it turns.
+    loaded = _with_picks(CASES / "seed_388_settled.yaml", 1)
+    report, run = run_pick_and_place(loaded)
+    (first,) = report["picks"]
+    assert first["object"] == "ball_4" and first["success"], first
+    assert first["arm_tool_contacts"] == 0, first["contacts"]
+    assert _in_box(run, loaded, "ball_4")
+
+
 def test_the_baselines_depart_lifts_a_parcel_out_from_among_its_neighbours():
     # Seed 327: parcel_0, lifted from between its neighbours, cannot rise without
     # coming nearer them. The baseline found no depart path in 50,000 checks: its held

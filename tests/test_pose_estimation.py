@@ -136,6 +136,43 @@ def test_ground_truth_mode_adds_seeded_noise(apart):
     assert 0 < error < 0.02
 
 
+def test_ground_truth_leaves_out_turns_about_the_shapes_axes_of_symmetry(apart):
+    # A can lying on the floor rolls 40 degrees about its axis and 2 cm along the
+    # floor under the cup: its spin is left out (its grasp point stays where it was in
+    # the world, as a fit sees it), its motion is not; its axis tilting is followed.
+    loaded, snapshot = apart
+    dut, context = estimator(loaded, snapshot, PoseEstimationConfig(mode="ground_truth"),
+                             target="can_lying")
+    X_first = RigidTransform(dut.X_WO_output.Eval(context))  # (a copy: Eval's is the state's)
+    assert X_first.IsNearlyEqualTo(truth(APART, "can_lying"), 1e-12)
+    index = int(snapshot.station.scene.objects["can_lying"].index())
+
+    def estimate_at(X_WO):
+        poses = list(snapshot.body_poses)
+        poses[index] = X_WO
+        dut.body_poses_input.FixValue(context, poses)
+        dut.ExecuteInitializationEvents(context)  # a new estimate of the same target
+        return RigidTransform(dut.X_WO_output.Eval(context))
+
+    rolled = RigidTransform(X_first.rotation() @ RotationMatrix.MakeZRotation(np.radians(40)),
+                            X_first.translation() + [0.0, 0.02, 0.0])
+    X = estimate_at(rolled)
+    np.testing.assert_allclose(X.translation(), rolled.translation(), atol=1e-12)
+    np.testing.assert_allclose(X.rotation().matrix(), X_first.rotation().matrix(), atol=1e-9)
+    tilted = RigidTransform(rolled.rotation() @ RotationMatrix.MakeXRotation(np.radians(10)),
+                            rolled.translation())
+    X = estimate_at(tilted)
+    np.testing.assert_allclose(X.rotation().col(2), tilted.rotation().col(2), atol=1e-9)
+    # A box has no such axis: its estimate is the plant's pose, whatever it turns by.
+    dut, context = estimator(loaded, snapshot, PoseEstimationConfig(mode="ground_truth"),
+                             target="parcel")
+    index = int(snapshot.station.scene.objects["parcel"].index())
+    X_parcel = truth(APART, "parcel")
+    turned = RigidTransform(X_parcel.rotation() @ RotationMatrix.MakeZRotation(np.radians(40)),
+                            X_parcel.translation())
+    assert estimate_at(turned).IsNearlyEqualTo(turned, 1e-12)
+
+
 def test_the_target_is_kept_while_seen(apart):
     loaded, snapshot = apart
     dut, context = estimator(loaded, snapshot, PoseEstimationConfig(strategy="highest"),

@@ -12,7 +12,11 @@ Fit quality is inlier ratio x visible-surface fraction: the share of the primiti
 camera-facing surface (as fitted) that the cameras actually saw; an item partly
 hidden under others scores lower. Mode "ground_truth" reads the plant's body poses
 instead, with optional seeded noise, as in the paper's simulation where "the exact
-pose and geometric properties of the object were known".
+pose and geometric properties of the object were known". Known up to the primitive's
+symmetries, as a fit knows it (`pose_tracking.same_branch`): while a target stays the
+target, a ball's orientation and a can's spin about its axis are kept from its first
+estimate. A rolling ball's body frame turns under the cup; its cap, its grasp point,
+does not (turning with the ball, it tilted the tube into a wall it rolled towards).
 """
 
 import dataclasses as dc
@@ -26,7 +30,7 @@ from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.systems.framework import BasicVector, Context, LeafSystem, State
 from pydrake.systems.sensors import CameraConfig, ImageDepth32F, ImageLabel16I
 
-from ramo_drake.config.catalog import ObjectShape
+from ramo_drake.config.catalog import CylinderShape, ObjectShape, SphereShape
 from ramo_drake.config.errors import RamoInputError
 from ramo_drake.config.perception import (STRATEGIES, PerceptionConfig, PoseEstimationConfig,
                                           check_pose_estimation_config)
@@ -34,7 +38,7 @@ from ramo_drake.geometry.shapes import drake_shape, half_extent_along
 from ramo_drake.perception.cameras import CameraRays
 from ramo_drake.perception.cloud_source import voxel_downsample
 from ramo_drake.perception.item_tracking import follow_items
-from ramo_drake.perception.pose_tracking import TrackedPose, TrackingLimits
+from ramo_drake.perception.pose_tracking import TrackedPose, TrackingLimits, same_branch
 from ramo_drake.perception.primitive_fit import _unit, surface_area
 from ramo_drake.perception.self_filter import work_volume
 
@@ -301,6 +305,12 @@ class ObjectPoseEstimator(LeafSystem):
         if name and config.mode == "ground_truth":
             X_WO = self._noisy(self.body_poses_input.Eval(context)[
                 int(self._scene.objects[name].index())], tick)
+            shape = self._shapes[name]
+            if name == previous and isinstance(shape, (SphereShape, CylinderShape)):
+                # The same item: its turns about the shape's axes of symmetry left out.
+                R_before = context.get_abstract_state(self._X_WO_index).get_value().rotation()
+                X_WO = RigidTransform(same_branch(shape, X_WO.rotation(), R_before),
+                                      X_WO.translation())
             quality, status = 1.0, "ground truth"
         elif name:
             tracks = follow_items(context.get_abstract_state(self._tracks_index).get_value(),
