@@ -118,11 +118,11 @@ def test_empty_bin_approach_ends_on_the_cylinder_along_its_normal():
     assert distance < 2e-3 and angle < 2.0, (distance, angle)
     cup = trace.run.station.scene.tool_geometry.cup_diameter
     assert -0.06 + cup / 2 - 1e-3 <= h <= 0.06 - cup / 2 + 1e-3
-    # The tool moves within the first three ticks (the first waits for the target's
-    # distance field), while the endpoint still converges.
-    moved = np.linalg.norm(trace.tool_positions[2] - trace.tool_positions[1])
+    # The tool moves within the first four ticks (the first waits for the target's
+    # distance field, the second for its grasp), while the endpoint still converges.
+    moved = np.linalg.norm(trace.tool_positions[3] - trace.tool_positions[2])
     assert moved > 1e-5
-    assert trace.statuses[2].grasp_features != trace.final.grasp_features
+    assert trace.statuses[3].grasp_features != trace.final.grasp_features
     events = dict(trace.final.events)
     assert 0 < events["end_reached"] < events["contact"]
     assert trace.contacts == []
@@ -355,10 +355,9 @@ def test_bad_situations_stop_the_arm_with_a_clear_status(tmp_path, case, expecte
             :, None] + np.array([[0.0], [0.0], [0.033]])
         cloud = PointCloud(lid.shape[1])
         cloud.mutable_xyzs()[:] = lid
-    for ports, value in [((field.point_cloud_input,), cloud),
-                         ((controller.X_WO_input, field.X_WO_input), X_WO),
-                         ((controller.target_type_input, field.target_type_input), type_name),
-                         (control.task_command_inputs(), "approach")]:
+    X_WO_ports, type_ports = zip(*control.target_inputs())
+    for ports, value in [((field.point_cloud_input,), cloud), (X_WO_ports, X_WO),
+                         (type_ports, type_name), (control.task_command_inputs(), "approach")]:
         source = builder.AddSystem(ConstantValueSource(AbstractValue.Make(value)))
         for port in ports:
             builder.Connect(source.get_output_port(), port)
@@ -654,9 +653,9 @@ ports = [field.point_cloud_input, field.X_WO_input, field.target_type_input,
          field.task_command_input]
 for port in ports:
     builder.ExportInput(port, port.get_name())
-for port in [dut.X_WO_input, dut.target_type_input, dut.task_command_input,
-             control.generator.task_command_input]:
-    builder.ConnectInput(port.get_name(), port)
+for port in sum(control.target_inputs(), control.task_command_inputs()):
+    if port.get_system() is not field:  # the chooser's, the controller's, the generator's
+        builder.ConnectInput(port.get_name(), port)
 simulator = Simulator(builder.Build())
 context = simulator.get_mutable_context()
 cloud = PointCloud(5000)
@@ -821,9 +820,9 @@ def test_a_tick_depends_on_its_context_alone_not_on_the_solver_history():
     control = AddReactiveController(builder, loaded)
     dut, field = control.controller, control.obstacle_field
     builder.Connect(dut.desired_state_output, dut.robot_state_input)
+    X_WO_ports, type_ports = zip(*control.target_inputs())
     for value, ports in [(make_point_cloud(bin_cloud(loaded, 5000)), (field.point_cloud_input,)),
-                         (CAN_POSE, (dut.X_WO_input, field.X_WO_input)),
-                         ("can", (dut.target_type_input, field.target_type_input)),
+                         (CAN_POSE, X_WO_ports), ("can", type_ports),
                          ("approach", control.task_command_inputs())]:
         source = builder.AddSystem(_Fixed(value))
         for port in ports:
@@ -845,6 +844,61 @@ def test_a_tick_depends_on_its_context_alone_not_on_the_solver_history():
     # The same ticks, to OSQP's tolerance (1e-6; its results differ by 2e-8 with
     # equal data, warm start and step size, from some other state of the workspace).
     np.testing.assert_allclose(desired_after(20), first, rtol=0, atol=1e-7)
+
+
+def _approach_with(grasp_chooser: bool, duration: float):
+    """The approach scenario's can approached in the bench's cloud, the arm following
+    its command: each tick's status, the chooser's decisions (if one is added), and
+    the commanded joint positions at the end."""
+    from pydrake.systems.analysis import Simulator
+    from pydrake.systems.framework import DiagramBuilder
+
+    from ramo_drake.application.bench_controller import _Fixed, bin_cloud
+    from ramo_drake.control.reactive import AddReactiveController
+    from ramo_drake.perception.cloud_source import make_point_cloud
+
+    loaded = load_scenario(APPROACH)
+    builder = DiagramBuilder()
+    control = AddReactiveController(builder, loaded, grasp_chooser=grasp_chooser)
+    dut, field = control.controller, control.obstacle_field
+    for port in control.robot_state_inputs():
+        builder.Connect(dut.desired_state_output, port)
+    X_WO_ports, type_ports = zip(*control.target_inputs())
+    cloud = make_point_cloud(bin_cloud(loaded, 5000))
+    for value, ports in [(cloud, (field.point_cloud_input,)), (CAN_POSE, X_WO_ports),
+                         ("can", type_ports), ("approach", control.task_command_inputs())]:
+        source = builder.AddSystem(_Fixed(value))
+        for port in ports:
+            builder.Connect(source.get_output_port(), port)
+    simulator = Simulator(builder.Build())
+    root = simulator.get_context()
+    statuses, decisions = [], []
+    for tick in range(1, round(duration / 0.01) + 1):
+        simulator.AdvanceTo(tick * 0.01)
+        statuses.append(dut.status_output.Eval(dut.GetMyContextFromRoot(root)))
+        if control.chooser is not None:
+            decisions.append(control.chooser.grasp_decision_output.Eval(
+                control.chooser.GetMyContextFromRoot(root)))
+    q = dut.desired_state_output.Eval(dut.GetMyContextFromRoot(root))[:7].copy()
+    return statuses, decisions, q
+
+
+def test_the_grasp_chosen_outside_the_tick_is_the_one_the_tick_would_choose():
+    # The chooser takes the grasp choice (up to 0.4 s) out of the control tick. The
+    # approach waits a tick for it, as it waits a tick for its field, and aims where
+    # a tick choosing it itself aims; the arm is where it would be, a tick behind.
+    inline, _, q_inline = _approach_with(False, 1.0)
+    chosen, decisions, q_chosen = _approach_with(True, 1.01)
+    first = next(i for i, status in enumerate(chosen) if status.phase == "approach")
+    assert chosen[first - 1].message == "waiting for the grasp choice"
+    start = next(i for i, status in enumerate(inline) if status.phase == "approach")
+    assert first == start + 1
+    assert chosen[first].grasp_surface == inline[start].grasp_surface
+    np.testing.assert_allclose(chosen[first].grasp_features, inline[start].grasp_features,
+                               atol=1e-9)
+    assert decisions[-1].ready and decisions[-1].count == 1  # once per approach
+    assert decisions[-1].problem == "" and decisions[-1].choice_time_s > 0
+    np.testing.assert_allclose(q_chosen, q_inline, atol=1e-6)
 
 
 def test_homing_from_the_box_keeps_clear_of_a_tall_obstacle_on_the_way_to_the_bin():
@@ -891,9 +945,9 @@ def test_homing_from_the_box_keeps_clear_of_a_tall_obstacle_on_the_way_to_the_bi
     control = AddReactiveController(builder, loaded)
     dut, field = control.controller, control.obstacle_field
     builder.Connect(dut.desired_state_output, dut.robot_state_input)
+    X_WO_ports, type_ports = zip(*control.target_inputs())
     for value, ports in [(make_point_cloud(points), (field.point_cloud_input,)),
-                         (RigidTransform(), (dut.X_WO_input, field.X_WO_input)),
-                         ("", (dut.target_type_input, field.target_type_input)),
+                         (RigidTransform(), X_WO_ports), ("", type_ports),
                          ("home", control.task_command_inputs())]:
         source = builder.AddSystem(_Fixed(value))
         for port in ports:

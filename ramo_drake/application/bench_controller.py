@@ -172,7 +172,8 @@ def _run_controller_bench(loaded: LoadedScenario, n_points: int, ticks: int,
     control = AddReactiveController(builder, loaded)
     dut, field = control.controller, control.obstacle_field
     # The arm follows its command exactly: the desired state is the measured state.
-    builder.Connect(dut.desired_state_output, dut.robot_state_input)
+    for port in control.robot_state_inputs():
+        builder.Connect(dut.desired_state_output, port)
     points = bin_cloud(loaded, n_points)
     if obstacle is not None:
         points = np.hstack([points, obstacle])
@@ -182,8 +183,8 @@ def _run_controller_bench(loaded: LoadedScenario, n_points: int, ticks: int,
     builder.Connect(cloud.get_output_port(), field.point_cloud_input)
     X_WI, _ = container_interior(loaded.scenario.workcell.bin)
     X_WO = X_WI @ RigidTransform(RollPitchYaw(np.pi / 2, 0, 0.3), [0.08, 0.0, 0.033])
-    for value, ports in [(X_WO, (dut.X_WO_input, field.X_WO_input)),
-                         ("can", (dut.target_type_input, field.target_type_input)),
+    X_WO_ports, type_ports = zip(*control.target_inputs())
+    for value, ports in [(X_WO, X_WO_ports), ("can", type_ports),
                          ("approach", control.task_command_inputs())]:
         source = builder.AddSystem(_Fixed(value))
         for port in ports:

@@ -118,6 +118,7 @@ def summarize(directory: Path, seeds: typing.Optional[typing.Sequence[int]] = No
         "tick_ms": _over_runs(runs, "tick_ms"),
         "qp_tick_ms": _over_runs(runs, "qp_tick_ms"),
         "pose_refresh_ms": _over_runs(runs, "pose_refresh_ms"),
+        "grasp_choice_ms": _over_runs(runs, "grasp_choice_ms"),
         # The sense-plan-act baseline's planning per motion: median and p90 of the
         # runs' medians (none for RAMo).
         "planning_ms": median_p90([s["planning_ms"]["median"] for s in runs
@@ -175,6 +176,7 @@ def _fmt(stats: dict, unit: str = "") -> str:
 def summary_markdown(summary: dict) -> str:
     """The summary's tables as Markdown."""
     refresh = summary.get("pose_refresh_ms") or {"median": None}  # older summaries: none
+    choice = summary.get("grasp_choice_ms") or {"median": None}
     lines = [f"# Evaluation of {len(summary['seeds'])} seeds", "",
              "| measure | value |", "| --- | --- |",
              f"| runs | {', '.join(f'{k}: {v}' for k, v in summary['runs'].items())} |",
@@ -195,6 +197,8 @@ def summary_markdown(summary: dict) -> str:
              f"max {summary['tick_ms']['max'] or 0:.3g} ms |",
              f"| pose estimator refresh | {_fmt(refresh, ' ms')}, "
              f"max {refresh.get('max') or 0:.3g} ms |",
+             f"| grasp choice, outside the tick | {_fmt(choice, ' ms')}, "
+             f"max {choice.get('max') or 0:.3g} ms |",
              f"| real-time rate | {_fmt(summary['realtime_rate'])} |", ""]
     for title, key in (("By object type", "by_type"), ("By grasp surface", "by_surface")):
         lines += [f"## {title}", "", "| | in the box / attempted | outcomes |",

@@ -45,7 +45,8 @@ def AddPickAndPlace(builder: DiagramBuilder, station: Station, loaded: LoadedSce
     for port in reactive.control.task_command_inputs():
         builder.Connect(sequencer.task_command_output, port)
     builder.Connect(sequencer.drop_output, controller.drop_input)
-    builder.Connect(sequencer.avoided_grasps_output, controller.avoided_grasps_input)
+    for port in reactive.control.avoided_grasps_inputs():
+        builder.Connect(sequencer.avoided_grasps_output, port)
     builder.Connect(sequencer.target_object_output, estimator.GetInputPort("target_object"))
     builder.Connect(gripper.GetOutputPort("held_object"), estimator.GetInputPort("held_object"))
     builder.Connect(sequencer.suction_on_output, gripper.GetInputPort("suction_on"))

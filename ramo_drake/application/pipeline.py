@@ -97,7 +97,8 @@ def AddReactivePipeline(builder: DiagramBuilder, station: Station, loaded: Loade
                    else AddReactiveController)
     control = add_control(builder, loaded, scenario.controller, known_points)
     controller, field = control.controller, control.obstacle_field
-    builder.Connect(diagram.GetOutputPort("robot_state"), controller.robot_state_input)
+    for port in control.robot_state_inputs():
+        builder.Connect(diagram.GetOutputPort("robot_state"), port)
     builder.Connect(source.GetOutputPort("point_cloud_W"), field.point_cloud_input)
     for X_WO, target_type in control.target_inputs():
         builder.Connect(estimator.GetOutputPort("X_WO"), X_WO)

@@ -57,6 +57,10 @@ def run_pick_and_place(loaded: LoadedScenario, *, meshcat: typing.Optional[Meshc
     ticks: typing.List[typing.Tuple[float, bool]] = []  # (tick time, whether a QP was solved)
     slowest = {"ms": 0.0, "t": None, "phase": ""}  # the slowest tick after the first
     refreshes: typing.Dict[int, float] = {}  # the pose estimator's: number -> wall time
+    choices: typing.Dict[int, float] = {}  # the grasp chooser's: number -> wall time
+    chooser = (run.diagram.GetSubsystemByName("grasp_chooser")
+               if run.diagram.HasSubsystemNamed("grasp_chooser") else None)
+    chooser_context = chooser.GetMyContextFromRoot(context) if chooser is not None else None
     plans: typing.Dict[float, float] = {}  # the baseline's: when planned -> wall time
     # A scenario's intruder: its least distance to the arm and tool over the ticks.
     intruder = IntruderClearance(scene) if scene.intruder is not None else None
@@ -90,6 +94,10 @@ def run_pick_and_place(loaded: LoadedScenario, *, meshcat: typing.Optional[Meshc
                                      intruder(query_port.Eval(station_context)))
         count, seconds = estimator.refresh_stats_output.Eval(contexts[estimator])
         refreshes[int(count)] = seconds
+        if chooser is not None:
+            decision = chooser.grasp_decision_output.Eval(chooser_context)
+            if decision.ready:
+                choices[decision.count] = decision.choice_time_s
         if sequencer.done_output.Eval(contexts[sequencer])[0] > 0.5 or tick * period >= limit:
             break
     # Simulated time of the sequence (a divergence: up to the last whole tick).
@@ -176,6 +184,9 @@ def run_pick_and_place(loaded: LoadedScenario, *, meshcat: typing.Optional[Meshc
         # fitting every seen item).
         "pose_refresh_ms": _tick_stats([t for n, t in sorted(refreshes.items())
                                         if n > 1 and not math.isnan(t)]),
+        # The grasp chooser's choice of each approach's grasp, outside the tick (none
+        # for the baseline, whose planning chooses it).
+        "grasp_choice_ms": _tick_stats([t for _, t in sorted(choices.items())]),
         # The sense-plan-act baseline's planning of each motion (none for RAMo).
         "planning_ms": median_p90([1e3 * t for t in plans.values()]),
     }

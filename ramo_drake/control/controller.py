@@ -71,6 +71,7 @@ class ReactiveController(LeafSystem):
         - motion_model
         - drop_W (optional)
         - avoided_grasps (optional)
+        - grasp_decision (optional)
         output_ports:
         - robot_desired_state
         - X_WT_target
@@ -96,8 +97,11 @@ class ReactiveController(LeafSystem):
     demonstrations' drop points (the sequencer spreads items over the box);
     unconnected, a depart ends where its model's mean does. ``avoided_grasps``
     (optional; a tuple of (surface name, features)) are grasps of the target an
-    approach is not to aim at again (`grasp_choice`: the sequencer's, where an
-    approach of it stalled). ``motion_model`` (a
+    approach is to aim at again only where no other is clear (`grasp_choice`: the
+    sequencer's, where a motion of it failed). ``grasp_decision`` (optional; a
+    `GraspDecision`, from a `GraspChooser`) is the grasp the approach aims at, chosen
+    outside the tick: a new approach waits for it (the avoided grasps then go to the
+    chooser); unconnected, the tick that starts the approach chooses it. ``motion_model`` (a
     `MotionModel`) is the learned model of the commanded motion, from a
     `TrajectoryGenerator`; the controller conditions it on the motion's constraints
     and adapts its latent variables chi every tick.
@@ -139,6 +143,7 @@ class ReactiveController(LeafSystem):
         self.task_command_input = inputs.task_command_input
         self.drop_input = inputs.drop_input
         self.avoided_grasps_input = inputs.avoided_grasps_input
+        self.grasp_decision_input = inputs.grasp_decision_input
         self.motion_model_input = inputs.motion_model_input
         # The motions, each with its program, built once.
         self._learned = LearnedMotions(self._kin, inputs, config, loaded.catalog, self._models,
@@ -249,6 +254,8 @@ class ReactiveController(LeafSystem):
                 return holding(memory, "waiting", "waiting for a target")
             if command == "approach" and not self._inputs.field_ready(context):
                 return holding(memory, "waiting", "waiting for the target's distance field")
+            if command == "approach" and not self._inputs.grasp_ready(context):
+                return holding(memory, "waiting", "waiting for the grasp choice")
             memory = replaced(memory, command=command)
             if command == "hold":
                 return holding(memory, "hold", "holding")

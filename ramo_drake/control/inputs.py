@@ -15,15 +15,11 @@ from pydrake.systems.framework import Context, LeafSystem
 
 from ramo_drake.config.catalog import ObjectCatalog, ObjectType
 from ramo_drake.config.controller import ControllerConfig
+from ramo_drake.control.grasp_chooser import GraspDecision, field_serves_approach
 from ramo_drake.control.memory import ControllerFault, ControllerMemory, replaced, stopped
 from ramo_drake.control.obstacle_field import ObstacleField
 from ramo_drake.geometry.distance import CloudDistance
 from ramo_drake.learning.motion_model import MotionModel
-
-# An approach starts on a field whose target is this near the estimate (m, rotation
-# matrix entry, about 2 degrees): an item that still slides (up to 0.3 m/s) moves by
-# more than the field's own tolerance in the tick the field lags.
-START_TOLERANCE = (3e-3, math.sin(math.radians(2.0)))
 
 
 class ControllerInputs:
@@ -47,6 +43,8 @@ class ControllerInputs:
         self.drop_input = system.DeclareVectorInputPort("drop_W", 3)
         self.avoided_grasps_input = system.DeclareAbstractInputPort(
             "avoided_grasps", AbstractValue.Make(()))
+        self.grasp_decision_input = system.DeclareAbstractInputPort(
+            "grasp_decision", Value(GraspDecision()))
         self.motion_model_input = system.DeclareAbstractInputPort(
             "motion_model", AbstractValue.Make(models["approach"]))
 
@@ -136,12 +134,30 @@ class ControllerInputs:
     def field_ready(self, context: Context) -> bool:
         """Whether the obstacle field is the one a new approach to the current target
         needs (its type, near its pose), or one that says why there is none."""
-        field: ObstacleField = self.obstacle_field_input.Eval(context)
-        if field.builds == 0:
-            return False
-        return field.problem != "" or (
-            field.serves(self.target_type_input.Eval(context), self.margin(False), False)
-            and field.near(self.X_WO_input.Eval(context).GetAsMatrix4(), START_TOLERANCE))
+        return field_serves_approach(self.obstacle_field_input.Eval(context),
+                                     self.target_type_input.Eval(context),
+                                     self.X_WO_input.Eval(context), self._config)
+
+    def grasp_decision(self, context: Context) -> typing.Optional[GraspDecision]:
+        """The `GraspChooser`'s decision for the approach being started; None where no
+        chooser is connected (the controller chooses in its tick)."""
+        if not self.grasp_decision_input.HasValue(context):
+            return None
+        return self.grasp_decision_input.Eval(context)
+
+    def grasp_ready(self, context: Context) -> bool:
+        """Whether a new approach may start: its grasp is chosen (by the chooser, for
+        the current target's type; or in the tick, without one), or it is to stop on
+        its own reading of the inputs (a field that says why there is none, a target
+        of an unknown type or a pose that is not finite)."""
+        decision = self.grasp_decision(context)
+        if decision is None or self.obstacle_field_input.Eval(context).problem:
+            return True
+        target_type = self.target_type_input.Eval(context)
+        if target_type not in self._catalog.types or not np.all(
+                np.isfinite(self.X_WO_input.Eval(context).GetAsMatrix34())):
+            return True
+        return decision.ready and decision.target_type == target_type
 
     def field(self, context: Context, departing: bool) -> typing.Optional[CloudDistance]:
         """The distance field for this tick's rows; None while the builder has not yet

@@ -52,7 +52,7 @@ class LearnedMotions:
         self._rows = LearnedRows(kin, config, catalog, self._tool_spheres, self._tasks,
                                  self._swing)
         # The memory a new motion starts from.
-        self.start = LearnedStart(kin, inputs, config, self._tool_spheres, self._depart_spin)
+        self.start = LearnedStart(kin, inputs, config, self._depart_spin)
 
     @property
     def depart_spin(self) -> DepartSpin:

@@ -1,7 +1,8 @@
 """How a learned motion begins (`LearnedStart`): its initial chi, conditioned on the
 tool's pose now and on where the motion must end, and for an approach the grasp it
 aims at (`grasp_choice`: the surface's preferred point, else the nearest clear one
-the arm reaches)."""
+the arm reaches), as the `GraspChooser` chose it outside the tick, or chosen in the
+tick where none is connected."""
 
 import math
 import typing
@@ -13,25 +14,21 @@ from pydrake.systems.framework import Context
 from ramo_drake.cell.kinematics import RobotKinematics
 from ramo_drake.config.controller import ControllerConfig
 from ramo_drake.control.depart_plan import DepartSpin
-from ramo_drake.control.grasp_choice import Reach, choose_clear_grasp, refusal
+from ramo_drake.control.grasp_chooser import GraspPicker
 from ramo_drake.control.memory import (ControllerFault, ControllerMemory, ControllerStatus,
                                        replaced)
-from ramo_drake.control.reach import ReachCheck
-from ramo_drake.geometry.distance import Sphere, sphere_arrays
 from ramo_drake.geometry.grasp_surface import augmented_point
-from ramo_drake.geometry.primitives import grasp_surfaces
 
 
 class LearnedStart:
     """The memory a new approach or depart starts from."""
 
     def __init__(self, kin: RobotKinematics, inputs, config: ControllerConfig,
-                 tool_spheres: typing.Sequence[Sphere], depart_spin: DepartSpin):
+                 depart_spin: DepartSpin):
         self._kin = kin
         self._inputs = inputs
         self._config = config
-        self._reach = ReachCheck(kin, config.joint_limit_margin_deg)
-        self._tool_centers_T, self._tool_radii = sphere_arrays(list(tool_spheres))
+        self._picker = GraspPicker(kin, config)
         self._depart_spin = depart_spin
 
     def __call__(self, context: Context, memory: ControllerMemory, command: str,
@@ -65,45 +62,19 @@ class LearnedStart:
                         p_drop=p_drop, surface=None, held_type=held_type, X_TO=X_TO,
                         status=ControllerStatus(phase="depart"))
 
-    def _arm_at(self, memory: ControllerMemory, p_pre: np.ndarray, p_grasp: np.ndarray,
-                axis: np.ndarray) -> typing.Optional[Reach]:
-        """The arm at a candidate grasp (`grasp_choice.Reach`), by inverse kinematics
-        from where it is: its links' clearance at the pre-grasp and the grasp, and
-        whether it reaches the top of the depart's straight lift from the pre-grasp
-        (`depart_lift_max` above it), where it lifts. A grasp the arm takes with its
-        elbow folded to the limit is one it cannot lift from: the lift, then the
-        learned depart, stood at joint 4's limit with a leaning envelope on the cup."""
-        c = self._config
-        solved = self._reach.configurations([(p_pre, axis), (p_grasp, axis)], memory.q)
-        if solved is None:
-            return None
-        arm = self._reach.arm_clearance(memory.field, solved, c.min_grasp_arm_clearance)
-        if not (c.retreat_before_depart and c.depart_lift_max > 0.0):
-            return Reach(arm)
-        top = p_pre + np.array([0.0, 0.0, c.depart_lift_max])
-        return Reach(arm, self._reach.configurations([(top, axis)], solved[0]) is not None)
-
     def _approach(self, context: Context, memory: ControllerMemory, model,
                   X_WT: RigidTransform) -> ControllerMemory:
         """To the chosen grasp's point on the augmented surface at s = 1."""
         object_type, X_WO = self._inputs.target(context)
         c = self._config
-        # The learned approaches enter the bin vertically: the grasp starts on a
-        # surface facing up, at its top (a ball's cone of grasp directions points up),
-        # where the tool is clear of the bin and the clutter (`grasp_choice`).
-        up_O = X_WO.rotation().inverse().multiply(np.array([0.0, 0.0, 1.0]))
-        surfaces = grasp_surfaces(object_type.shape, self._kin.tool.cup_diameter,
-                                  sphere_direction_O=up_O)
         memory = replaced(memory, field=self._inputs.field(context, False))
-        choice = choose_clear_grasp(
-            surfaces, X_WO, X_WO.translation() + np.array([0.0, 0.0, 1.0]), memory.field,
-            self._tool_centers_T, self._tool_radii, margin=c.approach_margin,
-            pre_grasp_clearance=c.tool_clearance, grasp_clearance=c.grasp_clearance,
-            R_start=X_WT.rotation().matrix(), max_distance=c.damper_influence_distance,
-            reach=lambda p_pre, p_grasp, axis: self._arm_at(memory, p_pre, p_grasp, axis),
-            arm_clearance=c.min_grasp_arm_clearance,
-            avoid=self._inputs.avoided_grasps(context))
-        problem = refusal(choice, c.min_grasp_clearance, c.min_grasp_arm_clearance)
+        decision = self._inputs.grasp_decision(context)
+        if decision is not None:  # chosen outside the tick (`grasp_chooser`)
+            choice, problem = decision.choice, decision.problem
+        else:
+            choice, problem = self._picker.choose(
+                memory.field, object_type, X_WO, self._inputs.kinematics_q(context, memory),
+                memory.q, self._inputs.avoided_grasps(context))
         if problem:
             raise ControllerFault(problem, code="no_clear_grasp")
         # Where inverse kinematics reaches none of the candidates asked, the approach

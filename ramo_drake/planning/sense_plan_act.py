@@ -331,4 +331,4 @@ def AddSensePlanActController(builder: DiagramBuilder, loaded: LoadedScenario, c
     """Adds a `SensePlanActController` wired as `AddReactiveController` wires the
     reactive one (the generator only keeps the ports alike: nothing is learned)."""
     return AddReactiveController(builder, loaded, config, known_points,
-                                 controller_type=SensePlanActController)
+                                 controller_type=SensePlanActController, grasp_chooser=False)
