@@ -376,18 +376,19 @@ def test_a_target_pushed_in_its_approach_keeps_the_arm_off_the_walls_and_the_run
     # the arm: the run ended with 4 items never attempted. Now the wall stays in the
     # field and homing starts from where the arm is. Since 5a57ee5 envelope_1 is put
     # aside at first (at the grasps the arm reaches, its links would touch the
-    # clutter) and the push meets the next target, ball_4, whose approach stalls; the
-    # run goes on with no contact, and the next item, ball_3, is put in the box.
+    # clutter); envelope_2's approach stalls and ball_4 is picked. The scene's second
+    # push comes in the third approach, envelope_1's again: pushed 6.5 cm, it is put
+    # aside stuck, with no contact, and the next item, can_0, is put in the box.
     from ramo_drake.config.scenario import with_seed
 
-    loaded = with_seed(_with_picks(DEFAULT_SCENARIO.parent / "dynamic" / "push.yaml", 1), 329)
+    loaded = with_seed(_with_picks(DEFAULT_SCENARIO.parent / "dynamic" / "push.yaml", 2), 329)
     report, run = run_pick_and_place(loaded)
     summary = report["summary"]
     pushed = [event for event in summary["events"] if event["event"] == "Push"]
-    assert pushed and pushed[0]["items"] == ["ball_4"], summary["events"]
+    assert pushed and pushed[0]["items"] == ["envelope_1"], summary["events"]
     assert summary["arm_tool_contacts"] == 0, (report["picks"], summary["not_attempted"])
     assert not any("could not get home" in entry["reason"]
                    for entry in summary["not_attempted"]), summary["not_attempted"]
-    (pick,) = report["picks"]
-    assert pick["start_s"] > pushed[0]["start_s"] and pick["success"], report["picks"]
-    assert _in_box(run, loaded, pick["object"])
+    after = [pick for pick in report["picks"] if pick["start_s"] > pushed[0]["start_s"]]
+    assert after and all(pick["success"] for pick in after), report["picks"]
+    assert all(_in_box(run, loaded, pick["object"]) for pick in after)
