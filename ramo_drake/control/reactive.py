@@ -26,37 +26,36 @@ class ReactiveControl(typing.NamedTuple):
     generator: TrajectoryGenerator
     chooser: typing.Optional[GraspChooser] = None
 
-    def _with_chooser(self, controller_port: str, chooser_port: str
-                      ) -> typing.Tuple[InputPort, ...]:
-        ports = (self.controller.GetInputPort(controller_port),)
+    def _with_chooser(self, name: str) -> typing.Tuple[InputPort, ...]:
+        """The controller's input port `name`, and the chooser's of that name."""
+        ports = (self.controller.GetInputPort(name),)
         if self.chooser is not None:
-            ports += (self.chooser.GetInputPort(chooser_port),)
+            ports += (self.chooser.GetInputPort(name),)
         return ports
 
     def task_command_inputs(self) -> typing.Tuple[InputPort, ...]:
         """The ports the task command goes to: the generator's, the controller's, the
         distance-field builder's and the chooser's."""
         return ((self.generator.task_command_input, self.obstacle_field.task_command_input)
-                + self._with_chooser("task_command", "task_command"))
+                + self._with_chooser("task_command"))
 
     def target_inputs(self) -> typing.Tuple[typing.Tuple[InputPort, InputPort], ...]:
         """The (X_WO, target_type) ports the target goes to: the controller's, the
         distance-field builder's (which cuts out the target the controller is given)
         and the chooser's."""
-        X_WO, types = self._with_chooser("X_WO", "X_WO"), self._with_chooser("target_type",
-                                                                               "target_type")
+        X_WO, types = self._with_chooser("X_WO"), self._with_chooser("target_type")
         return tuple(zip(X_WO, types)) + ((self.obstacle_field.X_WO_input,
                                            self.obstacle_field.target_type_input),)
 
     def robot_state_inputs(self) -> typing.Tuple[InputPort, ...]:
         """The ports the arm's measured state goes to: the controller's and the
         chooser's."""
-        return self._with_chooser("robot_state", "robot_state")
+        return self._with_chooser("robot_state")
 
     def avoided_grasps_inputs(self) -> typing.Tuple[InputPort, ...]:
         """The ports the grasps to avoid go to (optional): the controller's (the
         baseline's plan uses them) and the chooser's."""
-        return self._with_chooser("avoided_grasps", "avoided_grasps")
+        return self._with_chooser("avoided_grasps")
 
 
 def AddReactiveController(builder: DiagramBuilder, loaded: LoadedScenario, config=None,
