@@ -2,9 +2,10 @@
 
 The choice (`grasp_choice.choose_clear_grasp`) places the tool at a few dozen
 candidate grasps against the distance field and asks inverse kinematics about up to
-six of them: 20 ms for most approaches, up to 0.4 s for an item deep in a pile. Made
-in the tick that starts the approach, it was the only tick of a run far beyond the
-10 ms period (the median run's slowest tick, 19 ms; the slowest, 194 ms). So, like
+six of them: 5 to 30 ms for most approaches, up to 0.4 s for an item deep in a pile.
+Made in the tick that starts the approach, it made the runs' slowest ticks (seeds 300
+to 399, two runs sharing the cores: the median run's slowest tick 19 ms, the slowest
+194 ms; chosen here, 4.6 ms and 26 ms). So, like
 the distance field (`obstacle_field`), it is made by a system of its own, in its own
 update event, and handed to the controller on a port: the tick only reads it, and a
 deployment runs it beside the control loop, as the field is built beside it.
